@@ -117,6 +117,12 @@ def wedge_blade(
     return meshio.Mesh(points, [("triangle", cells)])
 
 
+def box(x0: float, x1: float, y0: float, y1: float, z0: float, z1: float) -> meshio.Mesh:
+    """Closed, outward-oriented mesh of an axis-aligned box (any length unit)."""
+    pts, cells = _prism([(x0, z0), (x1, z0), (x1, z1), (x0, z1)], y0, y1)
+    return meshio.Mesh(pts, [("triangle", cells)])
+
+
 def support_blocks(
     gap_mm: float,
     length_mm: float,

@@ -9,6 +9,7 @@
 //       counted separately (the cut plane).
 //   calib_bond breaks FILE          every break: step,time,id1,id2,mode,x,y,z,sigma,tau,fn,fs
 //   calib_bond dump FILE every N    intact bond state every N steps (tests)
+//   calib_bond list FILE            the bonds as formed: id1,id2,d0,area,cross
 //   calib_run NSTEPS every N series FILE [force FIXID] [stop_frac F]
 //       run NSTEPS in chunks of N, writing step,time,natoms,intact,intact_cross,fx,fy,fz per chunk; stop early when
 //       every bond crossing the cut plane is broken and |fz| fell below F x peak (the straw is severed).
@@ -348,6 +349,11 @@ void calib_bond(LAMMPS *lmp, const std::vector<std::string> &w) {
     if (w.size() != 5 || w[3] != "every") die("calib_bond dump FILE every N");
     g.dump = open_out(w[2], "step,id1,id2,dist,fn,fs,mt,mb,area");
     g.dump_every = (int)num(w, 4, "every");
+  } else if (w[1] == "list") {
+    if (w.size() != 3) die("calib_bond list FILE");
+    FILE *f = open_out(w[2], "id1,id2,d0,area,cross");
+    for (const Bond &b : g.bonds) std::fprintf(f, "%d,%d,%.12g,%.12g,%d\n", b.t1, b.t2, b.d0, b.A, (int)b.cross);
+    std::fclose(f);
   } else die("calib_bond: unknown sub-command " + w[1]);
 }
 

@@ -1,0 +1,108 @@
+"""The engine: Debian's LIGGGHTS 3.8 plus calib-lmp, calib's own driver carrying the parallel-bond model.
+
+calib-lmp is built from engine/calib_lmp.cpp against libliggghts (``make engine`` or `build()`); its id (hash of the
+binary and the LIGGGHTS package version) enters every run's cache key.
+"""
+from __future__ import annotations
+
+import functools
+import hashlib
+import os
+import shutil
+import subprocess
+from pathlib import Path
+
+from .errors import EngineError
+
+ROOT = Path(__file__).resolve().parents[1]
+SOURCE = ROOT / "engine" / "calib_lmp.cpp"
+BUILD_DIR = ROOT / "engine" / "build"
+MPI_INC = "/usr/lib/x86_64-linux-gnu/openmpi/include"
+MPI_LIB = "/usr/lib/x86_64-linux-gnu/openmpi/lib"
+CXXFLAGS = ["-O3", "-march=native", "-std=c++11", "-DOMPI_SKIP_MPICXX", "-DLAMMPS_SMALLBIG"]
+INSTALL_HINT = "install it with: make setup (apt-get install liggghts libliggghts-dev libopenmpi-dev g++)"
+
+
+def liggghts_exe() -> Path:
+    """The stock LIGGGHTS executable (used for packing, which needs no bonds)."""
+    exe = os.environ.get("CALIB_LIGGGHTS") or shutil.which("liggghts")
+    if not exe or not Path(exe).exists():
+        raise EngineError(f"LIGGGHTS not found (no 'liggghts' on PATH, CALIB_LIGGGHTS unset): {INSTALL_HINT}")
+    return Path(exe)
+
+
+def _source_hash() -> str:
+    return hashlib.sha256(SOURCE.read_bytes() + " ".join(CXXFLAGS).encode()).hexdigest()[:16]
+
+
+def build(force: bool = False) -> Path:
+    """Compile calib-lmp (about 1.5 s) unless an up-to-date binary exists; return its path."""
+    if not SOURCE.exists():
+        raise EngineError(f"{SOURCE}: bond model source missing; reinstall calib from its repository")
+    out = BUILD_DIR / f"calib-lmp-{_source_hash()}"
+    link = BUILD_DIR / "calib-lmp"
+    if out.exists() and not force:
+        if not link.exists() or link.resolve() != out.resolve():
+            link.unlink(missing_ok=True)
+            link.symlink_to(out.name)
+        return out
+    if not Path("/usr/include/liggghts/lammps.h").exists():
+        raise EngineError(f"LIGGGHTS headers not found (/usr/include/liggghts): {INSTALL_HINT}")
+    cxx = shutil.which("g++")
+    if not cxx:
+        raise EngineError(f"g++ not found: {INSTALL_HINT}")
+    BUILD_DIR.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_suffix(f".tmp{os.getpid()}")
+    cmd = [cxx, *CXXFLAGS, "-I/usr/include/liggghts", f"-I{MPI_INC}", str(SOURCE), "-o", str(tmp),
+           f"-L{MPI_LIB}", "-lliggghts", "-lmpi"]
+    res = subprocess.run(cmd, capture_output=True, text=True)
+    if res.returncode != 0:
+        tmp.unlink(missing_ok=True)
+        last = (res.stderr.strip().splitlines() or ["?"])[-1]
+        raise EngineError(f"building calib-lmp failed: {last} ({INSTALL_HINT})")
+    os.replace(tmp, out)
+    link.unlink(missing_ok=True)
+    link.symlink_to(out.name)
+    return out
+
+
+def calib_lmp() -> Path:
+    """Path of the calib-lmp driver: $CALIB_ENGINE, else the build (compiled on first use)."""
+    env = os.environ.get("CALIB_ENGINE")
+    if env:
+        if not Path(env).exists():
+            raise EngineError(f"CALIB_ENGINE={env} does not exist: unset it or point it at a calib-lmp binary")
+        return Path(env)
+    liggghts_exe()
+    return build()
+
+
+@functools.lru_cache(maxsize=None)
+def liggghts_version() -> str:
+    """The Debian package version of LIGGGHTS (e.g. 3.8.0+repack1-9), or 'unknown'."""
+    try:
+        res = subprocess.run(["dpkg-query", "-W", "-f=${Version}", "liggghts"], capture_output=True, text=True)
+        return res.stdout.strip() or "unknown"
+    except OSError:
+        return "unknown"
+
+
+@functools.lru_cache(maxsize=None)
+def _file_hash(path: str, mtime: float) -> str:
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()[:16]
+
+
+def engine_id(exe: Path | None = None) -> str:
+    """Identity of the engine build: calib-lmp binary hash + LIGGGHTS version."""
+    exe = Path(exe or calib_lmp()).resolve()
+    return f"calib-lmp-{_file_hash(str(exe), exe.stat().st_mtime)}+liggghts-{liggghts_version()}"
+
+
+def versions() -> dict[str, str]:
+    from . import __version__
+
+    return {"calib": __version__, "liggghts": liggghts_version(), "calib_lmp": engine_id()}
+
+
+if __name__ == "__main__":  # python -m calib.engine  -> build
+    print(build())

@@ -1,0 +1,241 @@
+"""One cutting simulation: spec + packing -> a runner Job (rendered decks, meshes, data) -> parsed summary.
+
+The straw lies on the fixture: an anvil plate (default; the blade stops `end_gap_mm` above it) or two supports
+either side of a slot (the blade travels `overtravel_mm` below the straw); its ends are clamped (particles within
+`clamp_mm` of each end held fixed). The blade starts `clearance_mm` above the straw. Displacement is measured from the first possible contact (the straw top), as on
+the test machine. The force is the z component of the total particle force on the blade mesh
+(fix mesh/surface/stress), averaged over each sampling interval. The straw counts as severed when every bond that
+crossed the cut plane x = 0 at formation is broken and the force has fallen below stop_frac x its peak; the
+engine then stops early, otherwise it runs the full stroke.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import re
+from pathlib import Path
+from typing import Any, Mapping
+
+import numpy as np
+import pandas as pd
+
+from . import deck, engine, geometry, physics, spec as specmod
+from .errors import EngineError, InputError, SpecError
+from .pack import Packing, make_packing
+from .run.job import Job
+
+PARSER = "calib.simulate:parse_run"
+LOST_TOLERANCE = 0.01  # fragments thrown out of the box by the cut; more than 1 % of the straw is a failed run
+
+
+def params_hash(params: Mapping[str, Any]) -> str:
+    return hashlib.sha256(json.dumps(params, sort_keys=True, default=str).encode()).hexdigest()[:16]
+
+
+def blade_stl_text(spec: specmod.RunSpec) -> tuple[str, dict]:
+    """The user's blade, checked, converted to metres and placed with its edge `clearance_mm` above the straw."""
+    path = spec.blade_path()
+    mesh = geometry.load_stl(path, units=spec.units)  # mm, checked closed and outward
+    info = geometry.mesh_info(mesh, str(path))
+    pts = mesh.points.astype(float).copy()
+    (xmin, ymin, zmin), (xmax, ymax, _) = info["bbox_mm"]
+    width = ymax - ymin
+    if width < spec.diameter_mm:
+        raise InputError(f"{path}: blade is {width:.3g} mm wide (y) but the straw is {spec.diameter_mm} mm: use a "
+                         f"blade wider than the straw")
+    edge = pts[np.isclose(pts[:, 2], zmin, atol=1e-6 * max(1.0, abs(zmin)))]
+    pts[:, 0] -= edge[:, 0].mean()
+    pts[:, 1] -= (ymin + ymax) / 2
+    pts[:, 2] += spec.diameter_mm / 2 + spec.clearance_mm - zmin
+    mesh.points = pts * 1e-3
+    return _stl_text(mesh), info
+
+
+def supports_stl_text(spec: specmod.RunSpec) -> str:
+    """The fixture under the straw (metres): a flat anvil plate, or two support blocks either side of a slot."""
+    p = spec.params
+    half = p["length_mm"] / 2 + 2 * p["particle_diameter_mm"]
+    width = p["diameter_mm"] + 4 * p["particle_diameter_mm"]
+    top = -p["diameter_mm"] / 2
+    if p["type"] == "anvil":
+        mesh = geometry.box(-half, half, -width / 2, width / 2, top - p["support_height_mm"], top)
+    else:
+        gap = p["support_gap_mm"]
+        mesh = geometry.support_blocks(gap_mm=gap, length_mm=half - gap / 2, width_mm=width,
+                                       height_mm=p["support_height_mm"], top_z_mm=top)
+    mesh.points = mesh.points * 1e-3
+    return _stl_text(mesh)
+
+
+def _stl_text(mesh) -> str:
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as tmp:
+        return geometry.write_stl(mesh, Path(tmp) / "m.stl").read_text()
+
+
+def deck_variables(p: Mapping[str, Any], packing: Packing) -> dict[str, Any]:
+    """Every variable of templates/cut.in.j2 (pure)."""
+    ts = physics.timestep(p)
+    dt = ts["dt_s"]
+    d_mean = float(2 * packing.radius.mean())
+    m = physics.particle_mass(d_mean, p["density"])
+    travel = p["clearance_mm"] + p["diameter_mm"]
+    travel = 1e-3 * (travel - p["end_gap_mm"] if p["type"] == "anvil" else travel + p["overtravel_mm"])
+    nsteps = int(math.ceil(travel / (p["speed_m_s"] * dt)))
+    every = max(1, nsteps // p["samples"])
+    g = physics.gamma_per_mass
+    return {
+        "skin": 0.3 * p["particle_diameter_mm"] * 1e-3,
+        "kn_bb": p["ball_ball_kn"], "kn_bf": p["ball_facet_kn"], "ks_bb": p["ball_ball_ks"],
+        "ks_bf": p["ball_facet_ks"],
+        "gn_bb": g(p["beta_n"], p["ball_ball_kn"], m / 2), "gn_bf": g(p["beta_n"], p["ball_facet_kn"], m),
+        "gs_bb": g(p["beta_s"], p["ball_ball_ks"], m / 2), "gs_bf": g(p["beta_s"], p["ball_facet_ks"], m),
+        "mu_bb": p["mu_ball_ball"], "mu": p["mu"], "dt": dt, "speed": p["speed_m_s"],
+        "half_length": p["length_mm"] * 1e-3 / 2, "clamp_m": p["clamp_mm"] * 1e-3,
+        "bond_gap": p["gap"] * p["particle_diameter_mm"] * 1e-3, "pb_rmul": p["pb_rmul"], "pb_kn": p["pb_kn"],
+        "pb_ks": p["pb_ks"], "pb_ten": p["pb_ten"], "pb_coh": p["pb_coh"], "beta_n": p["beta_n"],
+        "beta_s": p["beta_s"], "nsteps": nsteps, "every": every, "stop_frac": p["stop_frac"],
+        "vtk": p["vtk"], "vtk_every": max(every, nsteps // 40), "params_hash": params_hash(p),
+        "timestep": ts,
+    }
+
+
+def sim_box(p: Mapping[str, Any], blade_info: Mapping[str, Any]) -> tuple[float, ...]:
+    """Simulation box (m): the straw plus 10 particle diameters, the fixture and the blade over its whole stroke."""
+    m = 10 * p["particle_diameter_mm"] * (1 + p["size_spread"])
+    (bx0, by0, bz0), (bx1, by1, bz1) = blade_info["bbox_mm"]
+    R = p["diameter_mm"] / 2
+    hx = max(p["length_mm"] / 2 + m, (bx1 - bx0) / 2 + m)
+    hy = max(R + m, (by1 - by0) / 2 + 1.0)
+    zlo = -R - p["support_height_mm"] - m - (p["overtravel_mm"] if p["type"] == "supports" else 0.0)
+    zhi = R + p["clearance_mm"] + (bz1 - bz0) + m
+    return tuple(v * 1e-3 for v in (-hx, hx, -hy, hy, zlo, zhi))
+
+
+def build_job(spec: specmod.RunSpec, stage: str = "run", label: Mapping[str, Any] | None = None,
+              packing: Packing | None = None) -> Job:
+    """Everything one engine run needs, as a content-addressed Job (packing computed or reused first)."""
+    p = spec.params
+    physics.timestep(p)  # refuse an unstable dt before any work
+    blade_text, blade_info = blade_stl_text(spec)
+    packing = packing or make_packing(p)
+    var = deck_variables(p, packing)
+    cut = deck.render("cut.in.j2", var)
+    meta = {"params": p, "timestep": var["timestep"], "nsteps": var["nsteps"], "every": var["every"],
+            "packing": dict(packing.info), "blade": {k: blade_info[k] for k in ("volume_mm3", "bbox_mm")},
+            "params_hash": var["params_hash"]}
+    files = {"cut.in": cut, "straw.data": packing.data_file(p["density"], sim_box(p, blade_info)),
+             "blade.stl": blade_text,
+             "supports.stl": supports_stl_text(spec), "params.json": json.dumps(meta, indent=2, default=str),
+             "spec.toml": specmod.to_toml(p)}
+    exe = engine.calib_lmp()
+    return Job(stage=stage, label=dict(label or {}), seed=int(p["seed"]), files=files,
+               argv=(str(exe), "-in", "cut.in"), parser=PARSER, engine_id=engine.engine_id(exe),
+               timeout_s=float(p["timeout_s"]))
+
+
+def force_table(run_dir: Path, meta: Mapping[str, Any]) -> pd.DataFrame:
+    """force.csv content: time_s, displacement_mm (from the straw top), force_N, bonds_intact."""
+    s = pd.read_csv(run_dir / "series.csv")
+    p = meta["params"]
+    travel_mm = s["time"] * p["speed_m_s"] * 1e3
+    return pd.DataFrame({"time_s": s["time"], "displacement_mm": travel_mm - p["clearance_mm"],
+                         "force_N": s["fz"], "bonds_intact": s["intact"], "bonds_intact_cut_plane": s["intact_cross"],
+                         "particles": s["natoms"]})
+
+
+def parse_run(run_dir: Path) -> dict[str, Any]:
+    """Read an engine run folder into a summary; raises EngineError when the output cannot be trusted."""
+    run_dir = Path(run_dir)
+    try:
+        meta = json.loads((run_dir / "params.json").read_text())
+    except (OSError, json.JSONDecodeError) as exc:
+        raise EngineError(f"params.json unreadable ({exc})") from None
+    log = (run_dir / "log.txt").read_text(errors="replace") if (run_dir / "log.txt").exists() else ""
+    m = re.search(r"^CALIB_PARAMS (\w+)", log, re.M)
+    if not m or m.group(1) != meta["params_hash"] or params_hash(meta["params"]) != meta["params_hash"]:
+        raise EngineError("parameter echo mismatch: the log does not belong to params.json")
+    run = re.search(r"^CALIB_RUN steps (\d+) reason (\w+)", log, re.M)
+    bonds = re.search(r"^CALIB_BONDS total (\d+) cross (\d+)", log, re.M)
+    if not run or not bonds or not (run_dir / "series.csv").exists():
+        raise EngineError("engine output incomplete (no CALIB_RUN line or series.csv)")
+    ft = force_table(run_dir, meta)
+    if ft.empty:
+        raise EngineError("series.csv is empty")
+    if not np.isfinite(ft["force_N"]).all():
+        raise EngineError("NaN force in series.csv (unstable run: lower dt_safety)")
+    n0 = int(meta["packing"]["particles"])
+    lost = int(n0 - ft["particles"].min())
+    if lost > LOST_TOLERANCE * n0:
+        raise EngineError(f"{lost} of {n0} atoms lost (left the box): unstable or exploding run (lower dt_safety "
+                          f"or the blade speed)")
+    i = int(ft["force_N"].values.argmax())
+    breaks = pd.read_csv(run_dir / "breaks_raw.csv")
+    total, cross = int(bonds.group(1)), int(bonds.group(2))
+    reason = run.group(2)
+    summary = {
+        "f_max_N": float(ft["force_N"].iloc[i]),
+        "displacement_at_f_max_mm": float(ft["displacement_mm"].iloc[i]),
+        "cut_complete": bool(reason == "severed" or (cross > 0 and int(ft["bonds_intact_cut_plane"].iloc[-1]) == 0)),
+        "stop_reason": reason,
+        "bonds_total": total, "bonds_cut_plane": cross, "bonds_broken": int(len(breaks)),
+        "bonds_per_particle": 2.0 * total / n0, "particles": n0, "lost_atoms": lost,
+        "solid_fraction": meta["packing"]["solid_fraction"],
+        "solid_fraction_core": meta["packing"]["solid_fraction_core"],
+        "dt_s": meta["timestep"]["dt_s"], "dt_limit_s": meta["timestep"]["dt_limit_s"],
+        "stiffest_spring": meta["timestep"]["stiffest_spring"], "steps": int(run.group(1)),
+        "steps_full_stroke": int(meta["nsteps"]),
+        "break_modes": breaks["mode"].value_counts().to_dict() if len(breaks) else {},
+        "break_x_abs_max_mm": float(breaks["x"].abs().max() * 1e3) if len(breaks) else None,
+        "break_x_abs_median_mm": float(breaks["x"].abs().median() * 1e3) if len(breaks) else None,
+        "params": meta["params"],
+    }
+    bt = re.search(r"^CALIB_BOND_TIME seconds ([\d.eE+-]+) bond_steps ([\d.eE+-]+)", log, re.M)
+    if bt:
+        summary["bond_model_s"] = float(bt.group(1))
+    return summary
+
+
+def write_products(run_dir: Path, out: Path, summary: Mapping[str, Any]) -> None:
+    """The user-facing files of `calib run` in OUT: decks, log, force.csv, breaks.csv, force.png, summary.json."""
+    from .io import atomic_write_text, write_csv_atomic
+
+    out.mkdir(parents=True, exist_ok=True)
+    meta = json.loads((run_dir / "params.json").read_text())
+    for name in ("cut.in", "spec.toml", "log.txt", "params.json", "blade.stl", "supports.stl"):
+        if (run_dir / name).exists():
+            atomic_write_text(out / name, (run_dir / name).read_text(errors="replace"))
+    ft = force_table(run_dir, meta)
+    write_csv_atomic(ft[["time_s", "displacement_mm", "force_N", "bonds_intact"]], out / "force.csv")
+    br = pd.read_csv(run_dir / "breaks_raw.csv")
+    br.insert(1, "time_s", br.pop("time"))
+    write_csv_atomic(br, out / "breaks.csv")
+    fig = plot_force(ft, summary)
+    tmp = out / ".force.png.tmp.png"
+    fig.savefig(tmp, dpi=120)
+    tmp.replace(out / "force.png")
+    import matplotlib.pyplot as plt
+
+    plt.close(fig)
+    atomic_write_text(out / "summary.json", json.dumps(summary, indent=2, default=str))
+
+
+def plot_force(ft: pd.DataFrame, summary: Mapping[str, Any]):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 4))
+    ax.plot(ft["displacement_mm"], ft["force_N"], lw=1.2, label="blade force")
+    ax.axhline(summary["f_max_N"], ls=":", c="gray")
+    ax.set_xlabel("blade displacement from straw top (mm)")
+    ax.set_ylabel("cutting force (N)")
+    ax2 = ax.twinx()
+    ax2.plot(ft["displacement_mm"], ft["bonds_intact"], c="tab:red", lw=0.8, alpha=0.6)
+    ax2.set_ylabel("intact bonds", color="tab:red")
+    ax.set_title(f"F_max = {summary['f_max_N']:.1f} N, cut {'complete' if summary['cut_complete'] else 'incomplete'}")
+    fig.tight_layout()
+    return fig

@@ -1,0 +1,236 @@
+"""Run spec: every model, fixture and run parameter of one straw-cutting simulation, validated on load.
+
+A spec is TOML with the sections below. Units follow the paper and PFC 5 (see docs/physics.md): contact stiffnesses
+in N/m, parallel-bond stiffnesses pb_kn/pb_ks in Pa/m (a bond's spring is pb_kn x bond area), bond strengths in Pa,
+lengths in mm, blade speed in m/s. Every key has a flat name too (``ball_facet_kn``), used by ``--set`` and by
+campaign factors.
+"""
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Mapping
+
+from .errors import SpecError
+
+# section -> key -> (default, kind, description). kind: "pos" (>0 float), "nonneg", "frac" (0..1), "int+", "str",
+# "bool", "ratio" (critical damping ratio >= 0).
+SCHEMA: dict[str, dict[str, tuple[Any, str, str]]] = {
+    "straw": {
+        "diameter_mm": (15.0, "pos", "straw diameter d"),
+        "length_mm": (120.0, "pos", "straw length L"),
+        "particle_diameter_mm": (1.8, "pos", "particle diameter dp"),
+        "size_spread": (0.0, "frac", "relative half-width of the particle size range (0 = monodisperse)"),
+        "density": (243.0, "pos", "particle density rho (kg/m3)"),
+        "seed": (1, "int+", "packing replicate seed"),
+    },
+    "contact": {
+        "ball_ball_kn": (5e3, "pos", "ball-ball normal stiffness (N/m)"),
+        "ball_ball_ks": (5e3, "pos", "ball-ball shear stiffness (N/m)"),
+        "ball_facet_kn": (17662.0, "pos", "ball-facet (blade, supports) normal stiffness (N/m)"),
+        "ball_facet_ks": (52499.0, "pos", "ball-facet shear stiffness (N/m)"),
+        "mu": (0.35, "nonneg", "friction coefficient straw-wall (blade, supports)"),
+        "mu_ball_ball": (0.35, "nonneg", "friction coefficient ball-ball (not in the paper; default = mu)"),
+        "beta_n": (0.5, "ratio", "normal critical damping ratio (contacts and bonds)"),
+        "beta_s": (1.0, "ratio", "shear critical damping ratio (contacts and bonds)"),
+    },
+    "bond": {
+        "pb_kn": (2e7, "pos", "bond normal stiffness (Pa/m)"),
+        "pb_ks": (2e7, "pos", "bond shear stiffness (Pa/m)"),
+        "pb_ten": (5e4, "pos", "bond tensile strength (Pa)"),
+        "pb_coh": (1e5, "pos", "bond cohesion (shear) strength (Pa)"),
+        "pb_rmul": (0.5, "pos", "bond radius multiplier: bond radius = pb_rmul x min(R1, R2)"),
+        "gap": (0.1, "nonneg", "bond formation gap tolerance, as a fraction of dp"),
+    },
+    "blade": {
+        "stl": ("blades/wedge_3mm_30deg.stl", "str", "blade STL (closed surface, edge along y at its lowest z)"),
+        "units": ("mm", "str", "units of the STL coordinates: mm or m"),
+        "speed_m_s": (0.1, "pos", "blade speed (m/s); valid only where shown quasi-static"),
+        "clearance_mm": (0.5, "nonneg", "gap between blade edge and straw top at the start"),
+    },
+    "fixture": {
+        "type": ("anvil", "str", "anvil: straw on a flat steel plate, the blade stops end_gap_mm above it; "
+                 "supports: two blocks either side of a slot the blade passes through"),
+        "end_gap_mm": (0.0, "nonneg", "anvil: gap left between blade edge and anvil at full stroke"),
+        "support_gap_mm": (6.0, "pos", "supports: slot between the two supports, centred on the cut plane"),
+        "support_height_mm": (5.0, "pos", "height of the support blocks"),
+        "clamp_mm": (10.0, "nonneg", "length held fixed at each straw end (clamps)"),
+        "overtravel_mm": (2.0, "nonneg", "supports: blade travel below the straw bottom at full stroke"),
+    },
+    "run": {
+        "dt_s": (0.0, "nonneg", "timestep (0 = automatic from the stiffest spring)"),
+        "dt_safety": (0.15, "pos", "automatic dt = dt_safety x sqrt(m_min / k_max)"),
+        "samples": (400, "int+", "force samples over the full stroke (force averaged over each interval)"),
+        "stop_frac": (0.2, "frac", "severed once all cut-plane bonds broke and force < stop_frac x peak"),
+        "timeout_s": (7200.0, "pos", "wall-clock limit of one engine run"),
+        "vtk": (False, "bool", "write VTK files (particles, bonds, blade) for ParaView"),
+    },
+}
+
+FLAT: dict[str, str] = {key: sec for sec, keys in SCHEMA.items() for key in keys}
+if len(FLAT) != sum(len(k) for k in SCHEMA.values()):  # pragma: no cover - schema sanity
+    raise RuntimeError("spec keys must be unique across sections")
+
+# The paper's Table 1 parameters (12), as calib's spec keys.
+PAPER_PARAMETERS = ("density", "ball_ball_kn", "ball_ball_ks", "mu", "beta_n", "beta_s", "pb_ten", "pb_coh",
+                    "pb_kn", "pb_ks", "ball_facet_kn", "ball_facet_ks", "pb_rmul")
+
+
+def _check(sec: str, key: str, value: Any, where: str) -> Any:
+    default, kind, _ = SCHEMA[sec][key]
+    name = f"{where}[{sec}].{key}"
+    if kind == "str":
+        if not isinstance(value, str):
+            raise SpecError(f"{name} must be a string, got {value!r}")
+        return value
+    if kind == "bool":
+        if not isinstance(value, bool):
+            raise SpecError(f"{name} must be true or false, got {value!r}")
+        return value
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise SpecError(f"{name} must be a number, got {value!r}")
+    if kind == "int+":
+        if int(value) != value or value < 1:
+            raise SpecError(f"{name} must be a positive integer, got {value!r}")
+        return int(value)
+    value = float(value)
+    if not math.isfinite(value):
+        raise SpecError(f"{name} must be finite, got {value!r}")
+    if kind == "pos" and value <= 0:
+        raise SpecError(f"{name} must be > 0, got {value!r}: give a positive value")
+    if kind in ("nonneg", "ratio") and value < 0:
+        raise SpecError(f"{name} must be >= 0, got {value!r}")
+    if kind == "frac" and not 0 <= value <= 1:
+        raise SpecError(f"{name} must be between 0 and 1, got {value!r}")
+    return value
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """One simulation's parameters (flat, every key of SCHEMA) plus the folder relative paths resolve against."""
+
+    params: Mapping[str, Any]
+    base_dir: Path = field(default=Path("."))
+
+    def __getattr__(self, name: str) -> Any:
+        try:
+            return self.params[name]
+        except KeyError:
+            raise AttributeError(name) from None
+
+    def with_values(self, values: Mapping[str, Any], where: str = "") -> "RunSpec":
+        """A copy with some flat keys changed (validated)."""
+        new = dict(self.params)
+        for key, val in values.items():
+            if key not in FLAT:
+                raise SpecError(f"{where}unknown parameter {key!r}; known: {', '.join(sorted(FLAT))}")
+            new[key] = _check(FLAT[key], key, val, where)
+        return validate_consistency(RunSpec(new, self.base_dir), where)
+
+    def blade_path(self) -> Path:
+        p = Path(self.params["stl"])
+        return p if p.is_absolute() else self.base_dir / p
+
+    def as_dict(self) -> dict[str, Any]:
+        return dict(self.params)
+
+
+def defaults() -> dict[str, Any]:
+    return {key: SCHEMA[sec][key][0] for key, sec in FLAT.items()}
+
+
+def validate_consistency(spec: RunSpec, where: str = "") -> RunSpec:
+    p = spec.params
+    if p["particle_diameter_mm"] >= p["diameter_mm"]:
+        raise SpecError(f"{where}[straw].particle_diameter_mm ({p['particle_diameter_mm']}) must be smaller than "
+                        f"[straw].diameter_mm ({p['diameter_mm']})")
+    if p["length_mm"] < 4 * p["particle_diameter_mm"]:
+        raise SpecError(f"{where}[straw].length_mm must be at least 4 particle diameters")
+    if 2 * p["clamp_mm"] + p["support_gap_mm"] >= p["length_mm"]:
+        raise SpecError(f"{where}[fixture].clamp_mm x 2 + support_gap_mm must be shorter than [straw].length_mm")
+    if p["type"] not in ("anvil", "supports"):
+        raise SpecError(f"{where}[fixture].type must be 'anvil' or 'supports', got {p['type']!r}")
+    if p["type"] == "anvil" and p["end_gap_mm"] >= p["diameter_mm"]:
+        raise SpecError(f"{where}[fixture].end_gap_mm must be smaller than [straw].diameter_mm")
+    if p["units"] not in ("mm", "m"):
+        raise SpecError(f"{where}[blade].units must be 'mm' or 'm', got {p['units']!r}")
+    if p["size_spread"] > 0.3:
+        raise SpecError(f"{where}[straw].size_spread must be <= 0.3 (a narrow size range), got {p['size_spread']}")
+    return spec
+
+
+def from_mapping(data: Mapping[str, Any], where: str = "", base_dir: Path = Path("."),
+                 base: Mapping[str, Any] | None = None) -> RunSpec:
+    """Validate a TOML-like mapping {section: {key: value}} on top of `base` (defaults if None)."""
+    params = dict(base) if base is not None else defaults()
+    for sec, table in data.items():
+        if sec not in SCHEMA:
+            raise SpecError(f"{where}unknown section [{sec}]; known sections: {', '.join(SCHEMA)}")
+        if not isinstance(table, Mapping):
+            raise SpecError(f"{where}[{sec}] must be a table")
+        for key, val in table.items():
+            if key not in SCHEMA[sec]:
+                raise SpecError(f"{where}unknown key [{sec}].{key}; known keys in [{sec}]: "
+                                f"{', '.join(SCHEMA[sec])}")
+            params[key] = _check(sec, key, val, where)
+    return validate_consistency(RunSpec(params, base_dir), where)
+
+
+def read_toml(path: Path) -> dict[str, Any]:
+    path = Path(path)
+    if not path.is_file():
+        raise SpecError(f"{path}: spec file not found")
+    try:
+        return tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as exc:
+        raise SpecError(f"{path}: not valid TOML ({exc})") from None
+
+
+def load(path: Path) -> RunSpec:
+    """Load and validate a run spec; relative paths (the blade STL) resolve against the repository/cwd."""
+    path = Path(path)
+    return from_mapping(read_toml(path), where=f"{path}: ", base_dir=Path.cwd())
+
+
+def parse_set(items: list[str] | None) -> dict[str, Any]:
+    """Parse ``--set KEY=VALUE`` options (KEY flat or section.key; VALUE parsed as a TOML value, else string)."""
+    out: dict[str, Any] = {}
+    for item in items or []:
+        if "=" not in item:
+            raise SpecError(f"--set {item!r}: expected KEY=VALUE, e.g. --set ball_facet_kn=2e4")
+        key, raw = item.split("=", 1)
+        key = key.strip().split(".")[-1]
+        if key not in FLAT:
+            raise SpecError(f"--set {item!r}: unknown parameter {key!r}; known: {', '.join(sorted(FLAT))}")
+        try:
+            val = tomllib.loads(f"v = {raw.strip()}")["v"]
+        except tomllib.TOMLDecodeError:
+            val = raw.strip()
+        out[key] = val
+    return out
+
+
+def to_toml(params: Mapping[str, Any]) -> str:
+    """Render flat params back into sectioned TOML (echoed into every run folder)."""
+    lines = []
+    for sec, keys in SCHEMA.items():
+        lines.append(f"[{sec}]")
+        for key in keys:
+            val = params[key]
+            if isinstance(val, bool):
+                txt = "true" if val else "false"
+            elif isinstance(val, str):
+                txt = '"' + val.replace("\\", "\\\\").replace('"', '\\"') + '"'
+            elif isinstance(val, int):
+                txt = str(val)
+            else:
+                txt = repr(float(val))
+            lines.append(f"{key} = {txt}")
+        lines.append("")
+    return "\n".join(lines)
+
+
+__all__ = ["RunSpec", "SCHEMA", "FLAT", "PAPER_PARAMETERS", "load", "from_mapping", "parse_set", "defaults",
+           "to_toml", "read_toml"]
