@@ -97,7 +97,7 @@ def deck_variables(p: Mapping[str, Any], packing: Packing) -> dict[str, Any]:
         "bond_gap": p["gap"] * p["particle_diameter_mm"] * 1e-3, "pb_rmul": p["pb_rmul"], "pb_kn": p["pb_kn"],
         "pb_ks": p["pb_ks"], "pb_ten": p["pb_ten"], "pb_coh": p["pb_coh"], "beta_n": p["beta_n"],
         "beta_s": p["beta_s"], "nsteps": nsteps, "every": every, "stop_frac": p["stop_frac"],
-        "vtk": p["vtk"], "vtk_every": max(every, nsteps // 40), "params_hash": params_hash(p),
+        "params_hash": params_hash(p),
         "timestep": ts,
     }
 

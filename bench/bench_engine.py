@@ -1,0 +1,148 @@
+"""Engine benchmark: cost of calib's parallel-bond model against LIGGGHTS' own pair computation, in one real run.
+
+    python bench/bench_engine.py                       # the paper's straw (15 x 120 mm, 1.8 mm particles)
+    python bench/bench_engine.py --steps 5000 --spec campaigns/zheng2021.toml
+
+The job is the real cutting job (calib.simulate.build_job: packing, blade, supports, cut.in); only the deck's
+`calib_run ...` line is replaced by a plain `run N`, so that LIGGGHTS prints its timing breakdown (Pair/Modify time,
+Loop time). The driver's last line `CALIB_BOND_TIME seconds S bond_steps B` gives the wall time spent in the bond
+callback and the number of bond updates. Everything in the table comes from that one run. The first call packs the
+straw (about 90 s for the paper's straw), later calls reuse the cached packing.
+"""
+from __future__ import annotations
+
+import argparse
+import re
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+if str(REPO) not in sys.path:
+    sys.path.insert(0, str(REPO))
+
+from calib import spec as specmod  # noqa: E402
+from calib.simulate import build_job  # noqa: E402
+
+DEFAULT_SPEC = REPO / "campaigns" / "zheng2021.toml"
+GOAL_RATIO = 0.5  # bond time / pair time
+
+_NUM = r"([-+\d.eE]+)"
+
+
+def load_spec(path: Path | None) -> tuple[specmod.RunSpec, str]:
+    if path is not None:
+        return specmod.load(path), str(path)
+    if DEFAULT_SPEC.exists():
+        return specmod.load(DEFAULT_SPEC), str(DEFAULT_SPEC.relative_to(REPO))
+    return specmod.from_mapping({}), "calib.spec defaults (the paper's model)"
+
+
+def plain_run_deck(cut: str, steps: int) -> str:
+    """cut.in with its `calib_run ...` line replaced by `run STEPS`."""
+    lines = cut.splitlines()
+    idx = [i for i, ln in enumerate(lines) if ln.split()[:1] == ["calib_run"]]
+    if len(idx) != 1:
+        raise SystemExit(f"cut.in has {len(idx)} calib_run lines, expected 1")
+    lines[idx[0]] = f"run {steps}"
+    return "\n".join(lines) + "\n"
+
+
+def parse_log(log: str) -> dict[str, float]:
+    """Numbers of one run from the engine's stdout; raises SystemExit naming what is missing."""
+    pats = {
+        "loop_s": rf"^Loop time of {_NUM} on (\d+) procs for (\d+) steps with (\d+) atoms",
+        "pair_s": rf"^Pair\s+time \(%\) = {_NUM}",
+        "modify_s": rf"^Modify\s+time \(%\) = {_NUM}",
+        "neigh_s": rf"^Neigh\s+time \(%\) = {_NUM}",
+        "bonds": r"^CALIB_BONDS total (\d+) cross (\d+)",
+        "bond_time": rf"^CALIB_BOND_TIME seconds {_NUM} bond_steps {_NUM}",
+    }
+    out: dict[str, float] = {}
+    for name, pat in pats.items():
+        hits = re.findall(pat, log, re.M)
+        if not hits:
+            if name in ("modify_s", "neigh_s"):
+                out[name] = float("nan")
+                continue
+            raise SystemExit(f"engine log has no line matching {pat!r}")
+        last = hits[-1] if isinstance(hits[-1], tuple) else (hits[-1],)
+        if name == "loop_s":
+            out.update(loop_s=float(last[0]), procs=int(last[1]), steps=int(last[2]), particles=int(last[3]))
+        elif name == "bonds":
+            out.update(bonds=int(last[0]), bonds_cross=int(last[1]))
+        elif name == "bond_time":
+            out.update(bond_s=float(last[0]), bond_steps=float(last[1]))
+        else:
+            out[name] = float(last[0])
+    return out
+
+
+def measure(spec: specmod.RunSpec, steps: int, keep: Path | None = None) -> dict[str, float]:
+    t0 = time.perf_counter()
+    job = build_job(spec)
+    prep_s = time.perf_counter() - t0
+    with tempfile.TemporaryDirectory(prefix="calib-bench-engine-") as tmp:
+        work = keep or Path(tmp)
+        work.mkdir(parents=True, exist_ok=True)
+        for name, text in job.files.items():
+            (work / name).write_text(plain_run_deck(text, steps) if name == "cut.in" else text)
+        t1 = time.perf_counter()
+        with open(work / "log.txt", "w") as log:
+            res = subprocess.run(list(job.argv), cwd=work, stdout=log, stderr=subprocess.STDOUT)
+        wall = time.perf_counter() - t1
+        text = (work / "log.txt").read_text(errors="replace")
+    err = next((ln for ln in text.splitlines() if ln.startswith("ERROR")), None)
+    if res.returncode != 0 or err:
+        tail = "\n".join(text.splitlines()[-15:])
+        raise SystemExit(f"engine failed (exit {res.returncode}): {err or ''}\n{tail}")
+    r = parse_log(text)
+    if r["steps"] != steps:
+        raise SystemExit(f"LIGGGHTS ran {r['steps']} steps, asked {steps}")
+    r.update(prep_s=prep_s, wall_s=wall)
+    r["steps_per_s"] = steps / r["loop_s"]
+    r["ns_per_bond_step"] = 1e9 * r["bond_s"] / r["bond_steps"] if r["bond_steps"] else float("nan")
+    r["ratio"] = r["bond_s"] / r["pair_s"] if r["pair_s"] > 0 else float("nan")
+    return r
+
+
+def table(r: dict[str, float]) -> str:
+    rows = [
+        ("particles", f"{r['particles']:d}"),
+        ("bonds (formed)", f"{r['bonds']:d}"),
+        ("bonds per particle", f"{2 * r['bonds'] / r['particles']:.2f}"),
+        ("steps", f"{r['steps']:d}"),
+        ("steps/s (LIGGGHTS loop)", f"{r['steps_per_s']:.1f}"),
+        ("loop time (s)", f"{r['loop_s']:.3f}"),
+        ("bond-model ns per bond-step", f"{r['ns_per_bond_step']:.1f}"),
+        ("LIGGGHTS pair time (s)", f"{r['pair_s']:.3f}"),
+        ("LIGGGHTS modify time (s)", f"{r['modify_s']:.3f}"),
+        ("bond time (s)", f"{r['bond_s']:.3f}"),
+        ("ratio bond/pair", f"{r['ratio']:.3f}  (goal <= {GOAL_RATIO}: {'met' if r['ratio'] <= GOAL_RATIO else 'NOT met'})"),
+    ]
+    w = max(len(k) for k, _ in rows)
+    return "\n".join(f"{k:<{w}}  {v}" for k, v in rows)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--steps", type=int, default=2000, help="timesteps of the plain run (default 2000)")
+    ap.add_argument("--spec", type=Path, default=None,
+                    help=f"run spec TOML (default {DEFAULT_SPEC.relative_to(REPO)} if it exists, else the defaults)")
+    ap.add_argument("--keep", type=Path, default=None, help="run in this folder and keep it (default: a temp dir)")
+    args = ap.parse_args(argv)
+    if args.steps <= 0:
+        ap.error("--steps must be > 0")
+    spec, where = load_spec(args.spec)
+    print(f"spec: {where}", flush=True)
+    r = measure(spec, args.steps, args.keep)
+    print(f"(job built in {r['prep_s']:.1f} s, engine wall {r['wall_s']:.1f} s; "
+          f"bond updates {r['bond_steps']:.0f})")
+    print(table(r))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,125 @@
+"""A Job: one engine run, described completely enough to be content-addressed.
+
+The key hashes everything that can change the engine's output (input files, arguments, engine build,
+seed, parser) and nothing that cannot (where the engine binary lives, which stage asked for the run,
+how the run is labelled), so identical runs are shared across stages and campaigns.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import importlib
+import json
+import math
+from dataclasses import dataclass
+from pathlib import PurePosixPath, PureWindowsPath
+from typing import Any, Callable, Mapping
+
+from calib.errors import SpecError
+
+KEY_SCHEMA = "calib.run.job/1"
+"""Bumped whenever the key recipe changes, so old run folders are never mistaken for new ones."""
+
+RESERVED_FILES = frozenset({"log.txt", "summary.json", "failed.json", ".calib-owner.json"})
+"""Names the runner writes itself in a run folder; a job may not supply them."""
+
+
+@dataclass(frozen=True)
+class Job:
+    """One engine run: the files to write, the command to start, and how to read its output."""
+
+    stage: str
+    label: Mapping[str, Any]
+    seed: int
+    files: Mapping[str, str]
+    argv: tuple[str, ...]
+    parser: str
+    engine_id: str
+    timeout_s: float = 3600.0
+
+    def __post_init__(self) -> None:
+        # Plain containers: picklable for dask workers, and immune to later edits of the caller's dicts.
+        object.__setattr__(self, "label", dict(self.label))
+        object.__setattr__(self, "files", dict(self.files))
+        object.__setattr__(self, "argv", tuple(str(a) for a in self.argv))
+        _validate(self)
+
+    def __hash__(self) -> int:
+        return hash(self.key)
+
+    @property
+    def key(self) -> str:
+        """sha256 of what determines the result (see module docstring); cached after the first call."""
+        key = self.__dict__.get("_key")
+        if key is None:
+            key = job_key(self.files, self.argv[1:], self.engine_id, self.seed, self.parser)
+            object.__setattr__(self, "_key", key)
+        return key
+
+
+def job_key(files: Mapping[str, str], args: tuple[str, ...], engine_id: str, seed: int, parser: str) -> str:
+    """Content hash of a run; pure, so the engine side can compute it without building a Job."""
+    payload = {
+        "schema": KEY_SCHEMA,
+        "files": sorted([name, text] for name, text in files.items()),
+        "args": list(args),
+        "engine_id": engine_id,
+        "seed": int(seed),
+        "parser": parser,
+    }
+    blob = json.dumps(payload, sort_keys=True, separators=(",", ":"), ensure_ascii=False)
+    return hashlib.sha256(blob.encode("utf-8")).hexdigest()
+
+
+def _validate(job: Job) -> None:
+    """Reject jobs the runner could not run or store faithfully, naming the field and the fix."""
+    if not isinstance(job.stage, str) or not job.stage:
+        raise SpecError(f"job stage must be a non-empty string, got {job.stage!r}")
+    if isinstance(job.seed, bool) or not isinstance(job.seed, int):
+        raise SpecError(f"job seed must be an integer, got {job.seed!r} ({job.stage})")
+    if not job.argv or not job.argv[0]:
+        raise SpecError(f"job argv is empty ({job.stage}); argv[0] must be the engine executable")
+    if not isinstance(job.parser, str) or job.parser.count(":") != 1 or not all(job.parser.split(":")):
+        raise SpecError(f"job parser must be 'module:function', got {job.parser!r}")
+    if not isinstance(job.engine_id, str) or not job.engine_id:
+        raise SpecError(f"job engine_id must be a non-empty string, got {job.engine_id!r}")
+    try:
+        timeout = float(job.timeout_s)
+    except (TypeError, ValueError):
+        timeout = math.nan
+    if not timeout > 0 or not math.isfinite(timeout):
+        raise SpecError(f"job timeout_s must be a positive number of seconds, got {job.timeout_s!r}")
+    for name, text in job.files.items():
+        _check_file_name(name)
+        if not isinstance(text, str):
+            raise SpecError(f"job file {name!r} must be text (str), got {type(text).__name__}")
+    try:
+        json.dumps(job.label, allow_nan=True)
+    except (TypeError, ValueError) as exc:
+        raise SpecError(f"job label must be JSON-serialisable ({job.stage}): {exc}") from None
+    if not all(isinstance(k, str) for k in job.label):
+        raise SpecError(f"job label keys must be strings, got {list(job.label)!r}")
+
+
+def _check_file_name(name: object) -> None:
+    """A job file name must stay inside the run folder and not clash with the runner's own files."""
+    if not isinstance(name, str) or not name:
+        raise SpecError(f"job file names must be non-empty strings, got {name!r}")
+    posix, windows = PurePosixPath(name), PureWindowsPath(name)
+    if posix.is_absolute() or windows.is_absolute() or windows.drive or ".." in posix.parts or "\\" in name:
+        raise SpecError(f"job file name {name!r} must be a relative path inside the run folder")
+    if name in RESERVED_FILES:
+        raise SpecError(f"job file name {name!r} is reserved by the runner; rename it")
+
+
+def load_parser(spec: str) -> Callable[..., Mapping[str, Any]]:
+    """Import the parser named 'module:function'; SpecError if it cannot be found."""
+    module_name, _, func_name = spec.partition(":")
+    try:
+        module = importlib.import_module(module_name)
+    except ImportError as exc:
+        raise SpecError(f"parser {spec!r}: cannot import module {module_name!r} ({exc})") from None
+    func = getattr(module, func_name, None)
+    if not callable(func):
+        raise SpecError(f"parser {spec!r}: module {module_name!r} has no function {func_name!r}")
+    return func

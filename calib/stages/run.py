@@ -1,0 +1,96 @@
+"""`calib run`: one straw-cutting simulation from a spec, its products written atomically into OUT."""
+from __future__ import annotations
+
+import json
+import os
+import shutil
+from pathlib import Path
+from typing import Any, Mapping
+
+import numpy as np
+import pandas as pd
+
+from .. import engine, simulate, spec as specmod
+from ..errors import EngineError
+from ..io import write_json
+from ..pack import cache_root
+from ..run import run_jobs
+
+
+def default_store() -> Path:
+    """The run store shared by every command (identical runs are never computed twice)."""
+    return Path(os.environ.get("CALIB_STORE", cache_root() / "store"))
+
+
+def run_spec(spec: specmod.RunSpec, out: Path, store: Path | None = None, quiet: bool = False,
+             vtk: bool | None = None) -> dict[str, Any]:
+    """Run one simulation (or reuse it) and write decks, log, force.csv, breaks.csv, force.png, summary.json."""
+    out = Path(out)
+    job = simulate.build_job(spec)
+    report = run_jobs([job], store or default_store(), n_jobs=1, quiet=quiet)
+    row = report.rows.iloc[0]
+    if row["status"] == "failed":
+        raise EngineError(f"engine run failed: {row['reason']} (log: {row['run_dir']}/log.txt)")
+    run_dir = Path(row["run_dir"])
+    summary = dict(report.summaries[0])
+    summary.update({"engine": engine.versions(), "run_dir": str(run_dir), "status": row["status"]})
+    tmp = out.parent / f".{out.name}.tmp-{os.getpid()}"
+    shutil.rmtree(tmp, ignore_errors=True)
+    simulate.write_products(run_dir, tmp, summary)
+    if vtk if vtk is not None else spec.params["vtk"]:
+        write_vtk(run_dir, tmp)
+    out.mkdir(parents=True, exist_ok=True)
+    for item in tmp.iterdir():
+        target = out / item.name
+        if target.is_dir() and not target.is_symlink():
+            shutil.rmtree(target)
+        os.replace(item, target)
+    tmp.rmdir()
+    return summary
+
+
+def write_vtk(run_dir: Path, out: Path) -> None:
+    """ParaView files: final particles (with broken-bond counts), intact and broken bonds, blade at full travel."""
+    import meshio
+
+    lines = (run_dir / "final.dump").read_text().splitlines()
+    start = next(i for i, ln in enumerate(lines) if ln.startswith("ITEM: ATOMS")) + 1
+    a = np.loadtxt(lines[start:], ndmin=2)
+    ids = a[:, 0].astype(int)
+    xyz = a[:, 2:5]
+    index = {tag: k for k, tag in enumerate(ids)}
+    bonds = pd.read_csv(run_dir / "bonds_initial.csv")
+    breaks = pd.read_csv(run_dir / "breaks_raw.csv")
+    broken_pairs = set(zip(breaks["id1"], breaks["id2"]))
+    counts = np.zeros(len(ids), dtype=int)
+    for i1, i2 in broken_pairs:
+        for t in (i1, i2):
+            if t in index:
+                counts[index[t]] += 1
+    (out / "vtk").mkdir(parents=True, exist_ok=True)
+    meshio.write(out / "vtk" / "particles.vtu", meshio.Mesh(xyz, [("vertex", np.arange(len(ids))[:, None])],
+                 point_data={"radius": a[:, 5], "broken_bonds": counts, "id": ids}))
+    pairs = [(index[i1], index[i2], (i1, i2) in broken_pairs) for i1, i2 in zip(bonds["id1"], bonds["id2"])
+             if i1 in index and i2 in index]
+    if pairs:
+        cells = np.array([(p, q) for p, q, _ in pairs])
+        meshio.write(out / "vtk" / "bonds.vtu", meshio.Mesh(xyz, [("line", cells)],
+                     cell_data={"broken": [np.array([int(b) for _, _, b in pairs])]}))
+    meta = json.loads((run_dir / "params.json").read_text())
+    blade = meshio.read(run_dir / "blade.stl")
+    series = pd.read_csv(run_dir / "series.csv")
+    blade.points[:, 2] -= float(series["time"].iloc[-1]) * meta["params"]["speed_m_s"]
+    meshio.write(out / "vtk" / "blade.vtu", meshio.Mesh(blade.points, blade.cells))
+    meshio.write(out / "vtk" / "fixture.vtu", meshio.read(run_dir / "supports.stl"))
+
+
+def load_with_overrides(path: Path, sets: list[str] | None) -> specmod.RunSpec:
+    s = specmod.load(path)
+    return s.with_values(specmod.parse_set(sets), where="--set: ") if sets else s
+
+
+def summary_line(summary: Mapping[str, Any]) -> str:
+    return (f"F_max = {summary['f_max_N']:.4g} N at {summary['displacement_at_f_max_mm']:.3g} mm; cut "
+            f"{'complete' if summary['cut_complete'] else 'INCOMPLETE'}; bonds {summary['bonds_broken']}/"
+            f"{summary['bonds_total']} broken; {summary['particles']} particles (solid fraction "
+            f"{summary['solid_fraction']:.3f}); dt {summary['dt_s']:.3g} s, {summary['steps']} steps")

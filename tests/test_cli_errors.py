@@ -1,0 +1,79 @@
+"""Bad input: one clear line naming the key or file and the fix, non-zero exit, no traceback, nothing in OUT."""
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+TINY = ROOT / "campaigns" / "tiny.toml"
+CALIB = [sys.executable, "-m", "calib.cli"]
+
+
+def run_cli(args, env=None, cwd=ROOT):
+    return subprocess.run(CALIB + args, capture_output=True, text=True, env={**os.environ, **(env or {})}, cwd=cwd)
+
+
+def check_clean_error(res, out: Path, *words):
+    assert res.returncode != 0
+    assert "Traceback" not in res.stderr + res.stdout
+    lines = [ln for ln in res.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1, res.stderr
+    for w in words:
+        assert w in lines[0], (w, lines[0])
+    assert not out.exists()
+
+
+def write(tmp_path, text, name="spec.toml"):
+    p = tmp_path / name
+    p.write_text(text)
+    return p
+
+
+@pytest.mark.parametrize("text,words", [
+    ("[contact]\nball_facet_kx = 1\n", ["ball_facet_kx", "[contact]"]),
+    ("[nonsense]\na = 1\n", ["[nonsense]"]),
+    ("[contact]\nball_facet_kn = 'stiff'\n", ["ball_facet_kn", "number"]),
+    ("[contact]\nball_ball_kn = 0\n", ["ball_ball_kn", "> 0"]),
+    ("[bond]\npb_kn = -2e7\n", ["pb_kn", "> 0"]),
+    ("[straw]\ndensity = 0\n", ["density", "> 0"]),
+    ("[straw]\ndiameter_mm = 2.0\nparticle_diameter_mm = 2.0\n", ["particle_diameter_mm", "diameter_mm"]),
+    ("[run]\ndt_s = 1e-3\n", ["dt_s", "stable limit"]),
+    ("[blade]\nstl = 'missing.stl'\n", ["missing.stl"]),
+    ("[blade]\nunits = 'inch'\n", ["units"]),
+    ("[straw\n", ["not valid TOML"]),
+])
+def test_bad_spec(tmp_path, text, words):
+    out = tmp_path / "out"
+    res = run_cli(["run", str(write(tmp_path, text)), "--out", str(out)])
+    check_clean_error(res, out, *words)
+
+
+def test_open_stl(tmp_path):
+    stl = tmp_path / "open.stl"
+    stl.write_text("solid x\n facet normal 0 0 1\n  outer loop\n   vertex 0 0 0\n   vertex 10 0 0\n"
+                   "   vertex 0 10 0\n  endloop\n endfacet\nendsolid x\n")
+    out = tmp_path / "out"
+    res = run_cli(["run", str(write(tmp_path, f"[blade]\nstl = '{stl}'\n")), "--out", str(out)])
+    check_clean_error(res, out, "open.stl")
+
+
+def test_bad_set_option(tmp_path):
+    out = tmp_path / "out"
+    check_clean_error(run_cli(["run", str(TINY), "--out", str(out), "--set", "pb_kn"]), out, "KEY=VALUE")
+    check_clean_error(run_cli(["run", str(TINY), "--out", str(out), "--set", "nokey=1"]), out, "nokey")
+    check_clean_error(run_cli(["run", str(TINY), "--out", str(out), "--set", "ball_facet_ks=-5"]), out,
+                      "ball_facet_ks")
+
+
+def test_missing_spec(tmp_path):
+    out = tmp_path / "out"
+    check_clean_error(run_cli(["run", str(tmp_path / "nope.toml"), "--out", str(out)]), out, "nope.toml")
+
+
+def test_engine_not_installed(tmp_path):
+    out = tmp_path / "out"
+    res = run_cli(["run", str(TINY), "--out", str(out)],
+                  env={"CALIB_LIGGGHTS": str(tmp_path / "no-liggghts"), "CALIB_CACHE": str(tmp_path / "cache")})
+    check_clean_error(res, out, "LIGGGHTS", "install")

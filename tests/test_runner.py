@@ -1,0 +1,387 @@
+"""Campaign runner (calib.run) on the local pool, driven by the fake engine in tests/fake_engine.py."""
+
+from __future__ import annotations
+
+import _thread
+import json
+import os
+import pickle
+import signal
+import socket
+import subprocess
+import sys
+import textwrap
+import threading
+import time
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from calib.errors import EngineError, SpecError
+from calib.run import Job, run_jobs, store, write_results
+from tests.fake_engine import ENGINE, PARSER, invocations, make_job
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture
+def inv(tmp_path: Path) -> Path:
+    return tmp_path / "invocations.log"
+
+
+def starts(inv: Path, tag: str | None = None) -> list[list[str]]:
+    return [line for line in invocations(inv) if line[0] == "start" and (tag is None or line[1] == tag)]
+
+
+def tmp_dirs(root: Path) -> list[str]:
+    return sorted(p.name for p in (root / "runs").iterdir() if p.name.startswith(".tmp-"))
+
+
+def final_dirs(root: Path) -> set[str]:
+    return {p.name for p in (root / "runs").iterdir() if not p.name.startswith(".") and (p / "summary.json").exists()}
+
+
+def dead_pid() -> int:
+    proc = subprocess.Popen([sys.executable, "-c", "pass"])
+    proc.wait()
+    return proc.pid
+
+
+def wait_until(cond, timeout: float = 20.0, step: float = 0.02) -> bool:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if cond():
+            return True
+        time.sleep(step)
+    return False
+
+
+@pytest.fixture
+def sigint():
+    """Make Ctrl-C raise KeyboardInterrupt even when SIGINT is ignored (e.g. a background job)."""
+    old = signal.signal(signal.SIGINT, signal.default_int_handler)
+    yield
+    signal.signal(signal.SIGINT, old)
+
+
+# ------------------------------------------------------------------ Job and key
+
+
+def test_key_hashes_content_not_label_stage_or_engine_path():
+    base = make_job("a")
+    same = Job(stage="ccd", label={"x": 1}, seed=base.seed, files=dict(base.files),
+               argv=("/elsewhere/python", *base.argv[1:]), parser=base.parser, engine_id=base.engine_id,
+               timeout_s=5)
+    assert same.key == base.key and len(base.key) == 64
+    changed = [
+        make_job("b"),                                   # files
+        make_job("a", seed=2),                           # seed
+        make_job("a", engine_id="fake-2"),               # engine build
+        make_job("a", parser="tests.fake_engine:parse_crash"),
+        Job(stage="run", label={}, seed=1, files=dict(base.files), argv=(*base.argv, "-echo", "screen"),
+            parser=base.parser, engine_id=base.engine_id),  # argv[1:]
+    ]
+    assert len({j.key for j in changed} | {base.key}) == len(changed) + 1
+
+
+def test_job_is_picklable_hashable_and_copies_its_inputs():
+    files = {"params.json": "{}"}
+    job = Job(stage="run", label={"a": 1}, seed=1, files=files, argv=("/bin/true",), parser=PARSER, engine_id="e")
+    key = job.key
+    files["params.json"] = "changed"
+    assert job.files["params.json"] == "{}" and job.key == key
+    again = pickle.loads(pickle.dumps(job))
+    assert again == job and again.key == key and len({job, again}) == 1
+
+
+@pytest.mark.parametrize("change", [
+    {"files": {"../escape.in": ""}}, {"files": {"/abs.in": ""}}, {"files": {"log.txt": ""}},
+    {"files": {"a.in": b"bytes"}}, {"parser": "no_colon"}, {"seed": "1"}, {"timeout_s": 0},
+    {"argv": ()}, {"label": {"x": object()}}, {"stage": ""},
+])
+def test_job_rejects_bad_specs(change):
+    spec = dict(stage="run", label={}, seed=1, files={"in.deck": ""}, argv=("/bin/true",), parser=PARSER,
+                engine_id="e")
+    spec.update(change)
+    with pytest.raises(SpecError):
+        Job(**spec)
+
+
+# ------------------------------------------------------------------ cache, duplicates
+
+
+def test_second_call_reuses_everything_without_starting_the_engine(tmp_path, inv):
+    root = tmp_path / "root"
+    jobs = [make_job(t, inv, f=i + 1.0) for i, t in enumerate("abc")]
+    first = run_jobs(jobs, root, n_jobs=3, quiet=True)
+    assert first.counts == {"done": 3, "reused": 0, "failed": 0}
+    assert len(starts(inv)) == 3
+    summary = json.loads((store.run_path(root, jobs[1].key) / "summary.json").read_text())
+    assert summary["status"] == "ok" and summary["key"] == jobs[1].key and summary["seed"] == 1
+    assert summary["label"] == {"tag": "b"} and summary["f_max_N"] == 2.0 and summary["wall_s"] > 0
+    second = run_jobs(jobs, root, n_jobs=3, quiet=True)
+    assert second.counts == {"done": 0, "reused": 3, "failed": 0}
+    assert list(second.rows["status"]) == ["reused"] * 3
+    assert list(second.rows["f_max_N"]) == [1.0, 2.0, 3.0]
+    assert len(starts(inv)) == 3  # no engine started the second time
+
+
+def test_reuse_across_stages_keeps_each_rows_own_stage_and_label(tmp_path, inv):
+    root = tmp_path / "root"
+    run_jobs([make_job("a", inv, stage="single-factor", label={"x": 1.0})], root, quiet=True)
+    report = run_jobs([make_job("a", inv, stage="verify", label={"y": "best"})], root, quiet=True)
+    assert report.counts["reused"] == 1 and len(starts(inv)) == 1
+    row = report.rows.iloc[0]
+    assert row["stage"] == "verify" and row["y"] == "best"
+
+
+def test_identical_jobs_in_one_list_run_once(tmp_path, inv):
+    a, b = make_job("a", inv), make_job("b", inv)
+    a_again = make_job("a", inv, stage="ccd", label={"point": "centre"})
+    report = run_jobs([a, a, b, a_again], tmp_path / "root", n_jobs=4, quiet=True)
+    assert len(starts(inv, "a")) == 1 and len(starts(inv, "b")) == 1
+    assert list(report.rows["status"]) == ["ok", "reused", "ok", "reused"]
+    assert report.counts == {"done": 2, "reused": 2, "failed": 0}
+    assert list(report.rows["stage"]) == ["run", "run", "run", "ccd"]
+
+
+def test_concurrent_campaigns_sharing_root_store_each_run_once(tmp_path, inv):
+    root = tmp_path / "root"
+    jobs = [make_job(t, inv, sleep=0.2) for t in "abcd"]
+    reports = [None, None]
+
+    def campaign(i: int) -> None:
+        reports[i] = run_jobs(jobs, root, n_jobs=2, quiet=True)
+
+    threads = [threading.Thread(target=campaign, args=(i,)) for i in range(2)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    for report in reports:
+        assert report.counts["failed"] == 0 and report.rows["f_max_N"].eq(1.5).all()
+    assert final_dirs(root) == {j.key[:20] for j in jobs} and tmp_dirs(root) == []
+    assert sorted(p.name for p in (root / "runs").iterdir()) == sorted(j.key[:20] for j in jobs)
+
+
+# ------------------------------------------------------------------ failures
+
+
+def test_each_failure_gives_a_failed_row_with_its_reason_and_others_succeed(tmp_path, inv):
+    root = tmp_path / "root"
+    expected = {
+        "crash": "exit code 3: Segmentation fault (simulated)",
+        "signal": "exit code -9 (SIGKILL): fake engine signal mode=signal",
+        "error_line": "ERROR: Lost atoms: original 100 current 99 (fix_wall.cpp:42)",
+        "garbage": "out.json is not valid JSON",
+        "nan": "f_max_N is not finite (nan)",
+        "inf": "f_max_N is not finite (inf)",
+    }
+    jobs = [make_job("ok1", inv)] + [make_job(mode, inv, mode=mode) for mode in expected] + [make_job("ok2", inv)]
+    jobs.append(make_job("buggy", inv, parser="tests.fake_engine:parse_crash"))
+    report = run_jobs(jobs, root, n_jobs=4, quiet=True)
+    rows = report.rows.set_index("tag")
+    assert rows.loc["ok1", "status"] == "ok" and rows.loc["ok2", "status"] == "ok"
+    for mode, reason in expected.items():
+        assert rows.loc[mode, "status"] == "failed"
+        assert rows.loc[mode, "reason"].startswith(reason), (mode, rows.loc[mode, "reason"])
+        folder = Path(rows.loc[mode, "run_dir"])
+        failed = json.loads((folder / "failed.json").read_text())
+        assert failed["status"] == "failed" and failed["reason"] == rows.loc[mode, "reason"]
+        assert (folder / "log.txt").read_text().startswith(f"fake engine {mode}")
+        assert not (folder / "summary.json").exists()
+    assert rows.loc["buggy", "reason"].startswith("parser tests.fake_engine:parse_crash crashed: ZeroDivisionError")
+    assert report.counts == {"done": 2, "reused": 0, "failed": len(expected) + 1}
+    assert [s is None for s in report.summaries] == [False] + [True] * len(expected) + [False, True]
+    assert tmp_dirs(root) == []
+
+
+def test_failed_runs_are_retried_unless_told_not_to(tmp_path, inv):
+    root = tmp_path / "root"
+    job = make_job("flaky", inv, mode="flaky", flag=tmp_path / "flag")
+    assert run_jobs([job], root, quiet=True).counts["failed"] == 1
+    kept = run_jobs([job], root, quiet=True, retry_failed=False)
+    assert kept.counts["failed"] == 1 and kept.rows.loc[0, "reason"].startswith("exit code 1: first attempt fails")
+    assert len(starts(inv)) == 1
+    retried = run_jobs([job], root, quiet=True)
+    assert retried.counts == {"done": 1, "reused": 0, "failed": 0} and len(starts(inv)) == 2
+    folder = store.run_path(root, job.key)
+    assert (folder / "summary.json").exists() and not (folder / "failed.json").exists()
+    assert [p.name for p in (root / "runs").iterdir()] == [folder.name]
+
+
+def test_timeout_kills_the_whole_process_group_quickly(tmp_path, inv):
+    root = tmp_path / "root"
+    hang = make_job("hang", inv, mode="spawn_child", timeout_s=0.5)
+    t0 = time.monotonic()
+    report = run_jobs([hang, make_job("ok", inv)], root, n_jobs=2, quiet=True)
+    assert time.monotonic() - t0 < 4.0
+    row = report.rows.set_index("tag").loc["hang"]
+    assert row["status"] == "failed" and row["reason"] == "timeout after 0.5 s"
+    assert 0.5 <= row["wall_s"] < 3.0
+    child = int((Path(row["run_dir"]) / "child.pid").read_text())
+    engine = int(starts(inv, "hang")[0][2])
+    assert wait_until(lambda: not store.pid_alive(child) and not store.pid_alive(engine), timeout=3.0)
+    assert report.rows.set_index("tag").loc["ok", "status"] == "ok"
+
+
+def test_ctrl_c_kills_running_engines_and_keeps_finished_runs(tmp_path, inv, sigint):
+    root = tmp_path / "root"
+    fast = make_job("fast", inv, sleep=0.1)
+    hangs = [make_job(f"hang{i}", inv, mode="hang") for i in range(2)]
+
+    def interrupt() -> None:
+        wait_until(lambda: (store.run_path(root, fast.key) / "summary.json").exists() and len(starts(inv)) >= 3)
+        _thread.interrupt_main()
+
+    threading.Thread(target=interrupt, daemon=True).start()
+    t0 = time.monotonic()
+    with pytest.raises(KeyboardInterrupt):
+        run_jobs([fast, *hangs], root, n_jobs=3, quiet=True)
+    assert time.monotonic() - t0 < 10
+    pids = [int(line[2]) for line in starts(inv) if line[1].startswith("hang")]
+    assert len(pids) == 2 and not any(store.pid_alive(p) for p in pids)
+    assert final_dirs(root) == {fast.key[:20]}
+    assert not any(store.run_path(root, h.key).exists() for h in hangs)
+    assert tmp_dirs(root) == []
+
+
+# ------------------------------------------------------------------ crash safety
+
+
+def test_resume_after_sigkill_of_the_whole_campaign(tmp_path, inv):
+    root = tmp_path / "root"
+    code = textwrap.dedent(f"""
+        from pathlib import Path
+        from calib.run import run_jobs
+        from tests.fake_engine import make_job
+        jobs = [make_job(f"j{{i}}", {str(inv)!r}, sleep=0.5) for i in range(8)]
+        run_jobs(jobs, Path({str(root)!r}), n_jobs=2, quiet=True)
+    """)
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(REPO), os.environ.get("PYTHONPATH", "")])}
+    proc = subprocess.Popen([sys.executable, "-c", code], cwd=REPO, env=env, stderr=subprocess.DEVNULL)
+    try:
+        # kill once 2+ runs are committed and another engine is mid-run (it becomes an orphan)
+        assert wait_until(lambda: (root / "runs").exists() and len(final_dirs(root)) >= 2
+                          and len(starts(inv)) > len(final_dirs(root)), timeout=30)
+    finally:
+        proc.send_signal(signal.SIGKILL)
+        proc.wait()
+    done_before = final_dirs(root)
+    assert 2 <= len(done_before) < 8
+
+    jobs = [make_job(f"j{i}", inv, sleep=0.5) for i in range(8)]
+    report = run_jobs(jobs, root, n_jobs=2, quiet=True)
+    assert report.counts == {"done": 8 - len(done_before), "reused": len(done_before), "failed": 0}
+    assert {k[:20] for k in report.rows.loc[report.rows["status"] == "reused", "key"]} == done_before
+    assert final_dirs(root) == {j.key[:20] for j in jobs}
+    for job in jobs:
+        summary = json.loads((store.run_path(root, job.key) / "summary.json").read_text())
+        assert summary["key"] == job.key and summary["f_max_N"] == 1.5
+        n = len(starts(inv, job.label["tag"]))
+        assert n == 1 if job.key[:20] in done_before else 1 <= n <= 2, (job.label, n)
+    assert tmp_dirs(root) == []
+    assert not any(store.pid_alive(int(line[2])) for line in starts(inv))  # no orphan engine left
+
+
+def test_atomic_json_write_leaves_old_content_on_failure(tmp_path, monkeypatch):
+    target = tmp_path / "summary.json"
+    store.atomic_write_json(target, {"status": "ok", "v": 1})
+    with pytest.raises(TypeError):
+        store.atomic_write_json(target, {"v": object()})
+
+    def broken_replace(src, dst):
+        raise OSError("disk gone")
+
+    monkeypatch.setattr(os, "replace", broken_replace)
+    with pytest.raises(OSError):
+        store.atomic_write_json(target, {"status": "ok", "v": 2})
+    assert json.loads(target.read_text()) == {"status": "ok", "v": 1}
+    assert [p.name for p in tmp_path.iterdir()] == ["summary.json"]
+
+
+def test_stale_temp_folders_and_incomplete_runs_are_not_taken_as_done(tmp_path, inv):
+    root = tmp_path / "root"
+    job, other = make_job("a", inv), make_job("b", inv)
+    runs = root / "runs"
+    stale = runs / f".tmp-{job.key[:20]}-{dead_pid()}-0"
+    stale.mkdir(parents=True)
+    (stale / "summary.json").write_text(json.dumps({"status": "ok", "key": job.key}))
+    live = runs / f".tmp-{other.key[:20]}-{os.getppid()}-7"  # owned by a live process: left alone
+    live.mkdir()
+    half = store.run_path(root, other.key)  # a final folder without summary.json (hand-made, say)
+    half.mkdir()
+    (half / "log.txt").write_text("partial")
+    report = run_jobs([job, other], root, quiet=True)
+    assert report.counts == {"done": 2, "reused": 0, "failed": 0} and len(starts(inv)) == 2
+    assert tmp_dirs(root) == [live.name]
+    assert (half / "summary.json").exists()
+
+
+def test_orphaned_engine_of_a_dead_campaign_is_killed(tmp_path):
+    root = tmp_path / "root"
+    folder = root / "runs" / f".tmp-{'0' * 20}-{dead_pid()}-3"
+    folder.mkdir(parents=True)
+    orphan = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"], cwd=folder,
+                              start_new_session=True)
+    host = socket.gethostname()
+    store.write_owner(folder, {"host": host, "pid": 1, "engine_host": host, "engine_pid": orphan.pid})
+    bystander = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"], start_new_session=True)
+    try:
+        assert run_jobs([], root, quiet=True).counts == {"done": 0, "reused": 0, "failed": 0}
+        assert orphan.wait(timeout=5) == -signal.SIGKILL
+        assert not folder.exists() and bystander.poll() is None
+    finally:
+        for p in (orphan, bystander):
+            p.kill()
+            p.wait()
+
+
+# ------------------------------------------------------------------ up-front errors, report, output
+
+
+def test_missing_engine_or_parser_fails_before_anything_runs(tmp_path, inv):
+    good = make_job("a", inv)
+    no_engine = Job(stage="run", label={}, seed=1, files=dict(good.files), argv=("/nonexistent/lmp", ENGINE),
+                    parser=PARSER, engine_id="e")
+    with pytest.raises(EngineError, match="/nonexistent/lmp"):
+        run_jobs([good, no_engine], tmp_path / "root", quiet=True)
+    with pytest.raises(SpecError, match="no function"):
+        run_jobs([make_job("b", inv, parser="tests.fake_engine:nope")], tmp_path / "root", quiet=True)
+    with pytest.raises(SpecError, match="clashes"):
+        run_jobs([make_job("c", inv, label={"status": 1})], tmp_path / "root", quiet=True)
+    assert starts(inv) == []
+
+
+def test_results_csv_columns_order_and_parquet(tmp_path, inv):
+    jobs = [make_job("a", inv, stage="ccd", label={"E_GPa": 1.0, "mu": 0.3}, f=10.0),
+            make_job("b", inv, mode="crash", stage="ccd", label={"E_GPa": 2.0, "mu": 0.4}),
+            make_job("c", inv, stage="verify", label={"E_GPa": 1.5, "note": "best"}, f=12.0)]
+    report = run_jobs(jobs, tmp_path / "root", quiet=True)
+    paths = write_results(report, tmp_path / "out")
+    frame = pd.read_csv(paths["csv"])
+    assert list(frame.columns) == ["stage", "E_GPa", "mu", "note", "seed", "status", "reason", "f_max_N",
+                                   "cut_complete", "wall_s", "run_dir", "key", "steps"]
+    assert list(frame["status"]) == ["ok", "failed", "ok"]
+    assert list(frame["E_GPa"]) == [1.0, 2.0, 1.5] and frame.loc[1, "reason"].startswith("exit code 3")
+    assert frame.loc[0, "f_max_N"] == 10.0 and pd.isna(frame.loc[1, "f_max_N"])
+    assert frame["key"].str.len().eq(64).all()
+    parquet = pd.read_parquet(paths["parquet"])
+    assert list(parquet.columns) == list(frame.columns) and len(parquet) == 3
+    assert report.to_frame() is not report.rows and report.to_frame().equals(report.rows)
+    assert list(report.failed["key"]) == [jobs[1].key]
+    assert sorted(p.name for p in (tmp_path / "out").iterdir()) == ["results.csv", "results.parquet"]
+
+
+def test_quiet_logs_one_line_per_finished_run(tmp_path, inv, capfd):
+    run_jobs([make_job("a", inv), make_job("b", inv, mode="crash")], tmp_path / "root", quiet=True)
+    lines = [l for l in capfd.readouterr().err.splitlines() if l.startswith("calib run [")]
+    assert len(lines) == 2 and any("FAILED" in l and "exit code 3" in l for l in lines)
+
+
+def test_progress_bar_mode_runs(tmp_path, inv, capfd):
+    report = run_jobs([make_job("a", inv), make_job("b", inv, mode="crash")], tmp_path / "root", quiet=False)
+    assert report.counts == {"done": 1, "reused": 0, "failed": 1}
+    err = capfd.readouterr().err
+    assert "failed" in err and "exit code 3" in err
