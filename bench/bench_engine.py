@@ -5,7 +5,7 @@
 
 The job is the real cutting job (calib.simulate.build_job: packing, blade, supports, cut.in); only the deck's
 `calib_run ...` line is replaced by a plain `run N`, so that LIGGGHTS prints its timing breakdown (Pair/Modify time,
-Loop time). The driver's last line `CALIB_BOND_TIME seconds S bond_steps B` gives the wall time spent in the bond
+Loop time; LIGGGHTS 3.8 has no Modify line, fixes and so the bond callback are in "Other"). The driver's last line `CALIB_BOND_TIME seconds S bond_steps B` gives the wall time spent in the bond
 callback and the number of bond updates. Everything in the table comes from that one run. The first call packs the
 straw (about 90 s for the paper's straw), later calls reuse the cached packing.
 """
@@ -55,7 +55,8 @@ def parse_log(log: str) -> dict[str, float]:
     pats = {
         "loop_s": rf"^Loop time of {_NUM} on (\d+) procs for (\d+) steps with (\d+) atoms",
         "pair_s": rf"^Pair\s+time \(%\) = {_NUM}",
-        "modify_s": rf"^Modify\s+time \(%\) = {_NUM}",
+        "modify_s": rf"^Modify\s+time \(%\) = {_NUM}",  # newer LAMMPS only; LIGGGHTS 3.8 counts fixes in Other
+        "other_s": rf"^Other\s+time \(%\) = {_NUM}",
         "neigh_s": rf"^Neigh\s+time \(%\) = {_NUM}",
         "bonds": r"^CALIB_BONDS total (\d+) cross (\d+)",
         "bond_time": rf"^CALIB_BOND_TIME seconds {_NUM} bond_steps {_NUM}",
@@ -64,7 +65,7 @@ def parse_log(log: str) -> dict[str, float]:
     for name, pat in pats.items():
         hits = re.findall(pat, log, re.M)
         if not hits:
-            if name in ("modify_s", "neigh_s"):
+            if name in ("modify_s", "neigh_s", "other_s"):
                 out[name] = float("nan")
                 continue
             raise SystemExit(f"engine log has no line matching {pat!r}")
@@ -118,7 +119,8 @@ def table(r: dict[str, float]) -> str:
         ("loop time (s)", f"{r['loop_s']:.3f}"),
         ("bond-model ns per bond-step", f"{r['ns_per_bond_step']:.1f}"),
         ("LIGGGHTS pair time (s)", f"{r['pair_s']:.3f}"),
-        ("LIGGGHTS modify time (s)", f"{r['modify_s']:.3f}"),
+        ("LIGGGHTS neigh time (s)", f"{r['neigh_s']:.3f}"),
+        ("LIGGGHTS Other time (s, incl. fixes)", f"{r['other_s']:.3f}"),
         ("bond time (s)", f"{r['bond_s']:.3f}"),
         ("ratio bond/pair", f"{r['ratio']:.3f}  (goal <= {GOAL_RATIO}: {'met' if r['ratio'] <= GOAL_RATIO else 'NOT met'})"),
     ]

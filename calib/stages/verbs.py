@@ -1,5 +1,103 @@
-"""Workflow verbs (single-factor, steepest, ccd, verify, report) registered on the CLI app."""
+"""Workflow verbs on the CLI: single-factor, steepest, ccd, verify, report (thin: parse, call, print)."""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import List, Optional
+
+import typer
+
+OUT = typer.Option(..., "--out", help="campaign output folder (each stage writes OUT/<stage>/)")
+RESULTS = typer.Option(None, "--results", help="analyse this stored results CSV instead of running the engine")
+JOBS = typer.Option(0, "--jobs", help="engines at once (default: [campaign].jobs or every core)")
+STORE = typer.Option(None, "--store", help="run store folder (default $CALIB_STORE or ~/.cache/calib/store)")
+QUIET = typer.Option(False, "--quiet", help="no progress bar")
+SCHED = typer.Option(None, "--scheduler", help="tcp://HOST:PORT of an existing Dask cluster")
 
 
-def register(app) -> None:
-    pass
+def _camp(spec: Optional[Path]):
+    from ..campaign import load
+
+    return load(spec) if spec is not None else None
+
+
+def _jobs(camp, jobs: int) -> int:
+    if jobs < 0:
+        from ..errors import SpecError
+
+        raise SpecError(f"--jobs must be >= 1, got {jobs}")
+    return jobs or (camp.settings["campaign"]["jobs"] if camp else 0)
+
+
+def register(app: typer.Typer) -> None:
+    from . import workflow
+
+    @app.command("single-factor")
+    def single_factor(spec: Optional[Path] = typer.Argument(None), out: Path = OUT, results: Optional[Path] = RESULTS,
+                      jobs: int = JOBS, store: Optional[Path] = STORE, quiet: bool = QUIET,
+                      scheduler: Optional[str] = SCHED) -> None:
+        """Screening: one factor at a time over log-spaced levels, replicate seeds, one-way ANOVA per factor."""
+        camp = _camp(spec)
+        res = workflow.single_factor(camp, out, results=results, n_jobs=_jobs(camp, jobs), store=store,
+                                     quiet=quiet, scheduler=scheduler)
+        typer.echo(res.to_frame().to_string(index=False))
+        typer.echo(f"significant: {', '.join(res.significant) or 'none'}  -> {out}/single_factor/")
+
+    @app.command()
+    def steepest(spec: Optional[Path] = typer.Argument(None), out: Path = OUT, results: Optional[Path] = RESULTS,
+                 target: Optional[float] = typer.Option(None, "--target", help="target F_max (N)"),
+                 jobs: int = JOBS, store: Optional[Path] = STORE, quiet: bool = QUIET,
+                 scheduler: Optional[str] = SCHED) -> None:
+        """Steepest ascent on the significant factors: best step and the CCD levels."""
+        camp = _camp(spec)
+        res = workflow.steepest(camp, out, results=results, target=target, n_jobs=_jobs(camp, jobs), store=store,
+                                quiet=quiet, scheduler=scheduler)
+        typer.echo(res.to_frame().to_string(index=False))
+        typer.echo(f"best step {res.best_step}; CCD levels {res.ccd_levels}  -> {out}/steepest/")
+
+    @app.command()
+    def ccd(spec: Optional[Path] = typer.Argument(None), out: Path = OUT, results: Optional[Path] = RESULTS,
+            optimize: bool = typer.Option(False, "--optimize", help="find the point where F_max = target"),
+            target: Optional[float] = typer.Option(None, "--target", help="target F_max (N)"),
+            factor_cols: Optional[List[str]] = typer.Option(None, "--factor-col",
+                                                            help="coded factor columns of --results"),
+            elimination: Optional[bool] = typer.Option(None, "--elimination/--no-elimination",
+                                                       help="hierarchical backward elimination"),
+            jobs: int = JOBS, store: Optional[Path] = STORE, quiet: bool = QUIET,
+            scheduler: Optional[str] = SCHED) -> None:
+        """Rotatable central composite design, quadratic response surface, ANOVA, optimisation."""
+        camp = _camp(spec)
+        model, opt, info = workflow.ccd(camp, out, results=results, optimize=optimize, target=target,
+                                        factor_cols=tuple(factor_cols or ("A_coded", "B_coded")),
+                                        n_jobs=_jobs(camp, jobs), store=store, quiet=quiet,
+                                        elimination=elimination, scheduler=scheduler)
+        typer.echo(model.to_frame().to_string())
+        lof = "n/a" if info.get("lack_of_fit_p") is None else f"{info['lack_of_fit_p']:.3g}"
+        typer.echo(f"R2 {info['r2']:.4f}  adj R2 {info['adj_r2']:.4f}  pred R2 {info['pred_r2']:.4f}  model F "
+                   f"{info['model_F']:.3g} p {info['model_p']:.3g}  lack-of-fit p {lof}")
+        if opt is not None:
+            typer.echo(f"chosen point ({opt.rule}): coded {opt.coded} actual {opt.actual} predicted "
+                       f"{opt.predicted:.4g}")
+        if info.get("verification"):
+            v = info["verification"]
+            typer.echo(f"verification: mean {v['mean']:.4g} N (n={v['n']}), relative error "
+                       f"{100 * v['relative_error']:.2f}%")
+        typer.echo(f"-> {out}/ccd/")
+
+    @app.command()
+    def verify(spec: Path = typer.Argument(...), out: Path = OUT,
+               measured: Optional[Path] = typer.Option(None, "--measured", help="measured table CSV"),
+               results: Optional[Path] = RESULTS, jobs: int = JOBS, store: Optional[Path] = STORE,
+               quiet: bool = QUIET, scheduler: Optional[str] = SCHED) -> None:
+        """The calibrated model at every measured condition: simulated vs measured (the paper's Table 8)."""
+        camp = _camp(spec)
+        t = workflow.verify(camp, out, measured=measured, results=results, n_jobs=_jobs(camp, jobs),
+                            store=store, quiet=quiet, scheduler=scheduler)
+        typer.echo(t.to_string(index=False))
+
+    @app.command()
+    def report(out: Path = typer.Argument(..., help="campaign output folder")) -> None:
+        """One Markdown + HTML report of every stage found in OUT."""
+        from .report import write_report
+
+        md = write_report(out)
+        typer.echo(f"wrote {md} and {md.with_suffix('.html')}")

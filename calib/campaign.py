@@ -1,0 +1,127 @@
+"""Campaign spec: the model (run-spec sections) plus factors, seeds, target and per-stage settings, validated on load.
+
+    [campaign]  name, seeds = [1, 2, 3], jobs, target_f_max_N
+    [[factor]]  name (a run-spec key), low, high, scale = "log" | "linear", base (optional)
+    [single_factor] levels = 5, alpha = 0.05
+    [steepest]  n_steps = 5, step (coded units), start, factors, direction = {name = weight}
+    [ccd]       n_center = 5, scale, elimination, verify_replicates
+    [verify]    measured (CSV path), condition (a run-spec key, e.g. diameter_mm), measured_column
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Mapping
+
+from . import spec as specmod
+from .design.factors import Factor
+from .errors import SpecError
+
+STAGE_SCHEMA: dict[str, dict[str, tuple[Any, type | tuple]]] = {
+    "campaign": {"name": ("campaign", str), "seeds": ([1, 2, 3], list), "jobs": (0, int),
+                 "target_f_max_N": (199.0, (int, float))},
+    "single_factor": {"levels": (5, int), "alpha": (0.05, float)},
+    "steepest": {"n_steps": (5, int), "step": (0.25, (int, float)), "start": (-2, int), "factors": ([], list),
+                 "direction": ({}, dict)},
+    "ccd": {"n_center": (5, int), "scale": ("linear", str), "elimination": (False, bool),
+            "verify_replicates": (3, int), "factors": ([], list)},
+    "verify": {"measured": ("", str), "condition": ("diameter_mm", str), "measured_column": ("f_max_N", str),
+               "replicates": (3, int)},
+}
+FACTOR_KEYS = {"name", "low", "high", "scale", "base"}
+
+
+@dataclass(frozen=True)
+class Campaign:
+    model: specmod.RunSpec
+    factors: tuple[Factor, ...]
+    settings: Mapping[str, Mapping[str, Any]]
+    path: Path
+    raw_model: Mapping[str, Any] = field(default_factory=dict)
+
+    @property
+    def seeds(self) -> list[int]:
+        return list(self.settings["campaign"]["seeds"])
+
+    @property
+    def target(self) -> float:
+        return float(self.settings["campaign"]["target_f_max_N"])
+
+    def stage(self, name: str) -> Mapping[str, Any]:
+        return self.settings[name]
+
+    def factor(self, name: str) -> Factor:
+        for f in self.factors:
+            if f.name == name:
+                return f
+        raise SpecError(f"{self.path}: no [[factor]] named {name!r}")
+
+    def manifest(self) -> dict[str, Any]:
+        return {"campaign": str(self.path), "seeds": self.seeds, "target_f_max_N": self.target,
+                "factors": [{"name": f.name, "low": f.low, "high": f.high, "scale": f.scale, "base": f.base}
+                            for f in self.factors],
+                "model": dict(self.model.params), "settings": {k: dict(v) for k, v in self.settings.items()}}
+
+
+def load(path: Path) -> Campaign:
+    path = Path(path)
+    data = specmod.read_toml(path)
+    where = f"{path}: "
+    model_sections = {k: v for k, v in data.items() if k in specmod.SCHEMA}
+    model = specmod.from_mapping(model_sections, where=where, base_dir=Path.cwd())
+    settings: dict[str, dict[str, Any]] = {}
+    for sec, keys in STAGE_SCHEMA.items():
+        table = data.get(sec, {})
+        if not isinstance(table, Mapping):
+            raise SpecError(f"{where}[{sec}] must be a table")
+        vals = {}
+        for key, (default, typ) in keys.items():
+            val = table.get(key, default)
+            if isinstance(val, bool) and typ is not bool:
+                raise SpecError(f"{where}[{sec}].{key} has the wrong type: got {val!r}")
+            if not isinstance(val, typ):
+                raise SpecError(f"{where}[{sec}].{key} has the wrong type: got {val!r}")
+            vals[key] = val
+        unknown = set(table) - set(keys)
+        if unknown:
+            raise SpecError(f"{where}unknown key [{sec}].{sorted(unknown)[0]}; known keys in [{sec}]: "
+                            f"{', '.join(keys)}")
+        settings[sec] = vals
+    unknown_sections = set(data) - set(specmod.SCHEMA) - set(STAGE_SCHEMA) - {"factor"}
+    if unknown_sections:
+        raise SpecError(f"{where}unknown section [{sorted(unknown_sections)[0]}]")
+    seeds = settings["campaign"]["seeds"]
+    if not seeds or not all(isinstance(s, int) and not isinstance(s, bool) and s >= 1 for s in seeds):
+        raise SpecError(f"{where}[campaign].seeds must be a list of positive integers, e.g. [1, 2, 3]")
+    if settings["single_factor"]["levels"] < 2:
+        raise SpecError(f"{where}[single_factor].levels must be at least 2 (a factor with one level cannot be "
+                        f"tested)")
+    factors = []
+    for i, ft in enumerate(data.get("factor", [])):
+        if not isinstance(ft, Mapping):
+            raise SpecError(f"{where}[[factor]] #{i + 1} must be a table")
+        unknown = set(ft) - FACTOR_KEYS
+        if unknown:
+            raise SpecError(f"{where}[[factor]] #{i + 1}: unknown key {sorted(unknown)[0]!r}; known: "
+                            f"{', '.join(sorted(FACTOR_KEYS))}")
+        name = ft.get("name")
+        if name not in specmod.FLAT:
+            raise SpecError(f"{where}[[factor]] #{i + 1}: name {name!r} is not a model parameter")
+        try:
+            lo, hi = float(ft["low"]), float(ft["high"])
+        except (KeyError, TypeError, ValueError):
+            raise SpecError(f"{where}[[factor]] {name}: give numeric low and high") from None
+        if not lo < hi:
+            raise SpecError(f"{where}[[factor]] {name}: low ({lo}) must be below high ({hi})")
+        scale = ft.get("scale", "log")
+        if scale not in ("log", "linear"):
+            raise SpecError(f"{where}[[factor]] {name}: scale must be 'log' or 'linear', got {scale!r}")
+        if scale == "log" and lo <= 0:
+            raise SpecError(f"{where}[[factor]] {name}: a log-scale factor needs low > 0")
+        model.with_values({name: lo}, where)  # the range must be valid model values
+        model.with_values({name: hi}, where)
+        base = float(ft.get("base", model.params[name]))
+        factors.append(Factor(name, lo, hi, scale=scale, base=base))
+    if len({f.name for f in factors}) != len(factors):
+        raise SpecError(f"{where}[[factor]] names repeat")
+    return Campaign(model, tuple(factors), settings, path, model_sections)

@@ -1,0 +1,313 @@
+"""The paper's workflow as library functions: screening -> steepest ascent -> CCD + optimisation -> verification.
+
+Each stage writes into OUT/<stage>/: results.csv (one row per run), its tables and figures, and manifest.json
+(factors, ranges, seeds, template and engine hash, the decisions taken) which the next stage reads from the same
+OUT. Every stage can instead analyse a stored results table (``results=``) without the engine.
+"""
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+import pandas as pd
+
+from .. import deck, engine, simulate
+from ..campaign import Campaign
+from ..design import ccd as ccdmod
+from ..design.factors import Factor
+from ..design.single_factor import analyse_single_factor, one_at_a_time
+from ..design.steepest import analyse_steepest, direction_from_screening, fit_first_order, steepest_path
+from ..errors import SpecError, StatsError
+from ..io import write_csv_atomic, write_json
+from ..pack import make_packing
+from ..run import run_jobs, write_results
+from ..stats import analyse_ccd_table, choose_point, fit_quadratic
+
+RESPONSE = "f_max_N"
+
+
+def _fig():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _save(fig, path: Path) -> None:
+    tmp = path.with_name(f".{path.name}.tmp.png")
+    fig.savefig(tmp, dpi=110, bbox_inches="tight")
+    tmp.replace(path)
+    _fig().close(fig)
+
+
+def read_manifest(out: Path, stage: str) -> dict[str, Any]:
+    path = Path(out) / stage / "manifest.json"
+    if not path.exists():
+        raise SpecError(f"{path} not found: run `calib {stage.replace('_', '-')}` with the same --out first")
+    return json.loads(path.read_text())
+
+
+def _base_manifest(camp: Campaign | None, stage: str) -> dict[str, Any]:
+    m: dict[str, Any] = {"stage": stage, "template_hash": deck.template_hash()}
+    if camp is not None:
+        m.update(camp.manifest())
+        try:
+            m["engine"] = engine.versions()
+        except Exception as exc:  # analysis-only use without the engine
+            m["engine"] = {"error": str(exc)}
+    return m
+
+
+def simulate_rows(camp: Campaign, rows: pd.DataFrame, stage: str, out: Path, fixed: Mapping[str, Any],
+                  n_jobs: int, store: Path, quiet: bool, scheduler: str | None = None) -> pd.DataFrame:
+    """Run one simulation per row (model + fixed + the row's parameter columns + seed); results joined to rows."""
+    from .run import default_store
+
+    params = [c for c in rows.columns if c in camp.model.params and c != "seed"]
+    jobs = []
+    packings: dict[tuple, Any] = {}
+    for _, r in rows.iterrows():
+        values = {**fixed, **{c: (float(r[c]) if isinstance(r[c], (int, float, np.floating)) else r[c])
+                              for c in params}}
+        values["seed"] = int(r["seed"])
+        spec = camp.model.with_values(values, where=f"{stage}: ")
+        geo = tuple(spec.params[k] for k in ("diameter_mm", "length_mm", "particle_diameter_mm", "size_spread",
+                                             "seed"))
+        if geo not in packings:
+            packings[geo] = make_packing(spec.params)
+        label = {c: r[c] for c in rows.columns if c != "seed"}
+        jobs.append(simulate.build_job(spec, stage=stage, label=label, packing=packings[geo]))
+    report = run_jobs(jobs, store or default_store(), n_jobs=n_jobs or None, quiet=quiet, scheduler=scheduler)
+    (out / stage).mkdir(parents=True, exist_ok=True)
+    write_results(report, out / stage)
+    res = report.rows
+    table = rows.reset_index(drop=True).copy()
+    for col in ("status", "reason", RESPONSE, "cut_complete", "wall_s", "run_dir"):
+        table[col] = res[col].values
+    failed = table[table["status"] == "failed"]
+    if len(failed):
+        table.attrs["warnings"] = [f"{len(failed)} run(s) failed: {failed['reason'].iloc[0]}"]
+    return table
+
+
+# ------------------------------------------------------------------ single factor
+def single_factor(camp: Campaign | None, out: Path, results: Path | None = None, n_jobs: int = 0,
+                  store: Path | None = None, quiet: bool = False, factors: Sequence[Factor] | None = None,
+                  scheduler: str | None = None):
+    """Screening: each factor swept over its levels, the others at base; one-way ANOVA per factor."""
+    out = Path(out)
+    if results is not None:
+        table = _read_results(results, ["factor", RESPONSE])
+        if factors is None:
+            if camp is None:
+                raise SpecError("--results for single-factor needs the campaign SPEC (for the factors)")
+            factors = camp.factors
+    else:
+        if camp is None or not camp.factors:
+            raise SpecError("single-factor: the campaign has no [[factor]] tables; add the factors to screen")
+        factors = camp.factors
+        st = camp.stage("single_factor")
+        rows = one_at_a_time(factors, {f.name: f.base for f in factors}, n_levels=st["levels"], seeds=camp.seeds)
+        table = simulate_rows(camp, rows, "single_factor", out, {}, n_jobs, store, quiet, scheduler)
+    alpha = camp.stage("single_factor")["alpha"] if camp else 0.05
+    res = analyse_single_factor(table, factors, response=RESPONSE,
+                                cut_col="cut_complete" if "cut_complete" in table else None, alpha=alpha)
+    d = out / "single_factor"
+    d.mkdir(parents=True, exist_ok=True)
+    write_csv_atomic(res.to_frame(), d / "single_factor.csv")
+    write_csv_atomic(res.levels_frame(), d / "single_factor_levels.csv")
+    plt = _fig()
+    fig = plt.figure(figsize=(4 * min(len(factors), 4), 3.2 * math.ceil(len(factors) / 4)))
+    res.plot(fig)
+    _save(fig, d / "main_effects.png")
+    man = _base_manifest(camp, "single_factor")
+    man.update(res.to_manifest())
+    man["warnings"] = list(res.warnings) + list(table.attrs.get("warnings", []))
+    man["results"] = str(results) if results else str(d / "results.csv")
+    write_json(d / "manifest.json", man)
+    return res
+
+
+# ------------------------------------------------------------------ steepest ascent
+def steepest(camp: Campaign | None, out: Path, results: Path | None = None, target: float | None = None,
+             n_jobs: int = 0, store: Path | None = None, quiet: bool = False, scheduler: str | None = None):
+    """Steepest ascent along the significant factors; best step and the CCD's centre and +-1 levels."""
+    out = Path(out)
+    target = float(target if target is not None else (camp.target if camp else float("nan")))
+    if not math.isfinite(target):
+        raise SpecError("steepest: give --target (or target_f_max_N in the campaign)")
+    d = out / "steepest"
+    fixed: dict[str, Any] = {}
+    direction = None
+    if results is not None:
+        table = _read_results(results, ["step", RESPONSE])
+        names = [c for c in table.columns if c not in ("step", RESPONSE, "seed", "run") and "error" not in c
+                 and pd.api.types.is_numeric_dtype(table[c])]
+        res = analyse_steepest(table, target, response=RESPONSE, factors=names)
+    else:
+        if camp is None:
+            raise SpecError("steepest needs the campaign SPEC")
+        st = camp.stage("steepest")
+        screen = read_manifest(out, "single_factor") if (out / "single_factor" / "manifest.json").exists() else None
+        names = st["factors"] or (screen["significant"] if screen else [])
+        if not names:
+            raise StatsError("steepest: no significant factors from screening and none in [steepest].factors; "
+                             "nothing to climb")
+        facs = [camp.factor(n) for n in names]
+        if screen:
+            fixed = {k: v for k, v in screen.get("fixed", {}).items() if k not in names}
+        base = {f.name: f.base for f in facs}
+        if st["direction"]:
+            direction = direction_from_screening(direction=st["direction"], step=st["step"])
+        else:
+            if screen is None:
+                raise SpecError("steepest: run single-factor first or give [steepest].direction")
+            sf = pd.read_csv(screen["results"])
+            sub = sf[sf["factor"].isin(names)]
+            coefs = fit_first_order(sub, facs, RESPONSE)
+            base_resp = float(sf[np.isclose(sf[names[0]], base[names[0]])][RESPONSE].mean())
+            direction = direction_from_screening(coefs, base_response=base_resp, target=target, step=st["step"])
+        path = steepest_path(base, direction, n_steps=st["n_steps"], factors=facs, start=st["start"])
+        rows = pd.concat([path.assign(seed=s) for s in camp.seeds], ignore_index=True)
+        rows = rows.drop(columns=[c for c in rows.columns if c.endswith("_coded") or c == "offset"])
+        table = simulate_rows(camp, rows, "steepest", out, fixed, n_jobs, store, quiet, scheduler)
+        res = analyse_steepest(table, target, response=RESPONSE, factors=names)
+    d.mkdir(parents=True, exist_ok=True)
+    write_csv_atomic(res.to_frame(), d / "steepest.csv")
+    man = _base_manifest(camp, "steepest")
+    man.update(res.to_dict())
+    man.update({"fixed": fixed, "direction": direction.to_dict() if direction else None,
+                "results": str(results) if results else str(d / "results.csv")})
+    write_json(d / "manifest.json", man)
+    return res
+
+
+# ------------------------------------------------------------------ CCD
+def ccd(camp: Campaign | None, out: Path, results: Path | None = None, optimize: bool = True,
+        target: float | None = None, factor_cols: Sequence[str] = ("A_coded", "B_coded"), n_jobs: int = 0,
+        store: Path | None = None, quiet: bool = False, elimination: bool | None = None,
+        scheduler: str | None = None):
+    """Rotatable CCD, full quadratic (statsmodels formula), ANOVA, lack of fit, target contour, chosen point."""
+    out = Path(out)
+    d = out / "ccd"
+    target = target if target is not None else (camp.target if camp else None)
+    elim = elimination if elimination is not None else (camp.stage("ccd")["elimination"] if camp else False)
+    fixed: dict[str, Any] = {}
+    facs: list[Factor] | None = None
+    if results is not None:
+        table = _read_results(results, [*factor_cols, RESPONSE])
+        model, opt = analyse_ccd_table(table, factor_cols=tuple(factor_cols), response=RESPONSE,
+                                       target=target if optimize else None, elimination=elim)
+        design = table
+    else:
+        if camp is None:
+            raise SpecError("ccd needs the campaign SPEC (or --results)")
+        st = camp.stage("ccd")
+        if st["factors"]:
+            facs = [camp.factor(n) for n in st["factors"]]
+        else:
+            sm = read_manifest(out, "steepest")
+            facs = [Factor(n, lv["low"], lv["high"], scale=st["scale"], base=lv["center"])
+                    for n, lv in sm["ccd_levels"].items()]
+            fixed = dict(sm.get("fixed", {}))
+        design = ccdmod.ccd_design(facs, n_center=st["n_center"])
+        seeds = camp.seeds
+        centre = design["point_type"] == "center"
+        design["seed"] = seeds[0]
+        design.loc[centre, "seed"] = [seeds[i % len(seeds)] + (i // len(seeds)) * 1000 for i in range(centre.sum())]
+        table = simulate_rows(camp, design.drop(columns=[]), "ccd", out, fixed, n_jobs, store, quiet, scheduler)
+        factor_cols = [f"{f.name}_coded" for f in facs]
+        model, opt = analyse_ccd_table(table, factor_cols=tuple(factor_cols), response=RESPONSE,
+                                       target=target if optimize else None, elimination=elim, factors=facs)
+    d.mkdir(parents=True, exist_ok=True)
+    write_csv_atomic(table, d / "ccd_design.csv")
+    write_csv_atomic(model.to_frame().reset_index(), d / "ccd_terms.csv")
+    info = model.to_dict()
+    info["optimum"] = opt.to_dict() if opt is not None else None
+    info["fixed"] = fixed
+    if opt is not None and opt.contour is not None:
+        plt = _fig()
+        fig, ax = plt.subplots(figsize=(5.5, 4.5))
+        opt.plot(ax)
+        _save(fig, d / "ccd_contour.png")
+    if optimize and opt is not None and camp is not None and results is None and opt.actual:
+        reps = camp.stage("ccd")["verify_replicates"]
+        rows = pd.DataFrame([{**opt.actual, "seed": s} for s in (camp.seeds * reps)[:reps]])
+        ver = simulate_rows(camp, rows, "ccd_verify", out, fixed, n_jobs, store, quiet, scheduler)
+        ok = ver[ver["status"] != "failed"][RESPONSE]
+        info["verification"] = {"mean": float(ok.mean()), "sd": float(ok.std(ddof=1)) if len(ok) > 1 else None,
+                                "n": int(len(ok)), "relative_error": float(abs(ok.mean() - target) / target)}
+    man = _base_manifest(camp, "ccd")
+    man.update({"model": info, "results": str(results) if results else str(d / "results.csv"),
+                "calibrated": {**fixed, **(opt.actual or {})} if opt is not None else None})
+    write_json(d / "ccd_model.json", info)
+    write_json(d / "manifest.json", man)
+    return model, opt, info
+
+
+# ------------------------------------------------------------------ verification
+def verify(camp: Campaign, out: Path, measured: Path | None = None, results: Path | None = None,
+           n_jobs: int = 0, store: Path | None = None, quiet: bool = False, scheduler: str | None = None):
+    """The calibrated parameters at every measured condition: simulated vs measured, relative error, parity."""
+    out = Path(out)
+    st = camp.stage("verify")
+    cond = st["condition"]
+    mpath = Path(measured or st["measured"] or "")
+    if not str(mpath) or not mpath.is_file():
+        raise SpecError(f"verify: measured data file {str(mpath)!r} not found: give --measured or "
+                        f"[verify].measured")
+    meas = _read_results(mpath, [cond, st["measured_column"]])
+    calibrated: dict[str, Any] = {}
+    if (out / "ccd" / "manifest.json").exists():
+        calibrated = dict(read_manifest(out, "ccd").get("calibrated") or {})
+    if results is not None:
+        table = _read_results(results, [cond, RESPONSE])
+    else:
+        rows = pd.DataFrame([{cond: float(c), "seed": s} for c in meas[cond] for s in
+                             (camp.seeds * st["replicates"])[:st["replicates"]]])
+        table = simulate_rows(camp, rows, "verify", out, calibrated, n_jobs, store, quiet, scheduler)
+    ok = table[table.get("status", pd.Series(["ok"] * len(table))) != "failed"]
+    sim = ok.groupby(cond)[RESPONSE].agg(["mean", "std", "count"]).reset_index()
+    t = meas[[cond, st["measured_column"]]].rename(columns={st["measured_column"]: "measured_N"})
+    t = t.merge(sim.rename(columns={"mean": "simulated_N", "std": "simulated_sd", "count": "n"}), on=cond,
+                how="left")
+    t["relative_error"] = (t["simulated_N"] - t["measured_N"]).abs() / t["measured_N"]
+    d = out / "verify"
+    d.mkdir(parents=True, exist_ok=True)
+    write_csv_atomic(t, d / "verify.csv")
+    plt = _fig()
+    fig, ax = plt.subplots(figsize=(4.5, 4.5))
+    ax.errorbar(t["measured_N"], t["simulated_N"], yerr=t["simulated_sd"].fillna(0), fmt="o", capsize=3)
+    lim = [0, 1.1 * float(np.nanmax(t[["measured_N", "simulated_N"]].values))]
+    ax.plot(lim, lim, "k--", lw=1)
+    for _, r in t.iterrows():
+        ax.annotate(f"{r[cond]:g}", (r["measured_N"], r["simulated_N"]), textcoords="offset points", xytext=(5, 5))
+    ax.set_xlabel("measured F_max (N)")
+    ax.set_ylabel("simulated F_max (N)")
+    _save(fig, d / "parity.png")
+    man = _base_manifest(camp, "verify")
+    man.update({"calibrated": calibrated, "measured": str(mpath), "table": t.to_dict(orient="records"),
+                "rmse_N": float(np.sqrt(np.nanmean((t["simulated_N"] - t["measured_N"]) ** 2)))})
+    write_json(d / "manifest.json", man)
+    return t
+
+
+def _read_results(path: Path, required: Sequence[str]) -> pd.DataFrame:
+    from ..errors import InputError
+
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"{path}: results file not found")
+    try:
+        df = pd.read_csv(path)
+    except Exception as exc:  # pandas parser errors
+        raise InputError(f"{path}: not a readable CSV ({exc})") from None
+    missing = [c for c in required if c not in df.columns]
+    if missing:
+        raise InputError(f"{path}: missing column(s) {', '.join(missing)}; columns are {', '.join(df.columns)}")
+    return df
