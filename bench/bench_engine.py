@@ -12,6 +12,7 @@ straw (about 90 s for the paper's straw), later calls reuse the cached packing.
 from __future__ import annotations
 
 import argparse
+import json
 import re
 import subprocess
 import sys
@@ -102,7 +103,10 @@ def measure(spec: specmod.RunSpec, steps: int, keep: Path | None = None) -> dict
     r = parse_log(text)
     if r["steps"] != steps:
         raise SystemExit(f"LIGGGHTS ran {r['steps']} steps, asked {steps}")
-    r.update(prep_s=prep_s, wall_s=wall)
+    meta = json.loads(job.files["params.json"])
+    r.update(prep_s=prep_s, wall_s=wall, dt_s=float(meta["timestep"]["dt_s"]))
+    r["blade_travel_mm"] = 1e3 * steps * r["dt_s"] * float(meta["params"]["speed_m_s"])
+    r["clearance_mm"] = float(meta["params"]["clearance_mm"])
     r["steps_per_s"] = steps / r["loop_s"]
     r["ns_per_bond_step"] = 1e9 * r["bond_s"] / r["bond_steps"] if r["bond_steps"] else float("nan")
     r["ratio"] = r["bond_s"] / r["pair_s"] if r["pair_s"] > 0 else float("nan")
@@ -115,6 +119,9 @@ def table(r: dict[str, float]) -> str:
         ("bonds (formed)", f"{r['bonds']:d}"),
         ("bonds per particle", f"{2 * r['bonds'] / r['particles']:.2f}"),
         ("steps", f"{r['steps']:d}"),
+        ("dt (s)", f"{r['dt_s']:.3g}"),
+        ("blade travel (mm)", f"{r['blade_travel_mm']:.3f}  (clearance {r['clearance_mm']:g} mm: "
+                              f"{'blade not yet on the straw' if r['blade_travel_mm'] < r['clearance_mm'] else 'cutting'})"),
         ("steps/s (LIGGGHTS loop)", f"{r['steps_per_s']:.1f}"),
         ("loop time (s)", f"{r['loop_s']:.3f}"),
         ("bond-model ns per bond-step", f"{r['ns_per_bond_step']:.1f}"),

@@ -19,7 +19,7 @@ SOURCE = ROOT / "engine" / "calib_lmp.cpp"
 BUILD_DIR = ROOT / "engine" / "build"
 MPI_INC = "/usr/lib/x86_64-linux-gnu/openmpi/include"
 MPI_LIB = "/usr/lib/x86_64-linux-gnu/openmpi/lib"
-CXXFLAGS = ["-O3", "-march=native", "-std=c++11", "-DOMPI_SKIP_MPICXX", "-DLAMMPS_SMALLBIG"]
+CXXFLAGS = ["-O3", "-march=native", "-std=c++14", "-DOMPI_SKIP_MPICXX", "-DLAMMPS_SMALLBIG"]
 INSTALL_HINT = "install it with: make setup (apt-get install liggghts libliggghts-dev libopenmpi-dev g++)"
 
 
@@ -58,7 +58,8 @@ def build(force: bool = False) -> Path:
     res = subprocess.run(cmd, capture_output=True, text=True)
     if res.returncode != 0:
         tmp.unlink(missing_ok=True)
-        last = (res.stderr.strip().splitlines() or ["?"])[-1]
+        errs = [ln for ln in res.stderr.splitlines() if "error" in ln] or res.stderr.strip().splitlines() or ["?"]
+        last = errs[0]
         raise EngineError(f"building calib-lmp failed: {last} ({INSTALL_HINT})")
     os.replace(tmp, out)
     link.unlink(missing_ok=True)

@@ -103,8 +103,8 @@ def deck_variables(p: Mapping[str, Any], packing: Packing) -> dict[str, Any]:
 
 
 def sim_box(p: Mapping[str, Any], blade_info: Mapping[str, Any]) -> tuple[float, ...]:
-    """Simulation box (m): the straw plus 10 particle diameters, the fixture and the blade over its whole stroke."""
-    m = 10 * p["particle_diameter_mm"] * (1 + p["size_spread"])
+    """Simulation box (m): the straw plus 25 particle diameters (fragments thrown by the cut stay in), the fixture and the blade over its whole stroke."""
+    m = 25 * p["particle_diameter_mm"] * (1 + p["size_spread"])
     (bx0, by0, bz0), (bx1, by1, bz1) = blade_info["bbox_mm"]
     R = p["diameter_mm"] / 2
     hx = max(p["length_mm"] / 2 + m, (bx1 - bx0) / 2 + m)

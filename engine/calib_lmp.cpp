@@ -4,6 +4,7 @@
 // passes every line to the engine, except calib's own commands:
 //
 //   calib_bond create FIXID gap G rmul L kn KN ks KS ten T coh C [betan B] [betas B] [cut_x X]
+//                     [shell_r R shell_kmul K shell_smul S] [axial_kmul K axial_smul S]
 //       Form bonds once between every pair whose surface gap is <= G (m) and install the bond force callback on the
 //       `fix FIXID all external pf/callback 1 1` defined earlier in the deck.  Bonds crossing the plane x = X are
 //       counted separately (the cut plane).
@@ -21,6 +22,8 @@
 // rotated with the contact plane each step.  Breaks when sigma = Fn/A + |Mb| Rb/I >= ten (tension/bending) or
 // tau = |Fs|/A + |Mt| Rb/J >= coh (shear/twist).  Optional viscous bond damping with critical ratios betan, betas:
 // c = 2 beta sqrt(m_eff k) on the relative normal/shear velocity (not counted in the strength check).
+// Per-bond multipliers (calib's effect library): bonds in an outer shell (midpoint further than shell_r from the x
+// axis: rind over pith) and axial anisotropy (1 + (mul - 1) cos^2 of the bond's angle to the straw axis).
 // Serial only (boundary f f f, one process): forces on ghost atoms are not reverse-communicated by fix external.
 
 #include "lammps.h"
@@ -30,6 +33,7 @@
 #include "fix_external.h"
 #include "input.h"
 #include "modify.h"
+#include "neighbor.h"
 #include "update.h"
 #include "library.h"
 
@@ -61,25 +65,33 @@ inline double norm(Vec a) { return std::sqrt(dot(a, a)); }
 inline Vec load(const double *p) { return {p[0], p[1], p[2]}; }
 inline void add(double *p, Vec a) { p[0] += a.x; p[1] += a.y; p[2] += a.z; }
 
-struct Bond {
-  int t1, t2;         // atom tags
-  double d0;          // reference centre distance (m)
-  double rb, A, I, J; // bond radius, area, second moments
-  double knA, ksA, knI, ksJ;
-  double cn, cs;      // dashpot coefficients (N s/m)
-  Vec fs;             // shear force on atom 2 (N)
-  double mt;          // twisting moment on atom 2 about n (N m)
-  Vec mb;             // bending moment on atom 2 (N m)
-  bool cross;         // crosses the cut plane
-  bool intact;
+// Bonds in structure-of-arrays form; broken bonds are swap-removed so the hot loop touches intact bonds only.
+struct Bonds {
+  std::vector<int> t1, t2;            // atom tags
+  std::vector<int> i, j;              // cached local indices (refreshed after every neighbor build / sort)
+  std::vector<double> d0, rb, A, I, J, knA, ksA, knI, ksJ, cn, cs, ten, coh;
+  std::vector<double> invA, rb_over_rmom;  // 1/A and A Rb / I = 4 / Rb (so Rb/I = rb_over_rmom / A)
+  std::vector<double> fs, mb;         // 3 per bond: shear force and bending moment on atom 2
+  std::vector<double> mt;             // twisting moment on atom 2 about n
+  std::vector<char> cross;            // crosses the cut plane
+  size_t size() const { return t1.size(); }
+  void remove(size_t k) {             // swap-remove bond k
+    const size_t e = size() - 1;
+    auto mv = [&](auto &v) { v[k] = v[e]; v.pop_back(); };
+    mv(t1); mv(t2); mv(i); mv(j); mv(d0); mv(rb); mv(A); mv(I); mv(J); mv(knA); mv(ksA); mv(knI); mv(ksJ);
+    mv(cn); mv(cs); mv(ten); mv(coh); mv(mt); mv(cross); mv(invA); mv(rb_over_rmom);
+    for (int c = 0; c < 3; ++c) { fs[3 * k + c] = fs[3 * e + c]; mb[3 * k + c] = mb[3 * e + c]; }
+    fs.resize(3 * e); mb.resize(3 * e);
+  }
 };
 
 struct Model {
   LAMMPS *lmp = nullptr;
-  std::vector<Bond> bonds;
-  double ten = 0, coh = 0;
+  Bonds b;
+  bool created = false;
   bigint last_step = -1;
-  long intact = 0, intact_cross = 0, total_cross = 0;
+  bigint index_stamp = -1;   // neighbor->ncalls when the local indices were cached
+  long total = 0, total_cross = 0, intact_cross = 0;
   FILE *breaks = nullptr;
   FILE *dump = nullptr;
   int dump_every = 0;
@@ -95,92 +107,96 @@ void die(const std::string &msg) {
   std::exit(1);
 }
 
-// Break check and force assembly for one bond.  advance=false re-applies the state (setup call, same step).
+void record_break(size_t k, bigint step, double time, const char *mode, Vec c, double sigma, double tau, double fn,
+                  double fs) {
+  if (g.b.cross[k]) --g.intact_cross;
+  if (g.breaks)
+    std::fprintf(g.breaks, "%ld,%.9g,%d,%d,%s,%.9g,%.9g,%.9g,%.9g,%.9g,%.9g,%.9g\n", (long)step, time, g.b.t1[k],
+                 g.b.t2[k], mode, c.x, c.y, c.z, sigma, tau, fn, fs);
+  g.b.remove(k);
+}
+
+void refresh_indices(Atom *atom) {
+  Bonds &b = g.b;
+  for (size_t k = 0; k < b.size(); ++k) {
+    b.i[k] = atom->map(b.t1[k]);
+    b.j[k] = atom->map(b.t2[k]);
+  }
+}
+
+// Force assembly and break check for every intact bond.  advance=false re-applies the state (setup call, same step).
 void bond_callback(void *, bigint step, int nlocal, int *, double **x, double **fext) {
   auto t0 = std::chrono::steady_clock::now();
   Atom *atom = g.lmp->atom;
   double **v = atom->v, **omega = atom->omega, **torque = atom->torque;
-  double *radius = atom->radius;
+  const double *radius = atom->radius;
   const double dt = g.lmp->update->dt;
   const bool advance = step != g.last_step;
   g.last_step = step;
   for (int i = 0; i < nlocal; ++i) fext[i][0] = fext[i][1] = fext[i][2] = 0.0;
   const double time = g.lmp->update->atime + (step - g.lmp->update->atimestep) * dt;
-
-  for (Bond &b : g.bonds) {
-    if (!b.intact) continue;
-    const int i = atom->map(b.t1), j = atom->map(b.t2);
+  if (g.lmp->neighbor->ncalls != g.index_stamp) {  // atoms may have been sorted or lost: re-map
+    refresh_indices(atom);
+    g.index_stamp = g.lmp->neighbor->ncalls;
+  }
+  Bonds &b = g.b;
+  for (size_t k = 0; k < b.size();) {
+    const int i = b.i[k], j = b.j[k];
     if (i < 0 || j < 0 || i >= nlocal || j >= nlocal) {  // an atom was lost: the bond goes with it
-      b.intact = false;
-      --g.intact;
-      if (b.cross) --g.intact_cross;
-      if (g.breaks) std::fprintf(g.breaks, "%ld,%.9g,%d,%d,lost,nan,nan,nan,nan,nan,nan,nan\n", (long)step, time, b.t1, b.t2);
+      record_break(k, step, time, "lost", {NAN, NAN, NAN}, NAN, NAN, NAN, NAN);
       continue;
     }
     const Vec xi = load(x[i]), xj = load(x[j]);
-    Vec d = xj - xi;
-    const double dist = norm(d);
+    const Vec d = xj - xi;
+    const double dist = std::sqrt(dot(d, d));
     const Vec n = (1.0 / dist) * d;
     const double ri = radius[i], rj = radius[j];
     const double half_gap = 0.5 * (dist - ri - rj);
-    const Vec rci = (ri + half_gap) * n;         // centre i -> contact point
-    const Vec rcj = (-(rj + half_gap)) * n;      // centre j -> contact point
+    const Vec rci = (ri + half_gap) * n;     // centre i -> contact point
+    const Vec rcj = (-(rj + half_gap)) * n;  // centre j -> contact point
     const Vec wi = load(omega[i]), wj = load(omega[j]);
     const Vec vc = (load(v[j]) + cross(wj, rcj)) - (load(v[i]) + cross(wi, rci));
     const double vn = dot(vc, n);
     const Vec vt = vc - vn * n;
-
+    double *fsk = &b.fs[3 * k], *mbk = &b.mb[3 * k];
+    Vec fs = load(fsk), mb = load(mbk);
     if (advance) {
-      // rotate the stored shear force and bending moment into the new contact plane, keeping their magnitude
-      double m0 = norm(b.fs);
-      Vec fs = b.fs - dot(b.fs, n) * n;
-      double m1 = norm(fs);
-      b.fs = (m1 > 0) ? (m0 / m1) * fs : fs;
-      m0 = norm(b.mb);
-      Vec mb = b.mb - dot(b.mb, n) * n;
-      m1 = norm(mb);
-      b.mb = (m1 > 0) ? (m0 / m1) * mb : mb;
-      // increments from the relative motion during dt
-      b.fs = b.fs - (b.ksA * dt) * vt;
+      // keep the stored shear force and bending moment in the current contact plane, then add the increments
+      fs = fs - dot(fs, n) * n - (b.ksA[k] * dt) * vt;
       const Vec wr = wj - wi;
       const double wn = dot(wr, n);
-      b.mt -= b.ksJ * wn * dt;
-      b.mb = b.mb - (b.knI * dt) * (wr - wn * n);
+      b.mt[k] -= b.ksJ[k] * wn * dt;
+      mb = mb - dot(mb, n) * n - (b.knI[k] * dt) * (wr - wn * n);
+      fsk[0] = fs.x; fsk[1] = fs.y; fsk[2] = fs.z;
+      mbk[0] = mb.x; mbk[1] = mb.y; mbk[2] = mb.z;
     }
-    const double fn = b.knA * (dist - b.d0);  // tension positive
-    const double fs_mag = norm(b.fs), mb_mag = norm(b.mb);
-    const double sigma = fn / b.A + mb_mag * b.rb / b.I;
-    const double tau = fs_mag / b.A + std::fabs(b.mt) * b.rb / b.J;
-    if (advance && (sigma >= g.ten || tau >= g.coh)) {
-      b.intact = false;
-      --g.intact;
-      if (b.cross) --g.intact_cross;
-      if (g.breaks) {
-        const Vec c = xi + rci;
-        const char *mode = (sigma / g.ten >= tau / g.coh) ? "tension" : "shear";
-        std::fprintf(g.breaks, "%ld,%.9g,%d,%d,%s,%.9g,%.9g,%.9g,%.9g,%.9g,%.9g,%.9g\n", (long)step, time, b.t1,
-                     b.t2, mode, c.x, c.y, c.z, sigma, tau, fn, fs_mag);
-      }
+    const double fn = b.knA[k] * (dist - b.d0[k]);  // tension positive
+    const double fs_mag = std::sqrt(dot(fs, fs)), mb_mag = std::sqrt(dot(mb, mb));
+    const double sigma = (fn + mb_mag * b.rb_over_rmom[k]) * b.invA[k];  // Fn/A + |Mb| Rb/I  (Rb/I = 4/(A Rb))
+    const double tau = (fs_mag + std::fabs(b.mt[k]) * b.rb_over_rmom[k] * 0.5) * b.invA[k];  // |Fs|/A + |Mt| Rb/J
+    if (advance && (sigma >= b.ten[k] || tau >= b.coh[k])) {
+      const char *mode = (sigma / b.ten[k] >= tau / b.coh[k]) ? "tension" : "shear";
+      record_break(k, step, time, mode, xi + rci, sigma, tau, fn, fs_mag);
       continue;
     }
     // force on j: spring (tension pulls j toward i) + shear + dashpots; i gets the opposite
-    const Vec fj = (-fn - b.cn * vn) * n + b.fs - b.cs * vt;
+    const Vec fj = (-fn - b.cn[k] * vn) * n + fs - b.cs[k] * vt;
     add(fext[j], fj);
     add(fext[i], -1.0 * fj);
-    const Vec m = b.mt * n + b.mb;
+    const Vec m = b.mt[k] * n + mb;
     add(torque[j], cross(rcj, fj) + m);
     add(torque[i], cross(rci, -1.0 * fj) - 1.0 * m);
+    ++k;
   }
-  if (advance) g.bond_steps += g.intact;
+  if (advance) g.bond_steps += (double)b.size();
 
   if (g.dump && advance && g.dump_every > 0 && step % g.dump_every == 0) {
-    for (const Bond &b : g.bonds) {
-      if (!b.intact) continue;
-      const int i = atom->map(b.t1), j = atom->map(b.t2);
+    for (size_t k = 0; k < b.size(); ++k) {
+      const int i = b.i[k], j = b.j[k];
       const double dist = norm(load(x[j]) - load(x[i]));
-      const double fn = b.knA * (dist - b.d0);
-      std::fprintf(g.dump, "%ld,%d,%d,%.12g,%.12g,%.12g,%.12g,%.12g,%.12g\n", (long)step, b.t1, b.t2, dist, fn,
-                   norm(b.fs), b.mt, norm(b.mb), b.A);
+      const double fn = b.knA[k] * (dist - b.d0[k]);
+      std::fprintf(g.dump, "%ld,%d,%d,%.12g,%.12g,%.12g,%.12g,%.12g,%.12g\n", (long)step, b.t1[k], b.t2[k], dist,
+                   fn, norm(load(&b.fs[3 * k])), b.mt[k], norm(load(&b.mb[3 * k])), b.A[k]);
     }
   }
   g.seconds += std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
@@ -204,12 +220,15 @@ double num(const std::vector<std::string> &w, size_t k, const std::string &what)
 
 void bond_create(LAMMPS *lmp, const std::vector<std::string> &w) {
   if (w.size() < 3) die("calib_bond create needs a fix ID");
+  if (g.created) die("calib_bond create: bonds already created (bonds form once)");
   if (lmp->comm->nprocs != 1) die("calib_bond runs on one process only (run one serial engine per core)");
+  if (lmp->atom->map_style == 0) die("calib_bond create needs 'atom_modify map array' before the box is defined");
   const int ifix = lmp->modify->find_fix(w[2].c_str());
   if (ifix < 0) die("calib_bond create: no fix with ID " + w[2]);
   FixExternal *fe = dynamic_cast<FixExternal *>(lmp->modify->fix[ifix]);
   if (!fe) die("calib_bond create: fix " + w[2] + " is not a fix external");
   double gap = 0, rmul = 0.5, kn = -1, ks = -1, ten = -1, coh = -1, betan = 0, betas = 0, cut_x = NAN;
+  double shell_r = INFINITY, shell_k = 1, shell_s = 1, axial_k = 1, axial_s = 1;
   for (size_t k = 3; k < w.size(); k += 2) {
     const std::string &key = w[k];
     const double val = num(w, k + 1, key);
@@ -222,13 +241,17 @@ void bond_create(LAMMPS *lmp, const std::vector<std::string> &w) {
     else if (key == "betan") betan = val;
     else if (key == "betas") betas = val;
     else if (key == "cut_x") cut_x = val;
+    else if (key == "shell_r") shell_r = val;       // bonds whose midpoint is further than shell_r from the x axis
+    else if (key == "shell_kmul") shell_k = val;    //   get stiffness x shell_kmul
+    else if (key == "shell_smul") shell_s = val;    //   and strength x shell_smul (rind vs pith)
+    else if (key == "axial_kmul") axial_k = val;    // anisotropy: multiplier 1 + (mul - 1) cos^2(angle to x axis)
+    else if (key == "axial_smul") axial_s = val;
     else die("calib_bond create: unknown keyword " + key);
   }
-  if (kn <= 0 || ks <= 0 || ten <= 0 || coh <= 0 || rmul <= 0 || gap < 0)
-    die("calib_bond create: kn, ks, ten, coh, rmul must be > 0 and gap >= 0");
+  if (kn <= 0 || ks <= 0 || ten <= 0 || coh <= 0 || rmul <= 0 || gap < 0 || shell_k <= 0 || shell_s <= 0 ||
+      axial_k <= 0 || axial_s <= 0)
+    die("calib_bond create: kn, ks, ten, coh, rmul and multipliers must be > 0 and gap >= 0");
   g.lmp = lmp;
-  g.ten = ten;
-  g.coh = coh;
   Atom *atom = lmp->atom;
   const int nlocal = atom->nlocal;
   double **x = atom->x;
@@ -238,6 +261,7 @@ void bond_create(LAMMPS *lmp, const std::vector<std::string> &w) {
   double rmax = 0;
   for (int i = 0; i < nlocal; ++i) rmax = std::max(rmax, atom->radius[i]);
   const double reach = 2 * rmax + gap;
+  Bonds &B = g.b;
   for (int a = 0; a < nlocal; ++a) {
     const int i = order[a];
     for (int bidx = a + 1; bidx < nlocal; ++bidx) {
@@ -247,35 +271,47 @@ void bond_create(LAMMPS *lmp, const std::vector<std::string> &w) {
       const double dist = norm(d);
       const double ri = atom->radius[i], rj = atom->radius[j];
       if (dist - ri - rj > gap) continue;
-      Bond b{};
-      b.t1 = atom->tag[i];
-      b.t2 = atom->tag[j];
-      b.d0 = dist;
-      b.rb = rmul * std::min(ri, rj);
-      b.A = M_PI * b.rb * b.rb;
-      b.I = 0.25 * M_PI * std::pow(b.rb, 4);
-      b.J = 2 * b.I;
-      b.knA = kn * b.A;
-      b.ksA = ks * b.A;
-      b.knI = kn * b.I;
-      b.ksJ = ks * b.J;
+      const Vec mid = 0.5 * (load(x[i]) + load(x[j]));
+      const bool shell = std::sqrt(mid.y * mid.y + mid.z * mid.z) > shell_r;
+      const double c2 = d.x * d.x / (dist * dist);
+      const double kmul = (shell ? shell_k : 1.0) * (1.0 + (axial_k - 1.0) * c2);
+      const double smul = (shell ? shell_s : 1.0) * (1.0 + (axial_s - 1.0) * c2);
+      const double rb = rmul * std::min(ri, rj);
+      const double A = M_PI * rb * rb, I = 0.25 * M_PI * std::pow(rb, 4), J = 2 * I;
       const double meff = atom->rmass[i] * atom->rmass[j] / (atom->rmass[i] + atom->rmass[j]);
-      b.cn = 2 * betan * std::sqrt(meff * b.knA);
-      b.cs = 2 * betas * std::sqrt(meff * b.ksA);
-      b.fs = {0, 0, 0};
-      b.mb = {0, 0, 0};
-      b.mt = 0;
-      b.cross = !std::isnan(cut_x) && (x[i][0] - cut_x) * (x[j][0] - cut_x) < 0;
-      b.intact = true;
-      g.bonds.push_back(b);
+      B.t1.push_back(atom->tag[i]);
+      B.t2.push_back(atom->tag[j]);
+      B.i.push_back(i);
+      B.j.push_back(j);
+      B.d0.push_back(dist);
+      B.rb.push_back(rb);
+      B.A.push_back(A);
+      B.I.push_back(I);
+      B.J.push_back(J);
+      B.knA.push_back(kmul * kn * A);
+      B.ksA.push_back(kmul * ks * A);
+      B.knI.push_back(kmul * kn * I);
+      B.ksJ.push_back(kmul * ks * J);
+      B.cn.push_back(2 * betan * std::sqrt(meff * kmul * kn * A));
+      B.cs.push_back(2 * betas * std::sqrt(meff * kmul * ks * A));
+      B.invA.push_back(1.0 / A);
+      B.rb_over_rmom.push_back(A * rb / I);
+      B.ten.push_back(smul * ten);
+      B.coh.push_back(smul * coh);
+      for (int c = 0; c < 3; ++c) { B.fs.push_back(0.0); B.mb.push_back(0.0); }
+      B.mt.push_back(0.0);
+      B.cross.push_back(!std::isnan(cut_x) && (x[i][0] - cut_x) * (x[j][0] - cut_x) < 0);
     }
   }
-  g.intact = (long)g.bonds.size();
+  g.created = true;
+  g.total = (long)B.size();
   g.intact_cross = 0;
-  for (const Bond &b : g.bonds) g.intact_cross += b.cross;
+  for (char c : B.cross) g.intact_cross += c;
   g.total_cross = g.intact_cross;
+  g.last_step = lmp->update->ntimestep;  // the setup call of the next run must not advance the state
+  g.index_stamp = -1;
   fe->set_callback(bond_callback, nullptr);
-  std::printf("CALIB_BONDS total %ld cross %ld\n", g.intact, g.intact_cross);
+  std::printf("CALIB_BONDS total %ld cross %ld\n", g.total, g.intact_cross);
   std::fflush(stdout);
 }
 
@@ -323,7 +359,7 @@ void calib_run(LAMMPS *lmp, const std::vector<std::string> &w) {
     const double time = lmp->update->atime + (lmp->update->ntimestep - lmp->update->atimestep) * lmp->update->dt;
     if (out) {
       std::fprintf(out, "%ld,%.9g,%ld,%ld,%ld,%.9g,%.9g,%.9g\n", (long)lmp->update->ntimestep, time,
-                   (long)lmp->atom->natoms, g.intact, g.intact_cross, f[0], f[1], f[2]);
+                   (long)lmp->atom->natoms, (long)g.b.size(), g.intact_cross, f[0], f[1], f[2]);
       std::fflush(out);
     }
     if (g.breaks) std::fflush(g.breaks);
@@ -352,7 +388,9 @@ void calib_bond(LAMMPS *lmp, const std::vector<std::string> &w) {
   } else if (w[1] == "list") {
     if (w.size() != 3) die("calib_bond list FILE");
     FILE *f = open_out(w[2], "id1,id2,d0,area,cross");
-    for (const Bond &b : g.bonds) std::fprintf(f, "%d,%d,%.12g,%.12g,%d\n", b.t1, b.t2, b.d0, b.A, (int)b.cross);
+    const Bonds &b = g.b;
+    for (size_t k = 0; k < b.size(); ++k)
+      std::fprintf(f, "%d,%d,%.12g,%.12g,%d\n", b.t1[k], b.t2[k], b.d0[k], b.A[k], (int)b.cross[k]);
     std::fclose(f);
   } else die("calib_bond: unknown sub-command " + w[1]);
 }

@@ -445,9 +445,6 @@ def test_setup_call_does_not_advance_shear(exe, tmp_path):
            F_plain_chunks_N=-res["plain_run_chunks"][1000][1], F_analytic_N=1e10 * GEOM.area * 0.02 * 1000 * DT)
 
 
-@pytest.mark.xfail(strict=True, reason="driver bug: Model::last_step starts at -1, so the first setup call after "
-                   "calib_bond create advances the shear/bending state with the velocities already present (one "
-                   "extra dt of relative motion); fix: set g.last_step = lmp->update->ntimestep in bond_create")
 def test_first_setup_does_not_advance_shear_of_moving_particles(exe, tmp_path):
     """Bond formed while the particles already move (a previous run): after k steps the shear force is
     pb_ks A x (tangential displacement since formation), not pb_ks A x v (k + 1) dt."""
@@ -462,9 +459,6 @@ def test_first_setup_does_not_advance_shear_of_moving_particles(exe, tmp_path):
         assert -force(frames[s][2])[1] == pytest.approx(1e10 * GEOM.area * us, rel=1e-4), s
 
 
-@pytest.mark.xfail(strict=True, reason="driver bug: a second `calib_bond create` appends a duplicate of every "
-                   "bond (CALIB_BONDS total 2 for one pair, double stiffness); it should fail with ERROR (or "
-                   "replace the bonds)")
 def test_second_create_does_not_duplicate_bonds(exe, tmp_path):
     deck = header() + "fix mv2 p2 move linear 0.04 0 0\n" + bond_lines(1e10, 1e10, 1e12, 1e12) + \
         "calib_bond create pb gap 1e-5 rmul 0.5 kn 1e10 ks 1e10 ten 1e12 coh 1e12\ncalib_bond list list.csv\n" \
@@ -477,9 +471,6 @@ def test_second_create_does_not_duplicate_bonds(exe, tmp_path):
         assert any(ln.startswith("ERROR:") for ln in log.splitlines())
 
 
-@pytest.mark.xfail(strict=True, reason="driver bug: without `atom_modify map array` atom->map() finds no atom, "
-                   "so every bond is dropped as 'lost' on the first step, silently (exit 0, no force); "
-                   "bond_create should check atom->map_style and fail with ERROR")
 def test_missing_atom_map_is_an_error(exe, tmp_path):
     deck = header().replace("atom_modify map array\n", "") + "fix mv2 p2 move linear 0.04 0 0\n" + \
         bond_lines(1e10, 1e10, 1e12, 1e12) + "run 10\n"
