@@ -99,10 +99,11 @@ def engine_id(exe: Path | None = None) -> str:
     return f"calib-lmp-{_file_hash(str(exe), exe.stat().st_mtime)}+liggghts-{liggghts_version()}"
 
 
-def versions() -> dict[str, str]:
+def versions(exe: Path | None = None) -> dict[str, str]:
+    """Versions for manifests; `exe` is the binary a run used (default: the current build)."""
     from . import __version__
 
-    return {"calib": __version__, "liggghts": liggghts_version(), "calib_lmp": engine_id()}
+    return {"calib": __version__, "liggghts": liggghts_version(), "calib_lmp": engine_id(exe)}
 
 
 if __name__ == "__main__":  # python -m calib.engine  -> build

@@ -20,7 +20,7 @@ from typing import Any, Mapping
 import numpy as np
 import pandas as pd
 
-from . import deck, engine, geometry, physics, spec as specmod
+from . import deck, effects, engine, geometry, physics, spec as specmod
 from .errors import EngineError, InputError, SpecError
 from .pack import Packing, make_packing
 from .run.job import Job
@@ -75,9 +75,28 @@ def _stl_text(mesh) -> str:
         return geometry.write_stl(mesh, Path(tmp) / "m.stl").read_text()
 
 
+def effective_bond_params(p: Mapping[str, Any]) -> tuple[dict[str, Any], dict[str, float]]:
+    """Bond parameters after the active effects (calib.effects), and the per-bond options for calib_bond."""
+    a = effects.combine(p)
+    q = dict(p)
+    for key in ("pb_kn", "pb_ks"):
+        q[key] = p[key] * a.kmul
+    for key in ("pb_ten", "pb_coh"):
+        q[key] = p[key] * a.smul
+    return q, dict(a.bond_options)
+
+
+def stiffest_bond_params(p: Mapping[str, Any]) -> dict[str, Any]:
+    """Parameters with the stiffest bond any effect creates (for the timestep rule)."""
+    q, opts = effective_bond_params(p)
+    m = max(1.0, opts.get("shell_kmul", 1.0)) * max(1.0, opts.get("axial_kmul", 1.0))
+    return {**q, "pb_kn": q["pb_kn"] * m, "pb_ks": q["pb_ks"] * m}
+
+
 def deck_variables(p: Mapping[str, Any], packing: Packing) -> dict[str, Any]:
     """Every variable of templates/cut.in.j2 (pure)."""
-    ts = physics.timestep(p)
+    ts = physics.timestep(stiffest_bond_params(p))
+    q, bond_options = effective_bond_params(p)
     dt = ts["dt_s"]
     d_mean = float(2 * packing.radius.mean())
     m = physics.particle_mass(d_mean, p["density"])
@@ -94,8 +113,9 @@ def deck_variables(p: Mapping[str, Any], packing: Packing) -> dict[str, Any]:
         "gs_bb": g(p["beta_s"], p["ball_ball_ks"], m / 2), "gs_bf": g(p["beta_s"], p["ball_facet_ks"], m),
         "mu_bb": p["mu_ball_ball"], "mu": p["mu"], "dt": dt, "speed": p["speed_m_s"],
         "half_length": p["length_mm"] * 1e-3 / 2, "clamp_m": p["clamp_mm"] * 1e-3,
-        "bond_gap": p["gap"] * p["particle_diameter_mm"] * 1e-3, "pb_rmul": p["pb_rmul"], "pb_kn": p["pb_kn"],
-        "pb_ks": p["pb_ks"], "pb_ten": p["pb_ten"], "pb_coh": p["pb_coh"], "beta_n": p["beta_n"],
+        "bond_gap": p["gap"] * p["particle_diameter_mm"] * 1e-3, "pb_rmul": p["pb_rmul"], "pb_kn": q["pb_kn"],
+        "pb_ks": q["pb_ks"], "pb_ten": q["pb_ten"], "pb_coh": q["pb_coh"], "beta_n": p["beta_n"],
+        "bond_options": " ".join(f"{k} {v:.12g}" for k, v in bond_options.items()), "effects": effects.active(p),
         "beta_s": p["beta_s"], "nsteps": nsteps, "every": every, "stop_frac": p["stop_frac"],
         "params_hash": params_hash(p),
         "timestep": ts,
@@ -103,7 +123,7 @@ def deck_variables(p: Mapping[str, Any], packing: Packing) -> dict[str, Any]:
 
 
 def sim_box(p: Mapping[str, Any], blade_info: Mapping[str, Any]) -> tuple[float, ...]:
-    """Simulation box (m): the straw plus 25 particle diameters (fragments thrown by the cut stay in), the fixture and the blade over its whole stroke."""
+    """Simulation box (m): straw + 25 particle diameters (thrown fragments stay in), fixture, blade's whole stroke."""
     m = 25 * p["particle_diameter_mm"] * (1 + p["size_spread"])
     (bx0, by0, bz0), (bx1, by1, bz1) = blade_info["bbox_mm"]
     R = p["diameter_mm"] / 2
@@ -118,12 +138,12 @@ def build_job(spec: specmod.RunSpec, stage: str = "run", label: Mapping[str, Any
               packing: Packing | None = None) -> Job:
     """Everything one engine run needs, as a content-addressed Job (packing computed or reused first)."""
     p = spec.params
-    physics.timestep(p)  # refuse an unstable dt before any work
+    physics.timestep(stiffest_bond_params(p))  # refuse an unstable dt before any work
     blade_text, blade_info = blade_stl_text(spec)
     packing = packing or make_packing(p)
     var = deck_variables(p, packing)
     cut = deck.render("cut.in.j2", var)
-    meta = {"params": p, "timestep": var["timestep"], "nsteps": var["nsteps"], "every": var["every"],
+    meta = {"params": p, "effects": var["effects"], "timestep": var["timestep"], "nsteps": var["nsteps"], "every": var["every"],
             "packing": dict(packing.info), "blade": {k: blade_info[k] for k in ("volume_mm3", "bbox_mm")},
             "params_hash": var["params_hash"]}
     files = {"cut.in": cut, "straw.data": packing.data_file(p["density"], sim_box(p, blade_info)),

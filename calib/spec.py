@@ -25,6 +25,7 @@ SCHEMA: dict[str, dict[str, tuple[Any, str, str]]] = {
         "size_spread": (0.0, "frac", "relative half-width of the particle size range (0 = monodisperse)"),
         "density": (243.0, "pos", "particle density rho (kg/m3)"),
         "seed": (1, "int+", "packing replicate seed"),
+        "moisture_pct": (17.2, "nonneg", "straw moisture content (wet basis, %); used by the moisture effect"),
     },
     "contact": {
         "ball_ball_kn": (5e3, "pos", "ball-ball normal stiffness (N/m)"),
@@ -68,6 +69,14 @@ SCHEMA: dict[str, dict[str, tuple[Any, str, str]]] = {
         "vtk": (False, "bool", "write VTK files (particles, bonds, blade) for ParaView"),
     },
 }
+
+def _effects_schema() -> dict[str, tuple[Any, str, str]]:
+    from .effects import spec_keys
+
+    return spec_keys()
+
+
+SCHEMA["effects"] = _effects_schema()
 
 FLAT: dict[str, str] = {key: sec for sec, keys in SCHEMA.items() for key in keys}
 if len(FLAT) != sum(len(k) for k in SCHEMA.values()):  # pragma: no cover - schema sanity

@@ -33,7 +33,8 @@ def run_spec(spec: specmod.RunSpec, out: Path, store: Path | None = None, quiet:
         raise EngineError(f"engine run failed: {row['reason']} (log: {row['run_dir']}/log.txt)")
     run_dir = Path(row["run_dir"])
     summary = dict(report.summaries[0])
-    summary.update({"engine": engine.versions(), "run_dir": str(run_dir), "status": row["status"]})
+    summary.update({"engine": {**engine.versions(Path(job.argv[0])), "engine_id": job.engine_id},
+                    "run_dir": str(run_dir), "status": row["status"]})
     tmp = out.parent / f".{out.name}.tmp-{os.getpid()}"
     shutil.rmtree(tmp, ignore_errors=True)
     simulate.write_products(run_dir, tmp, summary)
