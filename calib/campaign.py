@@ -4,7 +4,7 @@
     [[factor]]  name (a run-spec key), low, high, scale = "log" | "linear", base (optional)
     [single_factor] levels = 5, alpha = 0.05
     [steepest]  n_steps = 5, step (coded units), start, factors, direction = {name = weight}
-    [ccd]       n_center = 5, scale, elimination, verify_replicates
+    [ccd]       n_center = 5, scale ("auto" = each factor's own scale), elimination, verify_replicates
     [verify]    measured (CSV path), condition (a run-spec key, e.g. diameter_mm), measured_column
 """
 from __future__ import annotations
@@ -23,7 +23,7 @@ STAGE_SCHEMA: dict[str, dict[str, tuple[Any, type | tuple]]] = {
     "single_factor": {"levels": (5, int), "alpha": (0.05, float)},
     "steepest": {"n_steps": (5, int), "step": (0.25, (int, float)), "start": (-2, int), "factors": ([], list),
                  "direction": ({}, dict)},
-    "ccd": {"n_center": (5, int), "scale": ("linear", str), "elimination": (False, bool),
+    "ccd": {"n_center": (5, int), "scale": ("auto", str), "elimination": (False, bool),
             "verify_replicates": (3, int), "factors": ([], list)},
     "verify": {"measured": ("", str), "condition": ("diameter_mm", str), "measured_column": ("f_max_N", str),
                "replicates": (3, int)},

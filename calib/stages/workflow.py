@@ -212,7 +212,8 @@ def ccd(camp: Campaign | None, out: Path, results: Path | None = None, optimize:
             facs = [camp.factor(n) for n in st["factors"]]
         else:
             sm = read_manifest(out, "steepest")
-            facs = [Factor(n, lv["low"], lv["high"], scale=st["scale"], base=lv["center"])
+            facs = [Factor(n, lv["low"], lv["high"], base=lv["center"],
+                           scale=camp.factor(n).scale if st["scale"] == "auto" else st["scale"])
                     for n, lv in sm["ccd_levels"].items()]
             fixed = dict(sm.get("fixed", {}))
         design = ccdmod.ccd_design(facs, n_center=st["n_center"])

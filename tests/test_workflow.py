@@ -1,0 +1,111 @@
+"""The paper's workflow: analysis of the paper's own tables (no engine) and a tiny campaign on the real engine."""
+import json
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+from typer.testing import CliRunner
+
+from calib.cli import app
+
+ROOT = Path(__file__).resolve().parents[1]
+PAPER = ROOT.parent / "shared" / "paper"
+if not PAPER.exists():  # CI clones the repo alone: the tables are copied under tests/data
+    PAPER = ROOT / "tests" / "data" / "paper"
+TINY = ROOT / "campaigns" / "tiny_campaign.toml"
+
+
+def invoke(args):
+    res = CliRunner().invoke(app, args)
+    return res
+
+
+def test_ccd_on_the_papers_table(tmp_path):
+    res = invoke(["ccd", "--results", str(PAPER / "table5_ccd.csv"), "--optimize", "--target", "199",
+                  "--out", str(tmp_path)])
+    assert res.exit_code == 0, res.output
+    info = json.loads((tmp_path / "ccd" / "ccd_model.json").read_text())
+    # independent: numpy least squares on the full quadratic in coded units
+    t = pd.read_csv(PAPER / "table5_ccd.csv")
+    A, B, y = t["A_coded"].values, t["B_coded"].values, t["f_max_N"].values
+    X = np.column_stack([np.ones_like(A), A, B, A * B, A ** 2, B ** 2])
+    beta = np.linalg.lstsq(X, y, rcond=None)[0]
+    r2 = 1 - ((y - X @ beta) ** 2).sum() / ((y - y.mean()) ** 2).sum()
+    assert info["r2"] == pytest.approx(r2, rel=1e-9)
+    assert info["model_p"] > 0.05  # the paper's "P < 0.0001" does not follow from its own Table 5
+    opt = info["optimum"]
+    assert opt["predicted"] == pytest.approx(199, abs=1e-6)
+    x = np.array([opt["coded"]["A_coded"], opt["coded"]["B_coded"]])
+    row = np.array([1, x[0], x[1], x[0] * x[1], x[0] ** 2, x[1] ** 2])
+    assert row @ beta == pytest.approx(199, abs=1e-6)
+    assert (tmp_path / "ccd" / "ccd_contour.png").exists()
+
+
+def test_steepest_on_the_papers_table(tmp_path):
+    res = invoke(["steepest", "--results", str(PAPER / "table3_steepest.csv"), "--target", "199",
+                  "--out", str(tmp_path)])
+    assert res.exit_code == 0, res.output
+    man = json.loads((tmp_path / "steepest" / "manifest.json").read_text())
+    assert man["best_step"] == 3
+    assert man["ccd_levels"]["ball_facet_kn"] == {"low": 15000.0, "center": 20000.0, "high": 25000.0}
+    table = pd.read_csv(tmp_path / "steepest" / "steepest.csv")
+    assert table["rel_error_pct"].iloc[0] == pytest.approx(100 * 88 / 199)  # the paper prints 79.3
+
+
+@pytest.mark.parametrize("args,words", [
+    (["ccd", "--results", "MISSING.csv", "--optimize", "--target", "199"], ["MISSING.csv"]),
+    (["ccd", "--results", "BADCOLS", "--optimize", "--target", "199"], ["A_coded"]),
+    (["ccd", "--results", "TABLE5", "--optimize", "--target", "5000"], ["target"]),
+    (["ccd", "--results", "FEW", "--optimize", "--target", "199"], ["runs"]),
+    (["single-factor", str(TINY), "--results", "ONELEVEL"], ["level"]),
+])
+def test_workflow_bad_input(tmp_path, args, words):
+    t = pd.read_csv(PAPER / "table5_ccd.csv")
+    subs = {"BADCOLS": t.drop(columns=["A_coded"]), "TABLE5": t, "FEW": t.head(4),
+            "ONELEVEL": pd.DataFrame({"factor": ["pb_ten"] * 3, "pb_ten": [5e4] * 3, "ball_facet_kn": [17662.0] * 3,
+                                      "seed": [1, 2, 3], "f_max_N": [1.0, 1.1, 0.9]})}
+    args = [str(tmp_path / "MISSING.csv") if a == "MISSING.csv" else a for a in args]
+    for k, df in subs.items():
+        if k in args:
+            p = tmp_path / f"{k}.csv"
+            df.to_csv(p, index=False)
+            args = [str(p) if a == k else a for a in args]
+    import subprocess
+    import sys
+
+    res = subprocess.run([sys.executable, "-m", "calib.cli", *args, "--out", str(tmp_path / "o")],
+                         capture_output=True, text=True, cwd=ROOT)
+    assert res.returncode != 0
+    assert "Traceback" not in res.stderr
+    lines = [ln for ln in res.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1, res.stderr
+    for w in words:
+        assert w.lower() in lines[0].lower(), lines[0]
+
+
+@pytest.mark.engine
+@pytest.mark.slow
+def test_tiny_campaign_end_to_end(tmp_path):
+    """screening -> steepest -> CCD + optimisation + verification runs -> verify -> report, on the real engine."""
+    out = tmp_path / "c"
+    for args in (["single-factor", str(TINY)], ["steepest", str(TINY)], ["ccd", str(TINY), "--optimize"],
+                 ["verify", str(TINY)]):
+        res = invoke([*args, "--out", str(out), "--quiet"])
+        assert res.exit_code == 0, (args, res.output, res.exception)
+    sf = json.loads((out / "single_factor" / "manifest.json").read_text())
+    assert "pb_ten" in sf["significant"]  # bond strength controls a brittle straw's cutting force
+    assert len(pd.read_csv(out / "single_factor" / "results.csv")) == 2 * 3 * 2
+    st = json.loads((out / "steepest" / "manifest.json").read_text())
+    assert st["best_step"] == 2  # the target lies inside the path
+    design = pd.read_csv(out / "ccd" / "ccd_design.csv")
+    assert len(design) == 4 + 4 + 3 and (design["status"] != "failed").all()
+    model = json.loads((out / "ccd" / "ccd_model.json").read_text())
+    assert model["verification"]["n"] == 2
+    ver = pd.read_csv(out / "verify" / "verify.csv")
+    assert list(ver["diameter_mm"]) == [5.5, 6.0, 6.5] and ver["simulated_N"].notna().all()
+    res = invoke(["report", str(out)])
+    assert res.exit_code == 0, res.output
+    md = (out / "report.md").read_text()
+    for title in ("Single-factor", "Steepest", "Central composite", "Verification"):
+        assert title in md
