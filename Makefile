@@ -3,7 +3,7 @@ VENV := .venv/bin
 CALIB := $(VENV)/calib
 OUT ?= out
 
-.PHONY: setup engine example test test-fast bench bench-engine bench-runner paper-ci paper clean
+.PHONY: setup engine example test test-fast bench bench-engine bench-runner bench-calibrate workflow paper-ci paper paper-tables clean
 
 setup:
 	@bash scripts/setup.sh
@@ -22,13 +22,37 @@ test: setup
 test-fast: setup
 	$(VENV)/python -m pytest -q -m "not slow"
 
-bench: bench-engine bench-runner
+bench: bench-engine bench-runner bench-calibrate
 
 bench-engine: setup
 	$(VENV)/python bench/bench_engine.py
 
 bench-runner: setup
-	$(VENV)/python bench/bench_runner.py --jobs 2
+	$(VENV)/python bench/bench_runner.py --jobs 2 --n 8 --factory calib.stages.tiny_jobs:make
+
+bench-calibrate: setup
+	$(VENV)/python bench/bench_calibrate.py
+
+## The paper's workflow, end to end. paper-ci: the tiny campaign (minutes); paper: the paper's resolution (hours).
+CAMPAIGN ?= campaigns/tiny_campaign.toml
+WF := $(OUT)/workflow
+workflow: setup
+	$(CALIB) single-factor $(CAMPAIGN) --out $(WF) --quiet
+	$(CALIB) steepest $(CAMPAIGN) --out $(WF) --quiet
+	$(CALIB) ccd $(CAMPAIGN) --optimize --out $(WF) --quiet
+	$(CALIB) verify $(CAMPAIGN) --out $(WF) --quiet
+	$(CALIB) report $(WF)
+
+paper-ci:
+	$(MAKE) workflow CAMPAIGN=campaigns/tiny_campaign.toml WF=$(OUT)/paper-ci
+
+paper:
+	$(MAKE) workflow CAMPAIGN=campaigns/zheng2021_campaign.toml WF=$(OUT)/paper
+
+paper-tables: setup
+	$(CALIB) steepest --results tests/data/paper/table3_steepest.csv --target 199 --out $(OUT)/paper-tables
+	$(CALIB) ccd --results tests/data/paper/table5_ccd.csv --optimize --target 199 --out $(OUT)/paper-tables
+	$(CALIB) report $(OUT)/paper-tables
 
 clean:
 	rm -rf $(OUT) engine/build .pytest_cache
