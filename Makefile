@@ -30,6 +30,9 @@ bench-engine: setup
 bench-runner: setup
 	$(VENV)/python bench/bench_runner.py --jobs 2 --n 8 --factory calib.stages.tiny_jobs:make
 
+quasi-static: setup
+	$(VENV)/python bench/quasi_static.py --spec campaigns/zheng2021.toml
+
 bench-calibrate: setup
 	$(VENV)/python bench/bench_calibrate.py
 

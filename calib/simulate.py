@@ -2,11 +2,12 @@
 
 The straw lies on the fixture: an anvil plate (default; the blade stops `end_gap_mm` above it) or two supports
 either side of a slot (the blade travels `overtravel_mm` below the straw); its ends are clamped (particles within
-`clamp_mm` of each end held fixed). The blade starts `clearance_mm` above the straw. Displacement is measured from the first possible contact (the straw top), as on
+`clamp_mm` of each end held fixed). The blade starts `clearance_mm` above the straw.
+Severed = no path of intact bonds joins the two clamped ends any more (union-find over the bond graph in the
+engine); the run then stops once the force has also fallen below stop_frac x its peak. Displacement is measured from the first possible contact (the straw top), as on
 the test machine. The force is the z component of the total particle force on the blade mesh
-(fix mesh/surface/stress), averaged over each sampling interval. The straw counts as severed when every bond that
-crossed the cut plane x = 0 at formation is broken and the force has fallen below stop_frac x its peak; the
-engine then stops early, otherwise it runs the full stroke.
+(fix mesh/surface/stress), averaged over each sampling interval. The engine stops early once the straw is
+severed, otherwise it runs the full stroke.
 """
 from __future__ import annotations
 
@@ -163,7 +164,7 @@ def force_table(run_dir: Path, meta: Mapping[str, Any]) -> pd.DataFrame:
     travel_mm = s["time"] * p["speed_m_s"] * 1e3
     return pd.DataFrame({"time_s": s["time"], "displacement_mm": travel_mm - p["clearance_mm"],
                          "force_N": s["fz"], "bonds_intact": s["intact"], "bonds_intact_cut_plane": s["intact_cross"],
-                         "particles": s["natoms"]})
+                         "ends_connected": s["connected"], "particles": s["natoms"]})
 
 
 def parse_run(run_dir: Path) -> dict[str, Any]:
@@ -198,7 +199,7 @@ def parse_run(run_dir: Path) -> dict[str, Any]:
     summary = {
         "f_max_N": float(ft["force_N"].iloc[i]),
         "displacement_at_f_max_mm": float(ft["displacement_mm"].iloc[i]),
-        "cut_complete": bool(reason == "severed" or (cross > 0 and int(ft["bonds_intact_cut_plane"].iloc[-1]) == 0)),
+        "cut_complete": bool(reason == "severed" or int(ft["ends_connected"].iloc[-1]) == 0),
         "stop_reason": reason,
         "bonds_total": total, "bonds_cut_plane": cross, "bonds_broken": int(len(breaks)),
         "bonds_per_particle": 2.0 * total / n0, "particles": n0, "lost_atoms": lost,

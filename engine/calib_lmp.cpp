@@ -11,9 +11,10 @@
 //   calib_bond breaks FILE          every break: step,time,id1,id2,mode,x,y,z,sigma,tau,fn,fs
 //   calib_bond dump FILE every N    intact bond state every N steps (tests)
 //   calib_bond list FILE            the bonds as formed: id1,id2,d0,area,cross
-//   calib_run NSTEPS every N series FILE [force FIXID] [stop_frac F]
-//       run NSTEPS in chunks of N, writing step,time,natoms,intact,intact_cross,fx,fy,fz per chunk; stop early when
-//       every bond crossing the cut plane is broken and |fz| fell below F x peak (the straw is severed).
+//   calib_run NSTEPS every N series FILE [force FIXID] [stop_frac F] [ends XL XR]
+//       run NSTEPS in chunks of N, writing step,time,natoms,intact,intact_cross,connected,fx,fy,fz per chunk; stop
+//       early when the straw is severed and |fz| fell below F x peak.  Severed: no path of intact bonds joins a
+//       particle with x < XL to one with x > XR (with `ends`), else every bond crossing the cut plane is broken.
 //
 // Parallel bond (Potyondy & Cundall 2004, PFC 5 linear parallel bond): bond radius Rb = rmul*min(R1,R2),
 // A = pi Rb^2, I = pi Rb^4/4, J = pi Rb^4/2.  Normal force Fn = kn A (d - d0) (tension > 0, exact form of the
@@ -322,17 +323,47 @@ FILE *open_out(const std::string &path, const char *header) {
   return f;
 }
 
+// Is there still a path of intact bonds from a particle with x < xl to one with x > xr?  (union-find)
+bool connected_ends(LAMMPS *lmp, double xl, double xr) {
+  Atom *atom = lmp->atom;
+  const int nlocal = atom->nlocal;
+  std::vector<int> parent(nlocal);
+  for (int i = 0; i < nlocal; ++i) parent[i] = i;
+  auto find = [&](int i) {
+    while (parent[i] != i) i = parent[i] = parent[parent[i]];
+    return i;
+  };
+  const Bonds &b = g.b;
+  for (size_t k = 0; k < b.size(); ++k) {
+    const int i = atom->map(b.t1[k]), j = atom->map(b.t2[k]);
+    if (i < 0 || j < 0 || i >= nlocal || j >= nlocal) continue;
+    const int ri = find(i), rj = find(j);
+    if (ri != rj) parent[ri] = rj;
+  }
+  std::vector<char> left(nlocal, 0);
+  for (int i = 0; i < nlocal; ++i)
+    if (atom->x[i][0] < xl) left[find(i)] = 1;
+  for (int i = 0; i < nlocal; ++i)
+    if (atom->x[i][0] > xr && left[find(i)]) return true;
+  return false;
+}
+
 void calib_run(LAMMPS *lmp, const std::vector<std::string> &w) {
   const bigint nsteps = (bigint)num(w, 1, "calib_run NSTEPS");
   bigint every = 1000;
   std::string series, force_fix;
-  double stop_frac = -1;
+  double stop_frac = -1, xl = NAN, xr = NAN;
   for (size_t k = 2; k < w.size(); k += 2) {
     if (k + 1 >= w.size()) die("calib_run: missing value for " + w[k]);
     if (w[k] == "every") every = (bigint)num(w, k + 1, "every");
     else if (w[k] == "series") series = w[k + 1];
     else if (w[k] == "force") force_fix = w[k + 1];
     else if (w[k] == "stop_frac") stop_frac = num(w, k + 1, "stop_frac");
+    else if (w[k] == "ends") {  // ends XL XR: the straw is severed when no bonded path joins x < XL to x > XR
+      xl = num(w, k + 1, "ends XL");
+      xr = num(w, k + 2, "ends XR");
+      ++k;
+    }
     else die("calib_run: unknown keyword " + w[k]);
   }
   if (every <= 0 || nsteps < 0) die("calib_run: NSTEPS >= 0 and every > 0 required");
@@ -342,7 +373,7 @@ void calib_run(LAMMPS *lmp, const std::vector<std::string> &w) {
     if (ifix < 0) die("calib_run: no fix with ID " + force_fix);
     ff = lmp->modify->fix[ifix];
   }
-  FILE *out = series.empty() ? nullptr : open_out(series, "step,time,natoms,intact,intact_cross,fx,fy,fz");
+  FILE *out = series.empty() ? nullptr : open_out(series, "step,time,natoms,intact,intact_cross,connected,fx,fy,fz");
   double peak = 0;
   bigint done = 0;
   bool first = true;
@@ -357,15 +388,18 @@ void calib_run(LAMMPS *lmp, const std::vector<std::string> &w) {
     double f[3] = {0, 0, 0};
     if (ff) for (int c = 0; c < 3; ++c) f[c] = ff->compute_vector(c);
     const double time = lmp->update->atime + (lmp->update->ntimestep - lmp->update->atimestep) * lmp->update->dt;
+    const bool have_ends = !std::isnan(xl);
+    const int connected = have_ends ? (int)connected_ends(lmp, xl, xr) : -1;
     if (out) {
-      std::fprintf(out, "%ld,%.9g,%ld,%ld,%ld,%.9g,%.9g,%.9g\n", (long)lmp->update->ntimestep, time,
-                   (long)lmp->atom->natoms, (long)g.b.size(), g.intact_cross, f[0], f[1], f[2]);
+      std::fprintf(out, "%ld,%.9g,%ld,%ld,%ld,%d,%.9g,%.9g,%.9g\n", (long)lmp->update->ntimestep, time,
+                   (long)lmp->atom->natoms, (long)g.b.size(), g.intact_cross, connected, f[0], f[1], f[2]);
       std::fflush(out);
     }
     if (g.breaks) std::fflush(g.breaks);
     if (!std::isfinite(f[0] + f[1] + f[2])) { reason = "nan"; break; }
     peak = std::max(peak, std::fabs(f[2]));
-    if (stop_frac > 0 && g.total_cross > 0 && g.intact_cross == 0 && peak > 0 && std::fabs(f[2]) < stop_frac * peak) {
+    const bool severed = have_ends ? connected == 0 : (g.total_cross > 0 && g.intact_cross == 0);
+    if (stop_frac > 0 && severed && peak > 0 && std::fabs(f[2]) < stop_frac * peak) {
       reason = "severed";
       break;
     }
