@@ -54,25 +54,52 @@ class CalibrationInputError(CalibError):
 
 
 # ------------------------------------------------------------------ surrogate
-class Surrogate:
-    """GP on (coded X, transformed F_max): latent mean/sd, the noise sd and the band probability."""
+NOISE_PRIOR_REL_SD = 0.03   # median of the weak prior on the seed scatter (relative sd of one run)
+NOISE_PRIOR_LOG_SD = 1.0    # its spread in natural-log units (95 % between ~0.4 % and ~21 %)
 
-    def __init__(self, X: np.ndarray, y: np.ndarray, log: bool, random_state: int, n_restarts: int = 4):
+
+class Surrogate:
+    """GP on (coded X, transformed F_max): latent mean/sd, the noise sd and the band probability.
+
+    Kernel ``C * Matern(nu=2.5, one length scale per factor) + White``, ``normalize_y``. The hyperparameters are the
+    maximum a posteriori under a weak log-normal prior on the noise sd (median ``noise_median``): with a handful of
+    runs the marginal likelihood alone happily interpolates the seed scatter (noise -> 0, an overconfident GP).
+    """
+
+    def __init__(self, X: np.ndarray, y: np.ndarray, log: bool, random_state: int, n_restarts: int = 4,
+                 noise_median: float | None = NOISE_PRIOR_REL_SD, noise_log_sd: float = NOISE_PRIOR_LOG_SD):
         from sklearn.exceptions import ConvergenceWarning
         from sklearn.gaussian_process import GaussianProcessRegressor
         from sklearn.gaussian_process.kernels import ConstantKernel, Matern, WhiteKernel
 
         self.log = log
         self.d = X.shape[1]
+        t = self.transform(y)
+        y_std = float(np.std(t)) or 1.0
         kernel = (ConstantKernel(1.0, (1e-2, 1e2))
-                  * Matern(length_scale=np.full(self.d, 0.8), length_scale_bounds=(0.05, 20.0), nu=2.5)
-                  + WhiteKernel(1e-2, (1e-6, 1.0)))
+                  * Matern(length_scale=np.full(self.d, 0.8), length_scale_bounds=(0.2, 20.0), nu=2.5)
+                  + WhiteKernel(1e-2, (1e-8, 1.0)))
+
+        def map_optimizer(obj_func, initial_theta, bounds):
+            # theta[-1] = log(noise variance / y_std^2); prior on log(noise sd) ~ N(log median, log_sd^2)
+            def f(theta):
+                val, grad = obj_func(theta, eval_gradient=True)
+                if noise_median:
+                    u = 0.5 * theta[-1] + math.log(y_std) - math.log(noise_median)
+                    val = val + 0.5 * (u / noise_log_sd) ** 2
+                    grad = np.array(grad, dtype=float)
+                    grad[-1] += 0.5 * u / noise_log_sd ** 2
+                return val, grad
+
+            r = optimize.minimize(f, initial_theta, jac=True, method="L-BFGS-B", bounds=bounds)
+            return r.x, r.fun
+
         self.gp = GaussianProcessRegressor(kernel, normalize_y=True, n_restarts_optimizer=n_restarts,
-                                           random_state=random_state)
+                                           random_state=random_state, optimizer=map_optimizer)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", ConvergenceWarning)
             warnings.simplefilter("ignore", UserWarning)
-            self.gp.fit(X, self.transform(y))
+            self.gp.fit(X, t)
         k = self.gp.kernel_
         scale = float(np.atleast_1d(self.gp._y_train_std)[0])
         self.noise_var = float(k.k2.noise_level) * scale ** 2
@@ -461,7 +488,8 @@ def calibrate(camp, out: Path | str | None, factors=None, target: float | None =
             y = np.maximum(y, 1e-6 * target)
             if "non-positive F_max clipped" not in " ".join(notes):
                 notes.append("non-positive F_max clipped to 1e-6 x target for the log-response GP")
-        return Surrogate(X, y, use_log, random_state=int(gen.integers(2 ** 31 - 1)))
+        return Surrogate(X, y, use_log, random_state=int(gen.integers(2 ** 31 - 1)),
+                         noise_median=NOISE_PRIOR_REL_SD * (1.0 if use_log else target))
 
     def score(sur: Surrogate, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Acquisition (positive): P(within tol), plus a tiny closest-to-target term when P underflows."""
@@ -540,9 +568,16 @@ def calibrate(camp, out: Path | str | None, factors=None, target: float | None =
                 "pred_p_within_tol": dd["probability_within_tol"]}
 
     # ---- the start design
-    X0 = _lhs(d, n_init, gen)
+    # a Latin hypercube, plus (when there is room) a replicate of its most central point with another seed, so
+    # the GP sees the seed noise from the start instead of interpolating it
+    n_rep = 1 if n_init >= d + 2 else 0
+    X0 = list(_lhs(d, n_init - n_rep, gen))
+    roles0 = ["initial"] * len(X0)
+    if n_rep:
+        X0.append(X0[int(np.argmin([np.sum(x ** 2) for x in X0]))])
+        roles0.append("initial-replicate")
     say(f"start design: {n_init} runs ({d} factor(s): {', '.join(names)}), budget {budget}, batch {batch}")
-    run_batch(list(X0), ["initial"] * n_init, 0, [pred_cols(None, x) for x in X0])
+    run_batch(X0, roles0, 0, [pred_cols(None, x) for x in X0])
     stopped, sur, chosen, bidx = STOP_BUDGET, None, None, 0
     while True:
         sur = fit()

@@ -124,8 +124,8 @@ def deck_variables(p: Mapping[str, Any], packing: Packing) -> dict[str, Any]:
 
 
 def sim_box(p: Mapping[str, Any], blade_info: Mapping[str, Any]) -> tuple[float, ...]:
-    """Simulation box (m): straw + 25 particle diameters (thrown fragments stay in), fixture, blade's whole stroke."""
-    m = 25 * p["particle_diameter_mm"] * (1 + p["size_spread"])
+    """Simulation box (m): straw + 10 particle diameters (walled), fixture, blade's whole stroke."""
+    m = 10 * p["particle_diameter_mm"] * (1 + p["size_spread"])
     (bx0, by0, bz0), (bx1, by1, bz1) = blade_info["bbox_mm"]
     R = p["diameter_mm"] / 2
     hx = max(p["length_mm"] / 2 + m, (bx1 - bx0) / 2 + m)
@@ -143,11 +143,14 @@ def build_job(spec: specmod.RunSpec, stage: str = "run", label: Mapping[str, Any
     blade_text, blade_info = blade_stl_text(spec)
     packing = packing or make_packing(p)
     var = deck_variables(p, packing)
+    box = sim_box(p, blade_info)
+    inset = p["particle_diameter_mm"] * 1e-3
+    var["box_walls"] = [(ax, box[2 * k] + inset, box[2 * k + 1] - inset) for k, ax in enumerate("xyz")]
     cut = deck.render("cut.in.j2", var)
     meta = {"params": p, "effects": var["effects"], "timestep": var["timestep"], "nsteps": var["nsteps"], "every": var["every"],
             "packing": dict(packing.info), "blade": {k: blade_info[k] for k in ("volume_mm3", "bbox_mm")},
             "params_hash": var["params_hash"]}
-    files = {"cut.in": cut, "straw.data": packing.data_file(p["density"], sim_box(p, blade_info)),
+    files = {"cut.in": cut, "straw.data": packing.data_file(p["density"], box),
              "blade.stl": blade_text,
              "supports.stl": supports_stl_text(spec), "params.json": json.dumps(meta, indent=2, default=str),
              "spec.toml": specmod.to_toml(p)}

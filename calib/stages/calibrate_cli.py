@@ -1,0 +1,60 @@
+"""`calib calibrate`: sequential GP calibration of F_max on the CLI (thin: parse, call calib.calibrate, print)."""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import List, Optional
+
+import typer
+
+
+def register(app: typer.Typer) -> None:
+    """Add the ``calibrate`` command to ``app`` (calib.stages.verbs calls this)."""
+
+    @app.command()
+    def calibrate(
+        spec: Path = typer.Argument(..., help="campaign TOML (model + [[factor]] + [campaign] seeds/target)"),
+        out: Path = typer.Option(..., "--out", help="output folder (writes OUT/calibrate/)"),
+        jobs: int = typer.Option(0, "--jobs", help="engines at once (default: [campaign].jobs or every core)"),
+        budget: int = typer.Option(20, "--budget", help="at most this many DEM runs"),
+        tol: float = typer.Option(0.02, "--tol", help="relative tolerance on F_max, e.g. 0.02 = 2 %"),
+        target: Optional[float] = typer.Option(None, "--target", help="target F_max (N); default "
+                                                                       "[campaign].target_f_max_N"),
+        confidence: float = typer.Option(0.9, "--confidence",
+                                         help="stop when P(within tol) at the best point reaches this"),
+        batch: Optional[int] = typer.Option(None, "--batch", help="runs proposed at once (default: --jobs)"),
+        n_init: Optional[int] = typer.Option(None, "--n-init", help="runs in the space-filling start"),
+        factor: Optional[List[str]] = typer.Option(None, "--factor",
+                                                   help="NAME (a campaign [[factor]]) or NAME:LOW:HIGH[:log|linear]"
+                                                        " (repeatable; default: every campaign factor)"),
+        measured_sd: Optional[float] = typer.Option(None, "--measured-sd",
+                                                    help="sd of the measured F_max (N), widens the consistent set"),
+        store: Optional[Path] = typer.Option(None, "--store", help="run store folder (default $CALIB_STORE or "
+                                                                    "~/.cache/calib/store)"),
+        quiet: bool = typer.Option(False, "--quiet", help="no progress bar"),
+        scheduler: Optional[str] = typer.Option(None, "--scheduler", help="tcp://HOST:PORT of a Dask cluster"),
+    ) -> None:
+        """Calibrate F_max to the target in a fraction of the runs (Gaussian process + batch acquisition), with the
+        set of parameter values consistent with the target."""
+        from ..calibrate import CalibrationInputError, calibrate as run_calibration, parse_factor
+        from ..campaign import load
+
+        if jobs < 0:
+            raise CalibrationInputError(f"--jobs must be >= 1, got {jobs}")
+        camp = load(spec)
+        facs = [parse_factor(f, camp) for f in factor] if factor else None
+        res = run_calibration(camp, out, factors=facs, target=target, tol=tol, confidence=confidence,
+                              budget=budget, batch=batch, n_init=n_init, n_jobs=jobs, store=store, quiet=quiet,
+                              measured_sd=measured_sd, scheduler=scheduler)
+        t = res.runs
+        per_batch = t.groupby("batch").agg(runs=("run", "size"), f_min=("f_max_N", "min"), f_max=("f_max_N", "max"))
+        typer.echo(per_batch.to_string())
+        err = "n/a" if res.final_error is None else f"{100 * res.final_error:.2f}%"
+        sim = "not simulated" if res.simulated_mean_N is None else f"{res.simulated_mean_N:.4g} N (n={res.simulated_n})"
+        typer.echo(f"{res.stopped_because} after {res.runs_used} of {res.budget} runs")
+        typer.echo("chosen: " + ", ".join(f"{k}={v:.4g}" for k, v in res.chosen_actual.items())
+                   + f"  predicted {res.predicted_f_max_N:.4g} ± {res.predicted_sd_N:.2g} N, "
+                     f"P(within {100 * res.tol:g}%) {res.probability:.3f}; simulated {sim}, error {err}")
+        for name, e in res.consistent.get("extent", {}).items():
+            typer.echo(f"consistent {name}: [{e['min']:.4g}, {e['max']:.4g}]")
+        typer.echo(res.statement)
+        typer.echo(f"-> {out}/calibrate/ (calibrate.json, calibrate.csv, calibrate.png, manifest.json)")
