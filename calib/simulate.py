@@ -138,7 +138,7 @@ def sim_box(p: Mapping[str, Any], blade_info: Mapping[str, Any]) -> tuple[float,
 def build_job(spec: specmod.RunSpec, stage: str = "run", label: Mapping[str, Any] | None = None,
               packing: Packing | None = None) -> Job:
     """Everything one engine run needs, as a content-addressed Job (packing computed or reused first)."""
-    p = spec.params
+    p = dict(spec.params)
     physics.timestep(stiffest_bond_params(p))  # refuse an unstable dt before any work
     blade_text, blade_info = blade_stl_text(spec)
     packing = packing or make_packing(p)

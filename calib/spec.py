@@ -11,6 +11,7 @@ import math
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
+from types import MappingProxyType
 from typing import Any, Mapping
 
 from .errors import SpecError
@@ -122,6 +123,12 @@ class RunSpec:
 
     params: Mapping[str, Any]
     base_dir: Path = field(default=Path("."))
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "params", MappingProxyType(dict(self.params)))  # read-only
+
+    def __reduce__(self):  # picklable despite the read-only mapping
+        return (RunSpec, (dict(self.params), self.base_dir))
 
     def __getattr__(self, name: str) -> Any:
         try:
