@@ -25,7 +25,10 @@ def _table(path: Path) -> str:
 def write_report(out: Path) -> Path:
     out = Path(out)
     found = [s for s in STAGES if (out / s[0] / "manifest.json").exists()]
-    if not found:
+    known = {s[0] for s in STAGES}
+    extra = sorted(d for d in out.iterdir() if d.is_dir() and d.name not in known and (d / "manifest.json").exists()
+                   and "summary_lines" in json.loads((d / "manifest.json").read_text())) if out.is_dir() else []
+    if not found and not extra:
         raise InputError(f"{out}: no stage manifests found (run calib single-factor/steepest/ccd/verify with "
                          f"--out {out} first)")
     lines = [f"# calib report: {out.name}", ""]
@@ -64,6 +67,11 @@ def write_report(out: Path) -> Path:
         for f in figs:
             if (out / stage / f).exists():
                 lines += [f"![{f}]({stage}/{f})", ""]
+    for d in extra:  # stages that describe themselves (calibrate, loop): a title, summary lines, figures
+        man = json.loads((d / "manifest.json").read_text())
+        lines += [f"## {man.get('title', d.name)}", ""] + [f"- {ln}" for ln in man["summary_lines"]] + [""]
+        for f in sorted(d.glob("*.png")):
+            lines += [f"![{f.name}]({d.name}/{f.name})", ""]
     md = "\n".join(lines) + "\n"
     path = atomic_write_text(out / "report.md", md)
     body = []
