@@ -329,7 +329,9 @@ def load_stl(path: str | os.PathLike, units: str = "mm") -> meshio.Mesh:
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            raw = meshio.read(p, file_format="stl")
+            with warnings.catch_warnings():  # meshio's binary-size probe overflows on ASCII files: harmless
+                warnings.simplefilter("ignore", RuntimeWarning)
+                raw = meshio.read(p, file_format="stl")
     except Exception as exc:  # meshio raises ReadError, ValueError, IndexError... on garbage
         raise InputError(
             f"{name}: cannot be read as STL ({type(exc).__name__}); export it again as ASCII or binary STL"

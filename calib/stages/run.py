@@ -78,11 +78,15 @@ def write_vtk(run_dir: Path, out: Path) -> None:
         meshio.write(out / "vtk" / "bonds.vtu", meshio.Mesh(xyz, [("line", cells)],
                      cell_data={"broken": [np.array([int(b) for _, _, b in pairs])]}))
     meta = json.loads((run_dir / "params.json").read_text())
-    blade = meshio.read(run_dir / "blade.stl")
+    from ..geometry import load_stl
+
+    blade = load_stl(run_dir / "blade.stl", units="m")
     series = pd.read_csv(run_dir / "series.csv")
+    blade.points = blade.points * 1e-3  # load_stl returns mm
     blade.points[:, 2] -= float(series["time"].iloc[-1]) * meta["params"]["speed_m_s"]
     meshio.write(out / "vtk" / "blade.vtu", meshio.Mesh(blade.points, blade.cells))
-    meshio.write(out / "vtk" / "fixture.vtu", meshio.read(run_dir / "supports.stl"))
+    fixture = load_stl(run_dir / "supports.stl", units="m")
+    meshio.write(out / "vtk" / "fixture.vtu", meshio.Mesh(fixture.points * 1e-3, fixture.cells))
 
 
 def load_with_overrides(path: Path, sets: list[str] | None) -> specmod.RunSpec:
