@@ -87,7 +87,8 @@ def load(path: Path) -> Campaign:
             raise SpecError(f"{where}unknown key [{sec}].{sorted(unknown)[0]}; known keys in [{sec}]: "
                             f"{', '.join(keys)}")
         settings[sec] = vals
-    unknown_sections = set(data) - set(specmod.SCHEMA) - set(STAGE_SCHEMA) - {"factor"}
+    # [loop] belongs to `calib loop` (calib.loop.load validates it)
+    unknown_sections = set(data) - set(specmod.SCHEMA) - set(STAGE_SCHEMA) - {"factor", "loop"}
     if unknown_sections:
         raise SpecError(f"{where}unknown section [{sorted(unknown_sections)[0]}]")
     seeds = settings["campaign"]["seeds"]

@@ -45,7 +45,8 @@ def spec_keys() -> dict[str, tuple[float, str, str]]:
     out = {}
     for eff in registry().values():
         for key, (off, lo, hi) in eff.parameters.items():
-            kind = "pos" if lo > 0 else ("nonneg" if lo == 0 and hi > 0 else "real")
+            least = min(lo, off)
+            kind = "pos" if least > 0 else ("nonneg" if least == 0 else "real")
             out[key] = (off, kind, f"{eff.name} effect (range {lo:g}..{hi:g}); {eff.doc.splitlines()[0]}")
     return out
 

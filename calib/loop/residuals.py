@@ -29,7 +29,7 @@ from typing import Any, Callable, Mapping, Sequence
 import numpy as np
 import pandas as pd
 
-from ..errors import InputError, SpecError, StatsError
+from ..errors import InputError, SpecError
 from .measured import LABELS, Measured
 
 DEFAULT_MAP = {"diameter_mm": ("diameter_mm", 1.0), "moisture_pct": ("moisture_pct", 1.0)}
@@ -137,9 +137,11 @@ class NoiseModel:
     def df(self) -> float:
         """Satterthwaite degrees of freedom of the total variance."""
         sm, ss = float(np.nansum(self.vm)), float(np.nansum(self.vs))
-        den = (sm ** 2 / self.df_m if self.df_m > 0 else (math.inf if sm > 0 else 0.0)) + \
-              (ss ** 2 / self.df_s if self.df_s > 0 else (math.inf if ss > 0 else 0.0))
-        return (sm + ss) ** 2 / den if den > 0 and math.isfinite(den) else (math.nan if den else math.nan)
+        den = 0.0
+        for part, df in ((sm, self.df_m), (ss, self.df_s)):
+            if part > 0:
+                den += part ** 2 / df if df > 0 else math.inf
+        return (sm + ss) ** 2 / den if 0 < den < math.inf else math.nan
 
     def to_dict(self) -> dict[str, Any]:
         return {"cv_measured": self.cv_m, "df_measured": self.df_m, "cv_simulated": self.cv_s,

@@ -29,7 +29,10 @@ def _jobs(camp, jobs: int) -> int:
 
 
 def register(app: typer.Typer) -> None:
-    from . import workflow
+    from . import calibrate_cli, loop_cli, workflow
+
+    calibrate_cli.register(app)
+    loop_cli.register(app)
 
     @app.command("single-factor")
     def single_factor(spec: Optional[Path] = typer.Argument(None), out: Path = OUT, results: Optional[Path] = RESULTS,

@@ -1,0 +1,299 @@
+"""Attribution by simulation: which effect of the library produces the residual's pattern across conditions?
+
+Each candidate effect is switched on at a moderate strength s1 (a quarter of the way from its off value to the far
+end of its declared range, unless given) and simulated at every condition with the signature seeds. Its
+signature is the paired (same seed) change of the feature, g_i = mean_k [s_ik(on) - s_ik(off)].
+
+What re-calibrating the existing calibrated parameters absorbs is removed first: their sensitivities J (finite
+differences, J_i = ds_i/dlog theta) span the nuisance space. In whitened units (W = diag(v)^-1/2, v the residual
+noise of calib.loop.residuals) with M = I - WJ (WJ)^+ the projection onto its orthogonal complement,
+
+    r_p = M W r,   g_p = M W g,   beta = g_p.r_p / |g_p|^2,
+    explained fraction  EF = (g_p.r_p)^2 / (|g_p|^2 |r_p|^2),
+    F = beta^2 |g_p|^2 = EF |r_p|^2  on (1, nu)        (F-test of adding the signature regressor, noise scale 1)
+
+The residual beyond re-calibration is tested by F = |r_p|^2 / d on (d, nu), d = L - rank(J). A candidate is
+testable when its projected signature stands out of the replicate noise (|g_p|^2 against 2 cv_s^2 sbar^2 / m_sig,
+chi-square on d) and selectable when, in addition, beta > 0 (the residual asks for the effect, not its reverse)
+and its Holm-adjusted p (over the testable candidates) is below alpha. None is chosen when the residual is not
+structured, when no candidate is selectable, or when two selectable candidates explain alike (EF within
+``ambiguity_margin``): the data do not discriminate.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+import pandas as pd
+
+from ..errors import SpecError
+from .residuals import holm
+
+# The strength parameter calibrated for each effect of calib.effects (a fifth effect defaults to its first switch).
+DEFAULT_STRENGTH = {"rind": "rind_strength_mul", "moisture": "moisture_strength_slope", "rate": "rate_exponent",
+                    "anisotropy": "axial_strength_mul"}
+MODERATE_FRACTION = 0.25
+
+
+def moderate_value(off: float, lo: float, hi: float, fraction: float = MODERATE_FRACTION) -> float:
+    """A quarter of the way from the off value to the far end of [lo, hi] (from the near end if off is outside)."""
+    if lo <= off <= hi:
+        far = hi if abs(hi - off) >= abs(off - lo) else lo
+        return off + fraction * (far - off)
+    near, far = (lo, hi) if abs(off - lo) <= abs(off - hi) else (hi, lo)
+    return near + fraction * (far - near)
+
+
+@dataclass(frozen=True)
+class Candidate:
+    """One effect as a 1-D family: the strength parameter varies, ``on_values`` switch the effect on."""
+
+    name: str
+    strength: str
+    off: float
+    low: float
+    high: float
+    moderate: float
+    on_values: Mapping[str, float] = field(default_factory=dict)
+
+    def values(self, s: float) -> dict[str, float]:
+        """Spec values of the effect at strength s (s = off reproduces the model without the effect)."""
+        return {**self.on_values, self.strength: float(s)}
+
+    def strength_at(self, beta: float) -> float:
+        """The strength the linear signature model asks for: off + beta (moderate - off)."""
+        return self.off + beta * (self.moderate - self.off)
+
+    @property
+    def domain(self) -> tuple[float, float]:
+        """The side of the declared range that switches the effect on (the range itself if off is inside it)."""
+        if math.isclose(self.off, self.low) or self.off < self.low:
+            return (self.off, self.high)
+        if math.isclose(self.off, self.high) or self.off > self.high:
+            return (self.low, self.off)
+        return (self.low, self.high)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"name": self.name, "strength": self.strength, "off": self.off, "range": [self.low, self.high],
+                "moderate": self.moderate, "on_values": dict(self.on_values)}
+
+
+def candidate(effect, model: Mapping[str, Any], strength: str | None = None, moderate: float | None = None,
+              on: Mapping[str, float] | None = None) -> Candidate:
+    """The candidate plan of one calib.effects Effect; every other parameter keeps the model's value."""
+    strength = strength or DEFAULT_STRENGTH.get(effect.name, effect.switches[0])
+    if strength not in effect.parameters:
+        raise SpecError(f"[loop.effect.{effect.name}].strength {strength!r} is not a parameter of the effect "
+                        f"({', '.join(effect.parameters)})")
+    off, lo, hi = effect.parameters[strength]
+    mod = moderate_value(off, lo, hi) if moderate is None else float(moderate)
+    on_values: dict[str, float] = {}
+    if strength not in effect.switches:  # e.g. rind: the multiplier acts only inside a shell of some thickness
+        sw = effect.switches[0]
+        on_values[sw] = moderate_value(*effect.parameters[sw])
+    for key, val in (on or {}).items():
+        if key not in effect.parameters:
+            raise SpecError(f"[loop.effect.{effect.name}].on: {key!r} is not a parameter of the effect")
+        on_values[key] = float(val)
+    c = Candidate(effect.name, strength, float(off), float(lo), float(hi), float(mod), on_values)
+    dlo, dhi = c.domain
+    if not (min(dlo, dhi) <= mod <= max(dlo, dhi)) or math.isclose(mod, off):
+        raise SpecError(f"[loop.effect.{effect.name}].moderate = {mod:g} must differ from the off value {off:g} and "
+                        f"lie within {dlo:g}..{dhi:g}")
+    return c
+
+
+def candidates(model: Mapping[str, Any], names: Sequence[str] | None = None,
+               overrides: Mapping[str, Mapping[str, Any]] | None = None) -> list[Candidate]:
+    """Candidate plans for the effects of calib.effects.registry() (all of them unless ``names``)."""
+    from .. import effects
+
+    reg = effects.registry()
+    names = list(names) if names else list(reg)
+    unknown = [n for n in names if n not in reg]
+    if unknown:
+        raise SpecError(f"[loop].effects: unknown effect {unknown[0]!r}; known: {', '.join(reg)}")
+    active = effects.active(model)
+    out = []
+    for n in names:
+        if n in active:
+            continue  # already in the model: not a candidate
+        o = dict((overrides or {}).get(n, {}))
+        out.append(candidate(reg[n], model, o.get("strength"), o.get("moderate"), o.get("on")))
+    return out
+
+
+def paired_difference(on: pd.DataFrame, off: pd.DataFrame, feature: str,
+                      conditions: Sequence[str]) -> np.ndarray:
+    """Per condition: mean over common seeds of on - off (common random numbers); unpaired means otherwise."""
+    out = np.full(len(conditions), math.nan)
+    for i, c in enumerate(conditions):
+        a = on[(on["condition"] == c) & (on["status"] != "failed")].set_index("seed")[feature]
+        b = off[(off["condition"] == c) & (off["status"] != "failed")].set_index("seed")[feature]
+        common = a.index.intersection(b.index)
+        if len(common):
+            out[i] = float((a[common] - b[common]).mean())
+        elif len(a) and len(b):
+            out[i] = float(a.mean() - b.mean())
+    return out
+
+
+def projector(v: np.ndarray, J: np.ndarray | None) -> tuple[np.ndarray, np.ndarray, int]:
+    """(W, M, d): whitening diag(v)^-1/2, the projection onto the complement of W J, and its dimension."""
+    L = len(v)
+    W = 1 / np.sqrt(v)
+    if J is None or J.size == 0:
+        return W, np.eye(L), L
+    WJ = W[:, None] * J
+    rank = int(np.linalg.matrix_rank(WJ, tol=1e-9 * max(1.0, float(np.abs(WJ).max()))))
+    return W, np.eye(L) - WJ @ np.linalg.pinv(WJ, rcond=1e-9), L - rank
+
+
+@dataclass(frozen=True)
+class CandidateScore:
+    name: str
+    strength: str
+    explained_fraction: float
+    beta: float
+    strength_estimate: float
+    F: float = math.nan
+    df1: float = 1.0
+    df2: float = math.nan
+    p_value: float = math.nan
+    p_holm: float = math.nan
+    signature_p: float = math.nan
+    signature_norm: float = 0.0
+    testable: bool = False
+    selectable: bool = False
+    note: str = ""
+
+    def to_dict(self) -> dict[str, Any]:
+        return {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in self.__dict__.items()}
+
+
+@dataclass(frozen=True)
+class Attribution:
+    """Candidates ranked by explained fraction, the choice (or None) and why."""
+
+    candidates: tuple[CandidateScore, ...]
+    chosen: str | None
+    dimension: int
+    beyond_F: float
+    beyond_p: float
+    statements: tuple[str, ...]
+    signatures: Mapping[str, np.ndarray] = field(default_factory=dict)
+    projected_residual: np.ndarray | None = None
+
+    def to_frame(self) -> pd.DataFrame:
+        return pd.DataFrame([c.to_dict() for c in self.candidates])
+
+    def to_list(self) -> list[dict[str, Any]]:
+        return [c.to_dict() for c in self.candidates]
+
+    def plot(self, ax):
+        """Explained fraction per candidate (selectable ones filled), with their p-values."""
+        names = [c.name for c in self.candidates]
+        ef = [0.0 if not math.isfinite(c.explained_fraction) else c.explained_fraction for c in self.candidates]
+        bars = ax.bar(names, ef, color=["tab:green" if c.name == self.chosen else "tab:gray"
+                                        for c in self.candidates])
+        for b, c in zip(bars, self.candidates):
+            txt = "n/a" if not math.isfinite(c.p_holm) else f"p={c.p_holm:.2g}"
+            ax.annotate(txt, (b.get_x() + b.get_width() / 2, b.get_height()), ha="center", va="bottom", fontsize=8)
+        ax.set_ylim(0, 1.1)
+        ax.set_ylabel("explained fraction of the residual")
+        ax.set_title(f"chosen: {self.chosen or 'none'}", fontsize=9)
+        return ax
+
+
+def attribute(r: np.ndarray, v: np.ndarray, df: float, J: np.ndarray | None, signatures: Mapping[str, np.ndarray],
+              plans: Mapping[str, Candidate], signature_var: np.ndarray, structured: bool = True,
+              alpha: float = 0.05, ambiguity_margin: float = 0.1) -> Attribution:
+    """Rank the candidates by the fraction of the projected residual their projected signature explains."""
+    from scipy import stats
+
+    keep = np.isfinite(r) & (v > 0)
+    for g in signatures.values():
+        keep &= np.isfinite(g)
+    if J is not None and J.size:
+        keep &= np.all(np.isfinite(J), axis=1)
+    statements: list[str] = []
+    if (~keep).any():
+        statements.append(f"{int((~keep).sum())} condition(s) left out of the attribution (failed runs or no noise)")
+    r, v, sv = r[keep], v[keep], signature_var[keep]
+    Jk = J[keep] if J is not None and J.size else None
+    W, M, d = projector(v, Jk)
+    rp = M @ (W * r)
+    q = float(rp @ rp)
+    beyond_F = q / d if d > 0 else math.nan
+    beyond_p = float(stats.f.sf(beyond_F, d, df)) if d > 0 and math.isfinite(df) else \
+        (float(stats.chi2.sf(q, d)) if d > 0 else math.nan)
+    if d <= 0:
+        statements.append("no residual dimension is left after re-calibration (as many calibrated parameters as "
+                          "conditions): nothing to attribute")
+    elif d == 1:
+        statements.append("one residual dimension is left after re-calibration: every candidate with a signature "
+                          "explains it fully, so candidates cannot be discriminated (add conditions)")
+    scores = []
+    sig_noise = float(np.mean(W ** 2 * sv)) if len(sv) else math.nan
+    for name, g in signatures.items():
+        plan = plans[name]
+        gp = M @ (W * g[keep])
+        gg = float(gp @ gp)
+        scale = float(np.sqrt((W * g[keep]) @ (W * g[keep])))
+        if d <= 0 or gg <= (1e-6 * scale) ** 2 or gg == 0:
+            scores.append(CandidateScore(name, plan.strength, 0.0, 0.0, plan.off, signature_norm=math.sqrt(gg),
+                                         note="its signature is absorbed by re-calibrating the calibrated "
+                                              "parameters (no pattern of its own across these conditions)"))
+            continue
+        sig_p = float(stats.chi2.sf(gg / sig_noise, d)) if sig_noise > 0 else 0.0
+        rg = float(gp @ rp)
+        ef = rg ** 2 / (gg * q) if q > 0 else 0.0
+        beta = rg / gg
+        F = ef * q
+        p = float(stats.f.sf(F, 1, df)) if math.isfinite(df) else float(stats.chi2.sf(F, 1))
+        est = plan.strength_at(beta)
+        testable = sig_p < alpha
+        note = ""
+        if not testable:
+            note = f"signature not distinct from replicate noise (p {sig_p:.2g})"
+        elif beta <= 0:
+            note = "the residual asks for the reverse of this effect (strength on the wrong side of off)"
+        else:
+            lo, hi = plan.domain
+            if not min(lo, hi) <= est <= max(lo, hi):
+                note = f"linear estimate {plan.strength} = {est:.4g} is beyond the declared range {lo:g}..{hi:g}"
+        scores.append(CandidateScore(name, plan.strength, ef, beta, est, F, 1.0, df, p, math.nan, sig_p,
+                                     math.sqrt(gg), testable, False, note))
+    adj = holm([s.p_value if s.testable else math.nan for s in scores])
+    final = []
+    for s, a in zip(scores, adj):
+        sel = bool(s.testable and s.beta > 0 and math.isfinite(a) and a < alpha)
+        final.append(CandidateScore(**{**s.__dict__, "p_holm": float(a), "selectable": sel}))
+    final.sort(key=lambda s: (-s.explained_fraction if math.isfinite(s.explained_fraction) else 0.0, s.name))
+    chosen = None
+    sel = [s for s in final if s.selectable]
+    if not structured:
+        statements.append("the residual is not significantly structured (covariate tests): no effect is added")
+    elif not sel:
+        if math.isfinite(beyond_p) and beyond_p >= alpha:
+            statements.append(f"the structured residual is absorbed by re-calibrating the calibrated parameters "
+                              f"(beyond re-calibration p {beyond_p:.3g}): no effect is needed")
+        else:
+            statements.append("no candidate explains the structured residual: the missing physics is not in the "
+                              "effect library (or not at these conditions)")
+    elif len(sel) > 1 and sel[1].explained_fraction >= sel[0].explained_fraction - ambiguity_margin:
+        statements.append(f"ambiguous: {sel[0].name} (EF {sel[0].explained_fraction:.3f}) and {sel[1].name} (EF "
+                          f"{sel[1].explained_fraction:.3f}) explain the residual alike; add conditions that separate "
+                          f"them. None chosen")
+    else:
+        chosen = sel[0].name
+        statements.append(f"{chosen} explains {100 * sel[0].explained_fraction:.1f} % of the residual beyond "
+                          f"re-calibration (F {sel[0].F:.3g}, p {sel[0].p_value:.3g}, Holm {sel[0].p_holm:.3g})")
+    return Attribution(tuple(final), chosen, d, beyond_F, beyond_p, tuple(statements),
+                       {k: np.asarray(g) for k, g in signatures.items()}, rp)
+
+
+__all__ = ["DEFAULT_STRENGTH", "Candidate", "candidate", "candidates", "moderate_value", "paired_difference",
+           "projector", "CandidateScore", "Attribution", "attribute"]

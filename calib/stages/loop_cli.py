@@ -1,0 +1,65 @@
+"""`calib loop SPEC.toml --measured PATH --out DIR`: close the loop between measurements and the calibrated model.
+
+The lead wires it into the CLI with ``from .stages import loop_cli; loop_cli.register(app)``.
+"""
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+from typing import List, Optional
+
+import typer
+
+
+def _parse_maps(items: list[str] | None) -> dict[str, str]:
+    from ..errors import SpecError
+
+    out = {}
+    for item in items or []:
+        if "=" not in item:
+            raise SpecError(f"--map {item!r}: expected COVARIATE=SPEC_KEY, e.g. --map blade_speed_mm_min=speed_m_s")
+        cov, key = (s.strip() for s in item.split("=", 1))
+        out[cov] = key
+    return out
+
+
+def register(app: typer.Typer) -> None:
+    @app.command("loop")
+    def loop(spec: Path = typer.Argument(..., help="campaign TOML (with an optional \\[loop] section)"),
+             measured: Optional[Path] = typer.Option(None, "--measured",
+                                                     help="folder (specimens.csv + one curve CSV per specimen) "
+                                                          "or a summary CSV; default \\[loop].measured"),
+             out: Path = typer.Option(..., "--out", help="output folder: writes OUT/loop/"),
+             map_: Optional[List[str]] = typer.Option(None, "--map",
+                                                      help="map a covariate to a spec key: COVARIATE=KEY "
+                                                           "(repeatable; KEY empty removes a default)"),
+             feature: Optional[str] = typer.Option(None, "--feature", help="feature to attribute (default F_max)"),
+             jobs: int = typer.Option(0, "--jobs", help="engines at once (default: [campaign].jobs or every core)"),
+             store: Optional[Path] = typer.Option(None, "--store", help="run store folder"),
+             quiet: bool = typer.Option(False, "--quiet", help="no progress bar"),
+             scheduler: Optional[str] = typer.Option(None, "--scheduler", help="tcp://HOST:PORT of a Dask cluster"),
+             ) -> None:
+        """Residuals at every measured condition, their structure, attribution to an effect by simulation,
+        the effect re-calibrated: OUT/loop/loop.json, manifest.json and figures."""
+        from .. import loop as loopmod
+        from ..errors import SpecError
+        from ..loop.residuals import CovariateMap
+
+        if jobs < 0:
+            raise SpecError(f"--jobs must be >= 1, got {jobs}")
+        camp, cfg = loopmod.load(spec)
+        if map_:
+            current = {c: {"key": k, "factor": f} for c, (k, f) in cfg.covariates.mapping.items()}
+            merged = CovariateMap.from_mapping({**current, **_parse_maps(map_)}, where="--map")
+            cfg = dataclasses.replace(cfg, covariates=merged)
+        if feature:
+            from ..loop.measured import FEATURES
+
+            if feature not in FEATURES:
+                raise SpecError(f"--feature must be one of {', '.join(FEATURES)}, got {feature!r}")
+            cfg = dataclasses.replace(cfg, feature=feature)
+        res = loopmod.run_loop(camp, measured, out, cfg, n_jobs=jobs or camp.settings["campaign"]["jobs"],
+                               store=store, quiet=quiet, scheduler=scheduler)
+        for line in res.summary_lines():
+            typer.echo(line)
+        typer.echo(f"-> {Path(out) / 'loop' / 'loop.json'}")

@@ -1,0 +1,72 @@
+"""Synthetic physics and synthetic measurements for the loop's unit tests (no engine).
+
+fake F_max = 0.3 N x (pb_ten_eff / 3e4) x (D / 6)^2 x rind factor x sqrt(axial strength mul) x (1 + 3 % seed noise),
+with pb_ten_eff = pb_ten x the strength multiplier of calib.effects (moisture, rate), the rind factor
+1 + f_shell (rind_strength_mul - 1) with f_shell the area fraction of the shell, and a seed noise that depends on
+(seed, diameter) only -- like a packing, it does not change with moisture or effect strength.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, Callable, Mapping, Sequence
+
+import numpy as np
+import pandas as pd
+
+from calib import effects, seeds
+from calib.loop.measured import write_specimens
+
+
+def fake_f_max(p: Mapping[str, Any], seed: int, noise: float = 0.03) -> float:
+    a = effects.combine(p)
+    D = float(p["diameter_mm"])
+    R = D / 2
+    opts = a.bond_options
+    shell = 1.0
+    if "shell_r" in opts:
+        rin = min(opts["shell_r"] * 1e3, R)
+        shell = 1 + (1 - (rin / R) ** 2) * (opts["shell_smul"] - 1)
+    ax = float(opts.get("axial_smul", 1.0)) ** 0.5
+    eps = seeds.rng(int(seed), f"fake-packing:{D:.6g}").standard_normal()
+    return 0.3 * (p["pb_ten"] * a.smul / 3e4) * (D / 6) ** 2 * shell * ax * (1 + noise * eps)
+
+
+def fake_simulator(model: Mapping[str, Any], noise: float = 0.03, calls: list | None = None,
+                   fail: Callable[[Mapping[str, Any]], bool] | None = None):
+    """simulate(rows, stage) for run_loop: the fake F_max of each row (model values + the row's keys)."""
+
+    def simulate(rows: pd.DataFrame, stage: str) -> pd.DataFrame:
+        out = []
+        for _, r in rows.iterrows():
+            p = {**model, **{k: r[k] for k in rows.columns if k in model}}
+            bad = fail is not None and fail(p)
+            out.append({"f_max_N": np.nan if bad else fake_f_max(p, int(r["seed"]), noise),
+                        "status": "failed" if bad else "ok"})
+        if calls is not None:
+            calls.append((stage, len(rows)))
+        return pd.concat([rows.reset_index(drop=True), pd.DataFrame(out)], axis=1)
+
+    return simulate
+
+
+def triangle(f_max: float, x_peak: float = 1.0, n: int = 41) -> pd.DataFrame:
+    """A force-displacement curve rising linearly to f_max at x_peak, then falling to 0 at 1.5 x_peak."""
+    x1 = np.linspace(0, x_peak, n)
+    x2 = np.linspace(x_peak, 1.5 * x_peak, n // 2)[1:]
+    x = np.concatenate([x1, x2])
+    f = np.concatenate([f_max * x1 / x_peak, f_max * (1 - (x2 - x_peak) / (0.5 * x_peak))])
+    return pd.DataFrame({"displacement_mm": x, "force_N": f})
+
+
+def make_specimens(folder: Path, conditions: Sequence[Mapping[str, Any]], truth: Callable[[Mapping[str, Any]], float],
+                   n: int = 4, cv: float = 0.05, seed: int = 11) -> Path:
+    """A testing-machine folder: n specimens per condition, F_max = truth(condition) x lognormal(cv) scatter."""
+    g = seeds.rng(seed, "loop-test-scatter")
+    rows, curves = [], {}
+    for ci, cond in enumerate(conditions):
+        f = truth(cond)
+        for j in range(n):
+            sid = f"c{ci}s{j}"
+            rows.append({"specimen": sid, **cond})
+            curves[sid] = triangle(f * float(np.exp(cv * g.standard_normal())))
+    return write_specimens(folder, pd.DataFrame(rows), curves)

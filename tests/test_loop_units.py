@@ -1,0 +1,439 @@
+"""calib.loop without the engine: measured-data ingest, residual tests, attribution and re-calibration on a synthetic
+`simulate` (tests/test_loop_fakes.py), every branch: effect found, not structured, absorbed by re-calibration, no
+candidate explains, ambiguous, bad inputs; and the `loop` command in-process."""
+from __future__ import annotations
+
+import json
+import math
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+import typer
+from scipy import stats
+from typer.testing import CliRunner
+
+from calib import loop
+from calib.errors import InputError, SpecError, StatsError
+from calib.loop import attribution as att, measured as ms, recalibrate as rc, residuals as rs
+from tests.test_loop_fakes import fake_f_max, fake_simulator, make_specimens, triangle
+
+ROOT = Path(__file__).resolve().parents[1]
+SPEC = ROOT / "campaigns" / "loop_tiny.toml"
+DATA = ROOT / "tests" / "data"
+
+
+@pytest.fixture(scope="module")
+def tiny():
+    camp, cfg = loop.load(SPEC)
+    return camp, cfg, dict(camp.model.params)
+
+
+def _moist(m):
+    return {"diameter_mm": 6.0, "moisture_pct": m}
+
+
+# ------------------------------------------------------------------ 1. measured data
+def test_curve_features_of_a_triangle():
+    c = triangle(2.0, x_peak=1.0, n=101)
+    f = ms.curve_features(c["displacement_mm"], c["force_N"])
+    assert f.f_max_N == pytest.approx(2.0)
+    assert f.displacement_at_f_max_mm == pytest.approx(1.0)
+    assert f.stiffness_N_mm == pytest.approx(2.0, rel=1e-6)
+    assert f.energy_mJ == pytest.approx(0.5 * 2.0 * 1.5, rel=1e-3)  # triangle area
+
+
+def test_curve_without_peak_is_an_error_or_excluded(tmp_path):
+    x = np.linspace(0, 1, 20)
+    with pytest.raises(ms.NoPeakError, match="no peak"):
+        ms.curve_features(x, 3 * x)
+    make_specimens(tmp_path, [_moist(10.0), _moist(30.0)], lambda c: 1.0, n=3)
+    pd.DataFrame({"displacement_mm": x, "force_N": 3 * x}).to_csv(tmp_path / "c0s1.csv", index=False)
+    with pytest.raises(ms.NoPeakError, match=r"c0s1\.csv.*no peak.*on_no_peak"):
+        ms.read_specimens(tmp_path)
+    m = ms.read_specimens(tmp_path, ms.MeasuredConfig(on_no_peak="exclude"))
+    assert len(m.specimens) == 5 and any("c0s1 excluded" in s for s in m.statements)
+
+
+def test_bad_cell_names_file_and_line(tmp_path):
+    make_specimens(tmp_path, [_moist(10.0)], lambda c: 1.0, n=2)
+    p = tmp_path / "c0s0.csv"
+    lines = p.read_text().splitlines()
+    lines[5] = "0.1,abc"
+    p.write_text("\n".join(lines) + "\n")
+    with pytest.raises(InputError, match=r"c0s0\.csv: line 6: force_N value 'abc' is not a finite number"):
+        ms.read_specimens(tmp_path)
+
+
+@pytest.mark.parametrize("edit, match", [
+    (lambda d: (d / "specimens.csv").write_text("id,diameter_mm\na,6\n"), "no 'specimen' column"),
+    (lambda d: (d / "c0s1.csv").unlink(), r"line 3: specimen 'c0s1': curve file .* not found"),
+    (lambda d: (d / "specimens.csv").write_text("specimen,diameter_mm,moisture_pct\nc0s0,6,10\nc0s0,6,10\n"),
+     "line 3: specimen 'c0s0' appears twice"),
+    (lambda d: (d / "specimens.csv").write_text("specimen,diameter_mm,moisture_pct\nc0s0,6,\nc0s1,6,10\n"),
+     "line 2: moisture_pct is empty"),
+    (lambda d: (d / "c0s0.csv").write_text("x,f\n0,0\n1,1\n2,0\n"), "missing column.*displacement_mm"),
+    (lambda d: (d / "c0s0.csv").write_text("displacement_mm,force_N\n0,0\n2,1\n1,0\n3,0\n"),
+     "line 4: displacement 1 mm is below"),
+    (lambda d: shutil.rmtree(d), "measured data not found"),
+])
+def test_bad_specimen_folders(tmp_path, edit, match):
+    d = tmp_path / "m"
+    make_specimens(d, [_moist(10.0)], lambda c: 1.0, n=2)
+    edit(d)
+    with pytest.raises(InputError, match=match):
+        ms.load_measured(d)
+
+
+def test_conditions_mean_sd_and_t_interval(tmp_path):
+    make_specimens(tmp_path, [_moist(10.0), _moist(30.0)], lambda c: 2.0 if c["moisture_pct"] < 20 else 1.0, n=5)
+    m = ms.load_measured(tmp_path)
+    assert m.kind == "specimens" and len(m.conditions) == 2 and list(m.conditions["n"]) == [5, 5]
+    sp = m.specimens[m.specimens["moisture_pct"] == 10.0]["f_max_N"].to_numpy()
+    row = m.conditions.iloc[0]
+    assert row["f_max_N_mean"] == pytest.approx(sp.mean())
+    assert row["f_max_N_sd"] == pytest.approx(sp.std(ddof=1))
+    h = stats.t.ppf(0.975, 4) * sp.std(ddof=1) / math.sqrt(5)
+    assert (row["f_max_N_ci_low"], row["f_max_N_ci_high"]) == pytest.approx((sp.mean() - h, sp.mean() + h))
+    assert m.kinds == {"diameter_mm": "numeric", "moisture_pct": "numeric"}
+    assert set(ms.FEATURES) <= {c[:-5] for c in m.conditions.columns if c.endswith("_mean")}
+
+
+def test_condition_column_groups_specimens_and_single_specimens_are_stated(tmp_path):
+    make_specimens(tmp_path, [{"diameter_mm": d} for d in (5.9, 6.1, 6.0)], lambda c: 1.0, n=1)
+    m = ms.load_measured(tmp_path)
+    assert len(m.conditions) == 3 and any("single specimen" in s for s in m.statements)
+    sp = pd.read_csv(tmp_path / "specimens.csv")
+    sp["condition"] = "d6"
+    sp.to_csv(tmp_path / "specimens.csv", index=False)
+    m = ms.load_measured(tmp_path)
+    assert len(m.conditions) == 1 and m.conditions["diameter_mm"].iloc[0] == pytest.approx(6.0)
+    assert any("varies within conditions" in s for s in m.statements)
+
+
+def test_summary_table_like_the_papers_table8():
+    m = ms.load_measured(DATA / "table8_measured.csv", ms.MeasuredConfig(n_col="n"))
+    assert m.kind == "summary" and m.features == ("f_max_N",)
+    assert list(m.conditions["f_max_N_mean"]) == [151, 199, 241]
+    assert list(m.conditions["condition"]) == ["diameter_mm=13", "diameter_mm=15", "diameter_mm=17"]
+    assert any("gives no sd" in s for s in m.statements) and any("does not give n" in s for s in m.statements)
+    paper = ROOT.parent / "shared" / "paper" / "table8_verification.csv"
+    if paper.exists():
+        p = ms.load_measured(paper, ms.MeasuredConfig(mean_col="f_max_experiment_N", covariates=("diameter_mm",)))
+        assert list(p.conditions["f_max_N_mean"]) == [151, 199, 241]
+
+
+def test_summary_table_errors(tmp_path):
+    p = tmp_path / "t.csv"
+    p.write_text("diameter_mm,f_max_N,sd\n13,151,x\n")
+    with pytest.raises(InputError, match="line 2: sd value 'x' is not a number"):
+        ms.read_summary(p, ms.MeasuredConfig(sd_col="sd"))
+    p.write_text("diameter_mm,force\n13,151\n")
+    with pytest.raises(InputError, match="no 'f_max_N' column"):
+        ms.read_summary(p)
+    p.write_text("diameter_mm,f_max_N,n\n13,151,2.5\n")
+    with pytest.raises(InputError, match="line 2: n must be a positive whole number"):
+        ms.read_summary(p, ms.MeasuredConfig(n_col="n"))
+
+
+# ------------------------------------------------------------------ 2. residual statistics
+def _res(r_meas, sim, v_meas_sd=0.05, n=4, covs=None):
+    k = len(r_meas)
+    covs = covs if covs is not None else pd.DataFrame({"x": np.arange(k, dtype=float)})
+    nm = rs.noise_model(np.asarray(r_meas, float), np.full(k, v_meas_sd), np.full(k, n), np.asarray(sim, float),
+                        np.full(k, 0.03), np.full(k, 3.0))
+    return rs.Residuals("f_max_N", tuple(f"c{i}" for i in range(k)), covs, np.asarray(r_meas, float),
+                        np.full(k, v_meas_sd), np.full(k, n), np.asarray(sim, float), np.full(k, 0.03),
+                        np.full(k, 3.0), nm)
+
+
+def test_wald_test_reduces_to_the_known_variance_slope_test():
+    x = np.array([0.0, 1.0, 2.0, 3.0])
+    r = np.array([0.1, 0.3, 0.2, 0.6])
+    v = np.full(4, 0.01)
+    F, q, p, beta = rs.wald_test(r, np.column_stack([np.ones(4), x]), v, math.inf)
+    b = np.polyfit(x, r, 1)[0]
+    se = math.sqrt(0.01 / np.sum((x - x.mean()) ** 2))
+    assert beta[1] == pytest.approx(b) and F == pytest.approx((b / se) ** 2)
+    assert p == pytest.approx(stats.chi2.sf((b / se) ** 2, 1))
+
+
+def test_covariate_tests_numeric_categorical_one_value_and_holm():
+    covs = pd.DataFrame({"moisture_pct": [10.0, 10.0, 30.0, 30.0], "variety": ["A", "B", "A", "B"],
+                         "diameter_mm": [6.0] * 4})
+    res = _res([1.0, 1.5, 1.0, 1.5], [1.0] * 4, covs=covs)
+    t = rs.covariate_tests(res, {"moisture_pct": "numeric", "variety": "categorical", "diameter_mm": "numeric"})
+    by = {x.covariate: x for x in t.tests}
+    assert by["variety"].method == "one-way ANOVA" and by["variety"].significant
+    assert not by["moisture_pct"].significant and by["diameter_mm"].note.startswith("one value")
+    assert math.isnan(by["diameter_mm"].p_value)
+    raw = [by["moisture_pct"].p_value, by["variety"].p_value]
+    from statsmodels.stats.multitest import multipletests
+
+    assert [by["moisture_pct"].p_holm, by["variety"].p_holm] == pytest.approx(multipletests(raw, method="holm")[1])
+    assert t.structured and len(t.to_frame()) == 3
+
+
+def test_noise_model_pools_relative_scatter_and_satterthwaite():
+    nm = rs.noise_model(np.array([1.0, 2.0]), np.array([0.1, 0.2]), np.array([5, 5]), np.array([1.0, 2.0]),
+                        np.array([0.05, 0.1]), np.array([3, 3]))
+    assert nm.cv_m == pytest.approx(0.1) and nm.cv_s == pytest.approx(0.05)
+    assert nm.vm == pytest.approx([0.01 / 5, 0.04 / 5]) and nm.vs == pytest.approx([0.0025 / 3, 0.01 / 3])
+    sm, ss = nm.vm.sum(), nm.vs.sum()
+    assert nm.df == pytest.approx((sm + ss) ** 2 / (sm ** 2 / 8 + ss ** 2 / 4))
+
+
+def test_no_noise_falls_back_to_ols_and_says_so():
+    covs = pd.DataFrame({"d": [13.0, 15.0, 17.0]})
+    nm = rs.NoiseModel(np.zeros(3), np.zeros(3), 0, 0, math.nan, math.nan)
+    res = rs.Residuals("f_max_N", ("a", "b", "c"), covs, np.array([151.0, 199, 241]), np.full(3, np.nan),
+                       np.full(3, np.nan), np.array([146.0, 184, 219]), np.full(3, np.nan), np.ones(3), nm)
+    t = rs.covariate_test(res, "d", "numeric")
+    assert "own scatter" in t.note and t.df2 == 1
+
+
+# ------------------------------------------------------------------ 3. attribution (pure)
+def _plans(model):
+    return {c.name: c for c in att.candidates(model)}
+
+
+def test_candidate_plans_and_moderate_values(tiny):
+    _, _, model = tiny
+    p = _plans(model)
+    assert set(p) == {"rind", "rate", "moisture", "anisotropy"}
+    assert p["moisture"].moderate == pytest.approx(-0.05) and p["moisture"].domain == (-0.2, 0.0)
+    assert p["rind"].strength == "rind_strength_mul" and p["rind"].on_values == {"rind_thickness_mm": 1.125}
+    assert p["rate"].moderate == pytest.approx(0.075) and p["anisotropy"].moderate == pytest.approx(3.25)
+    assert "moisture" not in {c.name for c in att.candidates({**model, "moisture_strength_slope": -0.01})}
+    with pytest.raises(SpecError, match="not a parameter"):
+        att.candidates(model, overrides={"rind": {"strength": "pb_ten"}})
+    with pytest.raises(SpecError, match="unknown effect"):
+        att.candidates(model, names=["viscosity"])
+
+
+def test_projection_removes_what_recalibration_absorbs():
+    v = np.ones(3)
+    J = np.ones((3, 1))  # a constant shift
+    r = np.array([1.0, 0.0, -1.0]) + 5.0
+    plans = {"a": att.Candidate("a", "s", 0.0, 0.0, 1.0, 0.25), "b": att.Candidate("b", "s", 0.0, 0.0, 1.0, 0.25)}
+    sig = {"a": np.array([2.0, 0.0, -2.0]), "b": np.array([3.0, 3.0, 3.0])}
+    a = att.attribute(r, 0.01 * v, math.inf, J, sig, plans, np.full(3, 1e-6))
+    by = {c.name: c for c in a.candidates}
+    assert by["a"].explained_fraction == pytest.approx(1.0) and by["a"].beta == pytest.approx(0.5)
+    assert by["a"].strength_estimate == pytest.approx(0.125)
+    assert by["b"].explained_fraction == 0 and "absorbed" in by["b"].note
+    assert a.chosen == "a" and a.dimension == 2
+
+
+def test_wrong_sign_is_not_selectable():
+    plans = {"a": att.Candidate("a", "s", 0.0, 0.0, 1.0, 0.25)}
+    a = att.attribute(np.array([-2.0, 0.0, 2.0]), np.ones(3), math.inf, np.ones((3, 1)),
+                      {"a": np.array([2.0, 0.0, -2.0])}, plans, np.full(3, 1e-6))
+    assert a.chosen is None and "reverse" in a.candidates[0].note
+    assert any("no candidate explains" in s for s in a.statements)
+
+
+# ------------------------------------------------------------------ 4. re-calibration (pure)
+def test_strength_fit_recovers_a_known_strength():
+    s_true = 0.6
+    grid = (0.0, 0.25, 0.5, 1.0)
+    f = lambda s: np.array([1.0, 1.0, 1.0]) * np.exp(np.array([-1.0, 0.0, 1.0]) * s)  # noqa: E731
+    resp = rc.StrengthResponse(grid, np.vstack([f(s) for s in grid]))
+    y = 1.2 * f(s_true)  # and a 20 % scale error the calibrated parameter absorbs
+    jrel = np.ones((3, 1))
+    out = rc.fit(y, np.full(3, 1e-4), resp, jrel)
+    assert out.strength == pytest.approx(s_true, abs=0.01) and out.delta[0] == pytest.approx(0.2, abs=0.01)
+    cv = rc.loco(y, np.full(3, 1e-4), resp, jrel)
+    assert np.all(np.isfinite(cv)) and np.max(np.abs(cv / y - 1)) < 0.05
+    e = rc.errors(["a", "b", "c"], y, out.predicted)
+    assert e["rmse"] < 1e-2 and len(e["per_condition"]) == 3
+
+
+def test_grid_strengths_clip_and_dedupe():
+    p = att.Candidate("moisture", "moisture_strength_slope", 0.0, -0.2, 0.0, -0.05)
+    assert rc.grid_strengths(p, 1.2, [0.0, -0.05]) == pytest.approx([-0.06, -0.09])
+    assert rc.grid_strengths(p, 10.0, [0.0, -0.05]) == pytest.approx([-0.2])  # both clipped to the end: one left
+
+
+# ------------------------------------------------------------------ the whole loop on the fake simulate
+def _run(tmp_path, tiny, conds, truth, cfg=None, calls=None, **kw):
+    camp, cfg0, model = tiny
+    d = make_specimens(tmp_path / "measured", conds, truth, **kw)
+    res = loop.run_loop(camp, d, tmp_path / "out", cfg or cfg0, simulate=fake_simulator(model, calls=calls))
+    return res, json.loads((tmp_path / "out" / "loop" / "loop.json").read_text())
+
+
+def test_loop_finds_moisture_and_the_error_falls(tmp_path, tiny):
+    _, _, model = tiny
+    calls = []
+    truth = lambda c: 1.1 * fake_f_max({**model, **c, "moisture_strength_slope": -0.07}, 7, noise=0)  # noqa: E731
+    res, j = _run(tmp_path, tiny, [_moist(m) for m in (10.0, 17.0, 30.0)], truth, calls=calls)
+    assert j["structured"] and j["chosen"] == "moisture" and res.chosen == "moisture"
+    assert j["candidates"][0]["name"] == "moisture" and j["candidates"][0]["explained_fraction"] > 0.95
+    assert j["parameters"]["after"]["moisture_strength_slope"] == pytest.approx(-0.07, abs=0.01)
+    assert j["parameters"]["after"]["pb_ten"] == pytest.approx(3.3e4, rel=0.05)  # the 10 % scale, absorbed
+    assert j["error_after"]["rmse"] < 0.1 * j["error_before"]["rmse"]
+    assert j["error_after"]["cv"]["rmse"] < 0.2 * j["error_before"]["cv"]["rmse"]
+    assert j["error_after"]["simulated"]["rmse"] < 0.1 * j["error_before"]["rmse"]
+    assert list(dict.fromkeys(s.split("/")[0] for s, _ in calls)) == ["baseline", "sensitivity", "signature",
+                                                                       "strength", "confirm"]
+    assert {s for s, _ in calls if s.startswith("signature")} == {f"signature/{n}" for n in
+                                                                  ("rind", "rate", "moisture", "anisotropy")}
+    for key in ("covariate_tests", "candidates", "chosen", "parameters", "error_before", "error_after"):
+        assert key in j
+    man = json.loads((tmp_path / "out" / "loop" / "manifest.json").read_text())
+    assert man["summary_lines"] and all(isinstance(s, str) for s in man["summary_lines"])
+    assert any("**moisture**" in s for s in man["summary_lines"])
+    for f in man["figures"] + man["tables"]:
+        assert (tmp_path / "out" / "loop" / f).exists()
+    assert len(res.to_frame()) == 3 and set(res.residuals) == {"f_max_N"}
+
+
+def test_no_structure_selects_none_without_simulating_candidates(tmp_path, tiny):
+    _, _, model = tiny
+    calls = []
+    truth = lambda c: fake_f_max({**model, **c}, 7, noise=0)  # noqa: E731
+    res, j = _run(tmp_path, tiny, [_moist(m) for m in (10.0, 17.0, 30.0)], truth, calls=calls)
+    assert not j["structured"] and j["chosen"] is None and j["candidates"] == [] and j["error_after"] is None
+    assert [s for s, _ in calls] == ["baseline"]
+    assert any("not significantly structured" in s for s in j["statements"])
+    assert j["error_before"]["cv"]["note"].startswith("nothing is re-fitted")
+
+
+def test_scale_error_is_absorbed_by_recalibration(tmp_path, tiny):
+    _, _, model = tiny
+    truth = lambda c: 1.4 * fake_f_max({**model, **c}, 7, noise=0)  # noqa: E731
+    res, j = _run(tmp_path, tiny, [{"diameter_mm": d} for d in (5.0, 6.0, 7.0)], truth)
+    assert j["structured"]  # the residual grows with diameter ...
+    assert j["chosen"] is None  # ... but re-calibrating pb_ten absorbs it
+    assert any("absorbed by re-calibrating" in s for s in j["statements"])
+    assert j["error_before"]["recalibrated_without_effect"]["rmse"] < 0.2 * j["error_before"]["rmse"]
+
+
+def test_structure_no_candidate_explains(tmp_path, tiny):
+    _, _, model = tiny
+    conds = [{"moisture_pct": m, "variety": v} for v in ("A", "B") for m in (10.0, 30.0)]
+    def truth(c):
+        return fake_f_max({**model, "moisture_pct": c["moisture_pct"]}, 7, noise=0) * (1.5 if c["variety"] == "B" else 1)
+
+    res, j = _run(tmp_path, tiny, conds, truth)
+    assert j["structured"]
+    var = next(t for t in j["covariate_tests"] if t["covariate"] == "variety")
+    assert var["method"] == "one-way ANOVA" and var["significant"]
+    assert j["chosen"] is None
+    assert any("no candidate explains" in s for s in j["statements"])
+    assert any("'variety' varies between conditions" in s and "no spec mapping" in s for s in j["statements"])
+
+
+def test_ambiguous_candidates_select_none(tmp_path, tiny):
+    camp, cfg, model = tiny
+    cfg = loop.LoopConfig.from_mapping({"seeds": [1, 2, 3], "recalibrate": ["pb_ten"],
+                                        "covariates": {"blade_speed_mm_min": "speed_m_s"},
+                                        "effect": {"rate": {"moderate": 0.3}}})
+    conds = [{"moisture_pct": m, "blade_speed_mm_min": v} for m, v in ((10.0, 48000.0), (17.0, 30000.0),
+                                                                        (30.0, 12000.0))]
+    def truth(c):
+        return fake_f_max({**model, "moisture_pct": c["moisture_pct"], "speed_m_s": c["blade_speed_mm_min"] / 6e4,
+                           "moisture_strength_slope": -0.03, "rate_exponent": 0.1}, 7, noise=0)
+
+    res, j = _run(tmp_path, tiny, conds, truth, cfg=cfg)
+    sel = [c["name"] for c in j["candidates"] if c["selectable"]]
+    assert set(sel) >= {"moisture", "rate"}
+    assert j["chosen"] is None and any("ambiguous" in s for s in j["statements"])
+    assert any("DEM runs at the test speed" in s for s in j["statements"])
+    assert j["simulated_conditions"][0]["speed_m_s"] == pytest.approx(0.8)
+
+
+def test_bad_inputs_to_the_loop(tmp_path, tiny):
+    camp, cfg, model = tiny
+    sim = fake_simulator(model)
+    d = make_specimens(tmp_path / "a", [{"diameter_mm": 0.5}, {"diameter_mm": 6.0}], lambda c: 1.0)
+    with pytest.raises(InputError, match="condition 'diameter_mm=0.5' cannot be simulated.*particle_diameter_mm"):
+        loop.run_loop(camp, d, tmp_path / "o", cfg, simulate=sim)
+    d = make_specimens(tmp_path / "b", [{"moisture_pct": "wet"}, {"moisture_pct": "dry"}], lambda c: 1.0)
+    with pytest.raises(InputError, match="'moisture_pct' maps to spec key 'moisture_pct' but has non-numeric"):
+        loop.run_loop(camp, d, tmp_path / "o", cfg, simulate=sim)
+    d = make_specimens(tmp_path / "c", [_moist(10.0), _moist(30.0)], lambda c: 1.0)
+    with pytest.raises(SpecError, match="at least 2 seeds"):
+        loop.run_loop(camp, d, tmp_path / "o", loop.LoopConfig(seeds=(1,)), simulate=sim)
+    with pytest.raises(SpecError, match="give the measured data"):
+        loop.run_loop(camp, None, tmp_path / "o", cfg, simulate=sim)
+    failing = fake_simulator(model, fail=lambda p: p["moisture_pct"] == 30.0)
+    with pytest.raises(StatsError, match="every simulation of condition.*moisture_pct=30 failed"):
+        loop.run_loop(camp, d, tmp_path / "o", cfg, simulate=failing)
+    with pytest.raises(StatsError, match="one row per input row"):
+        loop.run_loop(camp, d, tmp_path / "o", cfg, simulate=lambda rows, stage: rows.iloc[:1])
+
+
+def test_summary_table_loop_states_unknown_measurement_error(tmp_path, tiny):
+    camp, cfg, model = tiny
+    p = tmp_path / "t.csv"
+    rows = [(d, fake_f_max({**model, "diameter_mm": d, "rind_thickness_mm": 1.0, "rind_strength_mul": 3.0}, 7, noise=0))
+            for d in (5.0, 6.0, 7.0)]
+    p.write_text("diameter_mm,f_max_N\n" + "".join(f"{d},{f}\n" for d, f in rows))
+    res = loop.run_loop(camp, p, tmp_path / "o", cfg, simulate=fake_simulator(model))
+    j = json.loads((tmp_path / "o" / "loop" / "loop.json").read_text())
+    assert any("measurement standard error unknown" in s for s in j["statements"])
+    assert j["measured"]["kind"] == "summary"
+
+
+def test_config_loading_and_errors(tmp_path):
+    camp, cfg = loop.load(SPEC)
+    assert camp.path == SPEC and cfg.recalibrate == ("pb_ten",) and cfg.signature_seeds == (1,)
+    bad = tmp_path / "bad.toml"
+    bad.write_text(SPEC.read_text() + "\n[loop.effect.rind]\nstrength = 'rind_strength_mul'\nfoo = 1\n")
+    with pytest.raises(SpecError, match="effect.rind: keys are"):
+        loop.load(bad)
+    bad.write_text(SPEC.read_text().replace("alpha = 0.05", "alpha = 0.05\nbogus = 1"))
+    with pytest.raises(SpecError, match=r"bad\.toml: \[loop\]: unknown key 'bogus'"):
+        loop.load(bad)
+    bad.write_text(SPEC.read_text().replace("[bond]", "[bond]\nnope = 1"))
+    with pytest.raises(SpecError, match=r"bad\.toml: unknown key \[bond\]\.nope"):
+        loop.load(bad)
+    with pytest.raises(SpecError, match="seeds needs at least 2"):
+        loop.LoopConfig.from_mapping({"seeds": [1]})
+    with pytest.raises(SpecError, match="not a spec key"):
+        rs.CovariateMap.from_mapping({"internode": "internode_no"})
+
+
+def test_loop_command_in_process(tmp_path, tiny, monkeypatch):
+    from calib.stages import loop_cli
+
+    camp, cfg, model = tiny
+    monkeypatch.setattr(loop, "engine_simulator", lambda *a, **k: fake_simulator(model))
+    d = make_specimens(tmp_path / "m", [_moist(m) for m in (10.0, 17.0, 30.0)],
+                       lambda c: fake_f_max({**model, **c, "moisture_strength_slope": -0.05}, 7, noise=0))
+    app = typer.Typer()
+    loop_cli.register(app)
+
+    @app.callback()
+    def _main():  # a group, so that "loop" is a subcommand as in calib's CLI
+        pass
+
+    r = CliRunner().invoke(app, ["loop", str(SPEC), "--measured", str(d), "--out", str(tmp_path / "o"), "--quiet"])
+    assert r.exit_code == 0, r.output
+    assert "chosen effect: **moisture**" in r.output
+    j = json.loads((tmp_path / "o" / "loop" / "loop.json").read_text())
+    assert j["chosen"] == "moisture"
+    r = CliRunner().invoke(app, ["loop", str(SPEC), "--measured", str(d), "--out", str(tmp_path / "o"),
+                                 "--map", "oops"])
+    assert r.exit_code != 0 and isinstance(r.exception, SpecError)
+
+
+def test_one_condition_cannot_be_tested_and_adds_nothing(tmp_path, tiny):
+    _, _, model = tiny
+    res, j = _run(tmp_path, tiny, [_moist(17.0)], lambda c: 2 * fake_f_max({**model, **c}, 7, noise=0))
+    assert j["chosen"] is None and not j["structured"]
+    assert any("no covariate could be tested" in s for s in j["statements"])
+    assert j["error_before"]["per_condition"][0]["relative_error"] == pytest.approx(-0.5, abs=0.1)
+
+
+def test_assumed_cv_is_recorded_as_an_assumption(tmp_path):
+    p = tmp_path / "t.csv"
+    p.write_text("diameter_mm,f_max_N,n\n13,151,10\n15,199,30\n")
+    m = ms.read_summary(p, ms.MeasuredConfig(n_col="n", assumed_cv=0.1))
+    assert list(m.conditions["f_max_N_sd"]) == pytest.approx([15.1, 19.9])
+    assert any(s.startswith("ASSUMPTION") for s in m.statements)
+    assert np.isfinite(m.conditions["f_max_N_ci_low"]).all()
