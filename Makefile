@@ -34,7 +34,8 @@ quasi-static: setup
 	$(VENV)/python bench/quasi_static.py --spec campaigns/zheng2021.toml
 
 bench-calibrate: setup
-	$(VENV)/python bench/bench_calibrate.py
+	$(VENV)/pip install -q --no-deps grainlearning==2.0.5
+	$(VENV)/python bench/bench_calibrate.py --jobs 2
 
 ## The paper's workflow, end to end. paper-ci: the tiny campaign (minutes); paper: the paper's resolution (hours).
 CAMPAIGN ?= campaigns/tiny_campaign.toml

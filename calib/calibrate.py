@@ -66,8 +66,9 @@ class Surrogate:
     runs the marginal likelihood alone happily interpolates the seed scatter (noise -> 0, an overconfident GP).
     """
 
-    def __init__(self, X: np.ndarray, y: np.ndarray, log: bool, random_state: int, n_restarts: int = 4,
-                 noise_median: float | None = NOISE_PRIOR_REL_SD, noise_log_sd: float = NOISE_PRIOR_LOG_SD):
+    def __init__(self, X: np.ndarray, y: np.ndarray, log: bool, random_state: int, n_restarts: int = 2,
+                 noise_median: float | None = NOISE_PRIOR_REL_SD, noise_log_sd: float = NOISE_PRIOR_LOG_SD,
+                 warm: "Surrogate | None" = None):
         from sklearn.exceptions import ConvergenceWarning
         from sklearn.gaussian_process import GaussianProcessRegressor
         from sklearn.gaussian_process.kernels import ConstantKernel, Matern, WhiteKernel
@@ -79,6 +80,8 @@ class Surrogate:
         kernel = (ConstantKernel(1.0, (1e-2, 1e2))
                   * Matern(length_scale=np.full(self.d, 0.8), length_scale_bounds=(0.2, 20.0), nu=2.5)
                   + WhiteKernel(1e-2, (1e-8, 1.0)))
+        if warm is not None and warm.d == self.d:  # start from the previous fit's hyperparameters
+            kernel = warm.gp.kernel_
 
         def map_optimizer(obj_func, initial_theta, bounds):
             # theta[-1] = log(noise variance / y_std^2); prior on log(noise sd) ~ N(log median, log_sd^2)
@@ -373,13 +376,14 @@ def calibrate(camp, out: Path | str | None, factors=None, target: float | None =
               simulate: Simulate | None = None, n_jobs: int = 0, store: Path | None = None, quiet: bool = False,
               measured_sd: float | None = None, seeds: Sequence[int] | None = None, design_seed: int | None = None,
               log_response: bool = True, fixed: Mapping[str, Any] | None = None,
-              scheduler: str | None = None) -> CalibrationResult:
+              scheduler: str | None = None, fresh_seeds: bool = False) -> CalibrationResult:
     """Sequential GP calibration of F_max to ``target`` within ``tol``; see the module docstring.
 
     ``batch`` defaults to ``n_jobs`` (or [campaign].jobs, else every core). ``n_init`` defaults to
     ``max(3 * n_factors, batch)`` rounded up to a multiple of ``batch`` (at most ``budget``). Runs cycle through the
     campaign seeds; a replicate at an already-run point takes a seed not yet used there (seed + 1000 k beyond the
-    list). ``out=None`` writes nothing.
+    list); ``fresh_seeds`` gives every run its own seed instead (the GP then sees the packing scatter of the
+    population, not of the campaign's few packings). ``out=None`` writes nothing.
     """
     facs = resolve_factors(camp, factors)
     d = len(facs)
@@ -446,7 +450,13 @@ def calibrate(camp, out: Path | str | None, factors=None, target: float | None =
         return tuple(np.round(np.asarray(x, float), 9))
 
     def next_seed(x: np.ndarray, planned: set[tuple]) -> int:
-        """The next campaign seed for a new point; for a replicate, a seed not yet used at that point."""
+        """The next campaign seed for a new point; for a replicate, a seed not yet used at that point.
+
+        With ``fresh_seeds`` every run takes the next seed of seeds + 1000 k (a new packing for every run)."""
+        if fresh_seeds:
+            j = seed_counter[0]
+            seed_counter[0] += 1
+            return seeds[j % len(seeds)] + 1000 * (j // len(seeds))
         used = {r["seed"] for r in runs if point_key(_coded_row(r, facs)) == point_key(x)}
         used |= {s for k, s in planned if k == point_key(x)}
         if not used:
@@ -477,6 +487,8 @@ def calibrate(camp, out: Path | str | None, factors=None, target: float | None =
                          RESPONSE: float(fv) if np.isfinite(fv) else float("nan"), "status": st, "reason": why,
                          **pr})
 
+    last: list[Surrogate] = []
+
     def fit() -> Surrogate | None:
         ok = [r for r in runs if r["status"] != "failed" and np.isfinite(r[RESPONSE])]
         if len(ok) < 2:
@@ -488,8 +500,11 @@ def calibrate(camp, out: Path | str | None, factors=None, target: float | None =
             y = np.maximum(y, 1e-6 * target)
             if "non-positive F_max clipped" not in " ".join(notes):
                 notes.append("non-positive F_max clipped to 1e-6 x target for the log-response GP")
-        return Surrogate(X, y, use_log, random_state=int(gen.integers(2 ** 31 - 1)),
-                         noise_median=NOISE_PRIOR_REL_SD * (1.0 if use_log else target))
+        sur = Surrogate(X, y, use_log, random_state=int(gen.integers(2 ** 31 - 1)),
+                        noise_median=NOISE_PRIOR_REL_SD * (1.0 if use_log else target),
+                        warm=last[-1] if last else None)
+        last[:] = [sur]
+        return sur
 
     def score(sur: Surrogate, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Acquisition (positive): P(within tol), plus a tiny closest-to-target term when P underflows."""
@@ -525,7 +540,7 @@ def calibrate(camp, out: Path | str | None, factors=None, target: float | None =
         vals = obj(cand)
         best = cand[int(np.argmax(vals))]
         best_v = float(vals.max())
-        for i in np.argsort(vals)[::-1][:4]:
+        for i in np.argsort(vals)[::-1][:3]:
             r = optimize.minimize(lambda x: -float(obj(x)[0]), cand[i], method="L-BFGS-B",
                                   bounds=[(-1, 1)] * d, options={"maxiter": 60})
             if -r.fun > best_v:

@@ -194,3 +194,24 @@ def test_calibrate_on_the_engine(tmp_path):
     full = pd.read_csv(d / "results.csv")  # the runner's record of every run, not only the last batch
     assert len(full) == info["runs_used"] and set(full["stage"]) == {"calibrate"}
     assert "chosen:" in res.output
+
+
+def test_fresh_seeds_give_every_run_its_own_seed():
+    res = calibrate(None, None, factors=FACTORS, target=100.0, budget=10, batch=2, simulate=Analytic(), quiet=True,
+                    seeds=[1, 2], fresh_seeds=True)
+    assert res.runs["seed"].is_unique
+    cycled = calibrate(None, None, factors=FACTORS, target=1e4, budget=10, batch=2, simulate=Analytic(), quiet=True,
+                       seeds=[1, 2])
+    assert set(cycled.runs.loc[cycled.runs["role"] != "replicate", "seed"]) <= {1, 2, 1001, 1002}
+
+
+def test_a_lucky_run_alone_does_not_stop_it():
+    """10 % seed scatter, 2 % tol: single runs land within tol by luck, but 16 runs cannot make the seed-averaged
+    response 90 % sure, so the rule (P >= confidence AND a run within tol) must spend the budget."""
+    res = calibrate(None, None, factors=FACTORS, target=100.0, budget=16, batch=2, simulate=Analytic(noise=0.10),
+                    quiet=True)
+    lucky = (res.runs["f_max_N"] - 100).abs() <= 2
+    assert lucky.any()
+    assert res.stopped_because == "budget spent" and res.runs_used == 16
+    assert res.probability < res.confidence
+    assert 0.04 < res.noise_sd_rel < 0.25  # the scatter is seen, not interpolated
