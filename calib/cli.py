@@ -57,15 +57,12 @@ def main() -> None:
     except KeyboardInterrupt:
         typer.echo("interrupted: finished runs are kept; run the same command again to resume", err=True)
         sys.exit(130)
-    except (typer.Abort,):
-        sys.exit(1)
-    except Exception as exc:  # click usage errors
-        import click
-
-        if isinstance(exc, click.ClickException):
-            exc.show()
-            sys.exit(exc.exit_code)
-        raise
+    except Exception as exc:  # usage errors of typer's click: bad option, missing argument, unknown command
+        message = getattr(exc, "format_message", None)
+        if not callable(message):
+            raise
+        typer.echo(f"error: {message()} (see calib --help)", err=True)
+        sys.exit(getattr(exc, "exit_code", 2) or 2)
 
 
 if __name__ == "__main__":

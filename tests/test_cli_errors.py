@@ -77,3 +77,15 @@ def test_engine_not_installed(tmp_path):
     res = run_cli(["run", str(TINY), "--out", str(out)],
                   env={"CALIB_LIGGGHTS": str(tmp_path / "no-liggghts"), "CALIB_CACHE": str(tmp_path / "cache")})
     check_clean_error(res, out, "LIGGGHTS", "install")
+
+
+@pytest.mark.parametrize("args,words", [
+    (["single-factor", str(TINY), "--out", "OUT", "--jobs", "abc"], ["integer"]),
+    (["single-factor", str(TINY), "--out", "OUT", "--jobs", "-3"], ["--jobs"]),
+    (["run", "--out", "OUT"], ["spec"]),
+    (["frobnicate"], ["frobnicate"]),
+])
+def test_bad_cli_usage(tmp_path, args, words):
+    out = tmp_path / "out"
+    res = run_cli([str(out) if a == "OUT" else a for a in args])
+    check_clean_error(res, out, *words)
