@@ -21,8 +21,10 @@ stamp=".venv/.calib-installed"
 want="$(sha256sum pyproject.toml | cut -c1-16)"
 if [ ! -f "$stamp" ] || [ "$(cat "$stamp")" != "$want" ]; then
   echo "setup: installing calib and its Python dependencies into .venv"
-  .venv/bin/python -m pip install -q --upgrade pip >/dev/null
-  .venv/bin/python -m pip install -q -e '.[dev]'
+  if ! { .venv/bin/python -m pip install -q --upgrade pip && .venv/bin/python -m pip install -q -e '.[dev]'; } \
+       > .venv/pip.log 2>&1; then
+    tail -20 .venv/pip.log; echo "setup: pip install failed (full log: .venv/pip.log)"; exit 1
+  fi
   echo "$want" > "$stamp"
 fi
 .venv/bin/python -m calib.engine >/dev/null
