@@ -95,6 +95,7 @@ def test_tiny_campaign_end_to_end(tmp_path):
         assert res.exit_code == 0, (args, res.output, res.exception)
     sf = json.loads((out / "single_factor" / "manifest.json").read_text())
     assert "pb_ten" in sf["significant"]  # bond strength controls a brittle straw's cutting force
+    assert list(pd.read_csv(out / "single_factor" / "single_factor.csv")["factor"]) == ["pb_ten", "ball_facet_kn"]
     assert len(pd.read_csv(out / "single_factor" / "results.csv")) == 2 * 3 * 2
     st = json.loads((out / "steepest" / "manifest.json").read_text())
     assert st["best_step"] == 2  # the target lies inside the path

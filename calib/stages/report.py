@@ -18,7 +18,7 @@ STAGES = [("single_factor", "Single-factor screening (one-way ANOVA)", ["single_
 
 
 def _table(path: Path) -> str:
-    df = pd.read_csv(path)
+    df = pd.read_csv(path, keep_default_na=False, na_values=[""]).fillna("")
     return df.to_markdown(index=False, floatfmt=".4g") if hasattr(df, "to_markdown") else df.to_string(index=False)
 
 

@@ -42,7 +42,7 @@ def register(app: typer.Typer) -> None:
         camp = _camp(spec)
         res = workflow.single_factor(camp, out, results=results, n_jobs=_jobs(camp, jobs), store=store,
                                      quiet=quiet, scheduler=scheduler)
-        typer.echo(res.to_frame().to_string(index=False))
+        typer.echo(res.to_frame().to_string())
         typer.echo(f"significant: {', '.join(res.significant) or 'none'}  -> {out}/single_factor/")
 
     @app.command()

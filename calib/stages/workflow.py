@@ -119,7 +119,7 @@ def single_factor(camp: Campaign | None, out: Path, results: Path | None = None,
                                 cut_col="cut_complete" if "cut_complete" in table else None, alpha=alpha)
     d = out / "single_factor"
     d.mkdir(parents=True, exist_ok=True)
-    write_csv_atomic(res.to_frame(), d / "single_factor.csv")
+    write_csv_atomic(res.to_frame().reset_index(), d / "single_factor.csv")
     write_csv_atomic(res.levels_frame(), d / "single_factor_levels.csv")
     plt = _fig()
     fig = plt.figure(figsize=(4 * min(len(factors), 4), 3.2 * math.ceil(len(factors) / 4)))
