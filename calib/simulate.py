@@ -22,7 +22,7 @@ import numpy as np
 import pandas as pd
 
 from . import deck, effects, engine, geometry, physics, spec as specmod
-from .errors import EngineError, InputError, SpecError
+from .errors import EngineError, InputError
 from .pack import Packing, make_packing
 from .run.job import Job
 

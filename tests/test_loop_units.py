@@ -373,7 +373,7 @@ def test_summary_table_loop_states_unknown_measurement_error(tmp_path, tiny):
     rows = [(d, fake_f_max({**model, "diameter_mm": d, "rind_thickness_mm": 1.0, "rind_strength_mul": 3.0}, 7, noise=0))
             for d in (5.0, 6.0, 7.0)]
     p.write_text("diameter_mm,f_max_N\n" + "".join(f"{d},{f}\n" for d, f in rows))
-    res = loop.run_loop(camp, p, tmp_path / "o", cfg, simulate=fake_simulator(model))
+    loop.run_loop(camp, p, tmp_path / "o", cfg, simulate=fake_simulator(model))
     j = json.loads((tmp_path / "o" / "loop" / "loop.json").read_text())
     assert any("measurement standard error unknown" in s for s in j["statements"])
     assert j["measured"]["kind"] == "summary"

@@ -524,7 +524,6 @@ def run_loop(camp, measured: Path | str | Measured | None, out: Path, config: Lo
         table = None
         if extra:
             table = run("strength", [({"strength": float(s)}, plan.values(s)) for s in extra], sig_seeds)
-        sig_tab = None
         grid, values = [plan.off], [sbar]
         g_mod = attribution.signatures[plan.name]
         grid.append(plan.moderate)

@@ -12,7 +12,6 @@ import pandas as pd
 
 from .. import engine, simulate, spec as specmod
 from ..errors import EngineError
-from ..io import write_json
 from ..pack import cache_root
 from ..run import run_jobs
 

@@ -24,7 +24,7 @@ from ..errors import SpecError, StatsError
 from ..io import write_csv_atomic, write_json
 from ..pack import make_packing
 from ..run import run_jobs, write_results
-from ..stats import analyse_ccd_table, choose_point, fit_quadratic
+from ..stats import analyse_ccd_table
 
 RESPONSE = "f_max_N"
 
