@@ -18,7 +18,8 @@ STAGES = [("single_factor", "Single-factor screening (one-way ANOVA)", ["single_
 
 
 def _table(path: Path) -> str:
-    df = pd.read_csv(path, keep_default_na=False, na_values=[""]).fillna("")
+    df = pd.read_csv(path, keep_default_na=False, na_values=[""])
+    df = df.astype({c: object for c in df.columns if df[c].isna().any()}).fillna("")  # blank, not "nan"
     return df.to_markdown(index=False, floatfmt=".4g") if hasattr(df, "to_markdown") else df.to_string(index=False)
 
 
