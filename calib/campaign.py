@@ -56,6 +56,17 @@ class Campaign:
                 return f
         raise SpecError(f"{self.path}: no [[factor]] named {name!r}")
 
+    def resolve(self, path: str | Path) -> Path:
+        """A file named in the campaign: absolute, or relative to the working folder, the campaign's folder or
+        calib's repository, first found (else as given, for the error message)."""
+        p = Path(path)
+        if p.is_absolute():
+            return p
+        for root in (Path.cwd(), self.path.resolve().parent, Path(__file__).resolve().parents[1]):
+            if (root / p).exists():
+                return root / p
+        return p
+
     def manifest(self) -> dict[str, Any]:
         return {"campaign": str(self.path), "seeds": self.seeds, "target_f_max_N": self.target,
                 "factors": [{"name": f.name, "low": f.low, "high": f.high, "scale": f.scale, "base": f.base}
@@ -68,7 +79,7 @@ def load(path: Path) -> Campaign:
     data = specmod.read_toml(path)
     where = f"{path}: "
     model_sections = {k: v for k, v in data.items() if k in specmod.SCHEMA}
-    model = specmod.from_mapping(model_sections, where=where, base_dir=Path.cwd())
+    model = specmod.from_mapping(model_sections, where=where, base_dir=path.resolve().parent)
     settings: dict[str, dict[str, Any]] = {}
     for sec, keys in STAGE_SCHEMA.items():
         table = data.get(sec, {})

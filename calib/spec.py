@@ -146,8 +146,15 @@ class RunSpec:
         return validate_consistency(RunSpec(new, self.base_dir), where)
 
     def blade_path(self) -> Path:
+        """The blade STL: absolute, or relative to the spec's folder, the working folder, or calib's own
+        repository (where the shipped blades/ live), first found."""
         p = Path(self.params["stl"])
-        return p if p.is_absolute() else self.base_dir / p
+        if p.is_absolute():
+            return p
+        for root in (self.base_dir, Path.cwd(), Path(__file__).resolve().parents[1]):
+            if (root / p).exists():
+                return root / p
+        return self.base_dir / p
 
     def as_dict(self) -> dict[str, Any]:
         return dict(self.params)
@@ -205,9 +212,9 @@ def read_toml(path: Path) -> dict[str, Any]:
 
 
 def load(path: Path) -> RunSpec:
-    """Load and validate a run spec; relative paths (the blade STL) resolve against the repository/cwd."""
+    """Load and validate a run spec; a relative blade STL path resolves as RunSpec.blade_path says."""
     path = Path(path)
-    return from_mapping(read_toml(path), where=f"{path}: ", base_dir=Path.cwd())
+    return from_mapping(read_toml(path), where=f"{path}: ", base_dir=path.resolve().parent)
 
 
 def parse_set(items: list[str] | None) -> dict[str, Any]:

@@ -141,13 +141,16 @@ void bond_callback(void *, bigint step, int nlocal, int *, double **x, double **
     g.index_stamp = g.lmp->neighbor->ncalls;
   }
   Bonds &b = g.b;
+  // LAMMPS per-atom arrays are contiguous behind their row pointers: index them flat
+  const double *X = nlocal ? x[0] : nullptr, *V = nlocal ? v[0] : nullptr, *W = nlocal ? omega[0] : nullptr;
+  double *F = nlocal ? fext[0] : nullptr, *T = nlocal ? torque[0] : nullptr;
   for (size_t k = 0; k < b.size();) {
     const int i = b.i[k], j = b.j[k];
     if (i < 0 || j < 0 || i >= nlocal || j >= nlocal) {  // an atom was lost: the bond goes with it
       record_break(k, step, time, "lost", {NAN, NAN, NAN}, NAN, NAN, NAN, NAN);
       continue;
     }
-    const Vec xi = load(x[i]), xj = load(x[j]);
+    const Vec xi = load(X + 3 * i), xj = load(X + 3 * j);
     const Vec d = xj - xi;
     const double dist = std::sqrt(dot(d, d));
     const Vec n = (1.0 / dist) * d;
@@ -155,8 +158,8 @@ void bond_callback(void *, bigint step, int nlocal, int *, double **x, double **
     const double half_gap = 0.5 * (dist - ri - rj);
     const Vec rci = (ri + half_gap) * n;     // centre i -> contact point
     const Vec rcj = (-(rj + half_gap)) * n;  // centre j -> contact point
-    const Vec wi = load(omega[i]), wj = load(omega[j]);
-    const Vec vc = (load(v[j]) + cross(wj, rcj)) - (load(v[i]) + cross(wi, rci));
+    const Vec wi = load(W + 3 * i), wj = load(W + 3 * j);
+    const Vec vc = (load(V + 3 * j) + cross(wj, rcj)) - (load(V + 3 * i) + cross(wi, rci));
     const double vn = dot(vc, n);
     const Vec vt = vc - vn * n;
     double *fsk = &b.fs[3 * k], *mbk = &b.mb[3 * k];
@@ -182,11 +185,11 @@ void bond_callback(void *, bigint step, int nlocal, int *, double **x, double **
     }
     // force on j: spring (tension pulls j toward i) + shear + dashpots; i gets the opposite
     const Vec fj = (-fn - b.cn[k] * vn) * n + fs - b.cs[k] * vt;
-    add(fext[j], fj);
-    add(fext[i], -1.0 * fj);
+    add(F + 3 * j, fj);
+    add(F + 3 * i, -1.0 * fj);
     const Vec m = b.mt[k] * n + mb;
-    add(torque[j], cross(rcj, fj) + m);
-    add(torque[i], cross(rci, -1.0 * fj) - 1.0 * m);
+    add(T + 3 * j, cross(rcj, fj) + m);
+    add(T + 3 * i, cross(rci, -1.0 * fj) - 1.0 * m);
     ++k;
   }
   if (advance) g.bond_steps += (double)b.size();

@@ -402,7 +402,7 @@ def run_loop(camp, measured: Path | str | Measured | None, out: Path, config: Lo
         src = measured or cfg.measured_path
         if not src:
             raise SpecError("loop: give the measured data (--measured PATH or [loop].measured)")
-        meas = load_measured(Path(src), cfg.measured)
+        meas = load_measured(camp.resolve(src) if camp is not None else Path(src), cfg.measured)
     if cfg.feature not in meas.features:
         raise SpecError(f"loop: feature {cfg.feature!r} is not in the measured data ({', '.join(meas.features)})")
     statements: list[str] = list(meas.statements)

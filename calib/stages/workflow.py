@@ -258,7 +258,7 @@ def verify(camp: Campaign, out: Path, measured: Path | None = None, results: Pat
     out = Path(out)
     st = camp.stage("verify")
     cond = st["condition"]
-    mpath = Path(measured or st["measured"] or "")
+    mpath = Path(measured) if measured else (camp.resolve(st["measured"]) if st["measured"] else Path(""))
     if not str(mpath) or not mpath.is_file():
         raise SpecError(f"verify: measured data file {str(mpath)!r} not found: give --measured or "
                         f"[verify].measured")
