@@ -110,3 +110,38 @@ def test_tiny_campaign_end_to_end(tmp_path):
     md = (out / "report.md").read_text()
     for title in ("Single-factor", "Steepest", "Central composite", "Verification"):
         assert title in md
+
+
+def test_steepest_direction_from_screening(tmp_path, monkeypatch):
+    """Without [steepest].direction the path climbs along the screening's first-order slopes, toward the target."""
+    from calib.stages import workflow
+
+    def fake(camp, rows, stage, out, fixed, n_jobs, store, quiet, scheduler=None):
+        t = rows.reset_index(drop=True).copy()
+        p = {**{f.name: f.base for f in camp.factors}, **fixed}
+        kn = t["ball_facet_kn"] if "ball_facet_kn" in t else p["ball_facet_kn"]
+        ten = t["pb_ten"] if "pb_ten" in t else p["pb_ten"]
+        t["f_max_N"] = 0.3 * (ten / 5e4) + 0.01 * t["seed"] + 0.0 * kn
+        t["status"], t["cut_complete"] = "ok", True
+        (out / stage).mkdir(parents=True, exist_ok=True)
+        t.to_csv(out / stage / "results.csv", index=False)
+        return t
+
+    monkeypatch.setattr(workflow, "simulate_rows", fake)
+    text = TINY.read_text().replace('factors = ["pb_ten", "ball_facet_kn"]\n', "").replace(
+        "direction = { pb_ten = 1.0, ball_facet_kn = 0.2 }\n", "")
+    spec = tmp_path / "c.toml"
+    spec.write_text(text.replace('measured = "campaigns/tiny_measured.csv"', f'measured = "{TINY.parent}/tiny_measured.csv"'))
+    from calib.campaign import load
+
+    camp = load(spec)
+    workflow.single_factor(camp, tmp_path)
+    res = workflow.steepest(camp, tmp_path)
+    man = __import__("json").loads((tmp_path / "steepest" / "manifest.json").read_text())
+    assert man["direction"]["source"] == "screening"
+    unit = man["direction"]["unit"]
+    assert set(unit) == {"pb_ten"}  # only the significant factor climbs
+    assert unit["pb_ten"] == 1.0  # the base (0.315 N) is below the target 0.45: increase pb_ten
+    assert res.best_step == 2  # F = 0.18, 0.33, 0.63 N along the path: 0.33 is nearest 0.45
+    path = pd.read_csv(tmp_path / "steepest" / "steepest.csv")
+    assert (path["pb_ten"].diff().dropna() > 0).all()

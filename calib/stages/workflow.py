@@ -17,7 +17,7 @@ import pandas as pd
 from .. import deck, engine, simulate
 from ..campaign import Campaign
 from ..design import ccd as ccdmod
-from ..design.factors import Factor
+from ..design.factors import Factor, actual_to_coded
 from ..design.single_factor import analyse_single_factor, one_at_a_time
 from ..design.steepest import analyse_steepest, direction_from_screening, fit_first_order, steepest_path
 from ..errors import SpecError, StatsError
@@ -169,9 +169,11 @@ def steepest(camp: Campaign | None, out: Path, results: Path | None = None, targ
                 raise SpecError("steepest: run single-factor first or give [steepest].direction")
             sf = pd.read_csv(screen["results"])
             sub = sf[sf["factor"].isin(names)]
-            coefs = fit_first_order(sub, facs, RESPONSE)
-            base_resp = float(sf[np.isclose(sf[names[0]], base[names[0]])][RESPONSE].mean())
-            direction = direction_from_screening(coefs, base_response=base_resp, target=target, step=st["step"])
+            coefs = fit_first_order(sub, facs, RESPONSE)  # y = b0 + sum b_i x_i in coded units
+            slopes = {f.name: float(coefs[f.name]) for f in facs}
+            base_resp = float(coefs["Intercept"]) + sum(slopes[f.name] * actual_to_coded(base[f.name], f)
+                                                        for f in facs)
+            direction = direction_from_screening(slopes, base_response=base_resp, target=target, step=st["step"])
         path = steepest_path(base, direction, n_steps=st["n_steps"], factors=facs, start=st["start"])
         rows = pd.concat([path.assign(seed=s) for s in camp.seeds], ignore_index=True)
         rows = rows.drop(columns=[c for c in rows.columns if c.endswith("_coded") or c == "offset"])
