@@ -70,7 +70,7 @@ inline void add(double *p, Vec a) { p[0] += a.x; p[1] += a.y; p[2] += a.z; }
 struct Bonds {
   std::vector<int> t1, t2;            // atom tags
   std::vector<int> i, j;              // cached local indices (refreshed after every neighbor build / sort)
-  std::vector<double> d0, rb, A, I, J, knA, ksA, knI, ksJ, cn, cs, ten, coh;
+  std::vector<double> d0, A, knA, ksA, knI, ksJ, cn, cs, ten, coh;
   std::vector<double> invA, rb_over_rmom;  // 1/A and A Rb / I = 4 / Rb (so Rb/I = rb_over_rmom / A)
   std::vector<double> fs, mb;         // 3 per bond: shear force and bending moment on atom 2
   std::vector<double> mt;             // twisting moment on atom 2 about n
@@ -79,7 +79,7 @@ struct Bonds {
   void remove(size_t k) {             // swap-remove bond k
     const size_t e = size() - 1;
     auto mv = [&](auto &v) { v[k] = v[e]; v.pop_back(); };
-    mv(t1); mv(t2); mv(i); mv(j); mv(d0); mv(rb); mv(A); mv(I); mv(J); mv(knA); mv(ksA); mv(knI); mv(ksJ);
+    mv(t1); mv(t2); mv(i); mv(j); mv(d0); mv(A); mv(knA); mv(ksA); mv(knI); mv(ksJ);
     mv(cn); mv(cs); mv(ten); mv(coh); mv(mt); mv(cross); mv(invA); mv(rb_over_rmom);
     for (int c = 0; c < 3; ++c) { fs[3 * k + c] = fs[3 * e + c]; mb[3 * k + c] = mb[3 * e + c]; }
     fs.resize(3 * e); mb.resize(3 * e);
@@ -288,10 +288,7 @@ void bond_create(LAMMPS *lmp, const std::vector<std::string> &w) {
       B.i.push_back(i);
       B.j.push_back(j);
       B.d0.push_back(dist);
-      B.rb.push_back(rb);
       B.A.push_back(A);
-      B.I.push_back(I);
-      B.J.push_back(J);
       B.knA.push_back(kmul * kn * A);
       B.ksA.push_back(kmul * ks * A);
       B.knI.push_back(kmul * kn * I);

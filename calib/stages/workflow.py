@@ -223,7 +223,7 @@ def ccd(camp: Campaign | None, out: Path, results: Path | None = None, optimize:
         centre = design["point_type"] == "center"
         design["seed"] = seeds[0]
         design.loc[centre, "seed"] = [seeds[i % len(seeds)] + (i // len(seeds)) * 1000 for i in range(centre.sum())]
-        table = simulate_rows(camp, design.drop(columns=[]), "ccd", out, fixed, n_jobs, store, quiet, scheduler)
+        table = simulate_rows(camp, design, "ccd", out, fixed, n_jobs, store, quiet, scheduler)
         factor_cols = [f"{f.name}_coded" for f in facs]
         model, opt = analyse_ccd_table(table, factor_cols=tuple(factor_cols), response=RESPONSE,
                                        target=target if optimize else None, elimination=elim, factors=facs)
