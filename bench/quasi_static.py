@@ -45,12 +45,14 @@ def mean_ci(x: np.ndarray, level: float = 0.95) -> tuple[float, float, float, fl
     return m, sd, m - h, m + h
 
 
-def verdicts(runs: pd.DataFrame, criterion: float = CRITERION) -> list[dict]:
-    """One verdict per consecutive speed pair (v, v/2) from per-run rows (seed, speed_m_s, f_max_N)."""
-    wide = runs.pivot(index="seed", columns="speed_m_s", values="f_max_N")
+def verdicts(runs: pd.DataFrame, criterion: float = CRITERION, col: str = "speed_m_s",
+             pairs: list[tuple] | None = None) -> list[dict]:
+    """One verdict per pair of `col` values (default: consecutive speeds v, v/2) from per-run rows
+    (seed, col, f_max_N); the second of each pair is the reference."""
+    wide = runs.pivot(index="seed", columns=col, values="f_max_N")
     speeds = sorted(wide.columns, reverse=True)
     out = []
-    for fast, slow in zip(speeds, speeds[1:]):
+    for fast, slow in pairs or list(zip(speeds, speeds[1:])):
         pair = wide[[fast, slow]].dropna()
         rel = ((pair[fast] - pair[slow]) / pair[slow]).to_numpy()
         mf, sf, lf, hf = mean_ci(pair[fast].to_numpy())

@@ -9,7 +9,8 @@ import typer
 
 from .errors import CalibError
 
-app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,
+app = typer.Typer(add_completion=False, rich_markup_mode=None, no_args_is_help=True,
+                  pretty_exceptions_enable=False,
                   help="Calibrate bonded-particle DEM models of crop straw being cut (LIGGGHTS + calib's bond).")
 
 SPEC = typer.Argument(..., help="spec / campaign TOML file", exists=False)

@@ -4,10 +4,12 @@ The straw lies on the fixture: an anvil plate (default; the blade stops `end_gap
 either side of a slot (the blade travels `overtravel_mm` below the straw); its ends are clamped (particles within
 `clamp_mm` of each end held fixed). The blade starts `clearance_mm` above the straw.
 Severed = no path of intact bonds joins the two clamped ends any more (union-find over the bond graph in the
-engine); the run then stops once the force has also fallen below stop_frac x its peak. Displacement is measured from the first possible contact (the straw top), as on
-the test machine. The force is the z component of the total particle force on the blade mesh
-(fix mesh/surface/stress), averaged over each sampling interval. The engine stops early once the straw is
-severed, otherwise it runs the full stroke.
+engine); the run then stops once the force has also fallen below stop_frac x its peak, or once the blade has
+moved `post_sever_mm` since (the cut is over: on the test machine the halves fall away, in the model the fragments
+stay jammed in the slot), otherwise it runs the full stroke. Displacement is measured from the first possible
+contact (the straw top), as on the test machine. The force is the z component of the total particle force on the
+blade mesh (fix mesh/surface/stress), averaged over each sampling interval. With `section_mm` only a centred
+section of the packed straw is simulated (`crop_packing`).
 """
 from __future__ import annotations
 
@@ -53,10 +55,26 @@ def blade_stl_text(spec: specmod.RunSpec) -> tuple[str, dict]:
     return _stl_text(mesh), info
 
 
+def sim_length_mm(p: Mapping[str, Any]) -> float:
+    """Length of straw simulated: `section_mm` when set (a centred crop of the packing), else `length_mm`."""
+    return float(p["section_mm"] or p["length_mm"])
+
+
+def crop_packing(packing: Packing, p: Mapping[str, Any]) -> Packing:
+    """The packing's particles with |x| <= section_mm/2 (the same particles as in the whole straw near the cut),
+    or the packing itself when section_mm is 0. Pure."""
+    if not p["section_mm"]:
+        return packing
+    keep = np.abs(packing.x[:, 0]) <= p["section_mm"] * 1e-3 / 2
+    info = {**packing.info, "particles": int(keep.sum()), "particles_whole_straw": int(len(keep)),
+            "section_mm": float(p["section_mm"])}
+    return Packing(packing.x[keep], packing.radius[keep], info, packing.folder)
+
+
 def supports_stl_text(spec: specmod.RunSpec) -> str:
     """The fixture under the straw (metres): a flat anvil plate, or two support blocks either side of a slot."""
     p = spec.params
-    half = p["length_mm"] / 2 + 2 * p["particle_diameter_mm"]
+    half = sim_length_mm(p) / 2 + 2 * p["particle_diameter_mm"]
     width = p["diameter_mm"] + 4 * p["particle_diameter_mm"]
     top = -p["diameter_mm"] / 2
     if p["type"] == "anvil":
@@ -105,6 +123,7 @@ def deck_variables(p: Mapping[str, Any], packing: Packing) -> dict[str, Any]:
     travel = 1e-3 * (travel - p["end_gap_mm"] if p["type"] == "anvil" else travel + p["overtravel_mm"])
     nsteps = int(math.ceil(travel / (p["speed_m_s"] * dt)))
     every = max(1, nsteps // p["samples"])
+    post_sever = int(math.ceil(p["post_sever_mm"] * 1e-3 / (p["speed_m_s"] * dt))) if p["post_sever_mm"] else 0
     g = physics.gamma_per_mass
     return {
         "skin": 0.3 * p["particle_diameter_mm"] * 1e-3,
@@ -113,11 +132,12 @@ def deck_variables(p: Mapping[str, Any], packing: Packing) -> dict[str, Any]:
         "gn_bb": g(p["beta_n"], p["ball_ball_kn"], m / 2), "gn_bf": g(p["beta_n"], p["ball_facet_kn"], m),
         "gs_bb": g(p["beta_s"], p["ball_ball_ks"], m / 2), "gs_bf": g(p["beta_s"], p["ball_facet_ks"], m),
         "mu_bb": p["mu_ball_ball"], "mu": p["mu"], "dt": dt, "speed": p["speed_m_s"],
-        "half_length": p["length_mm"] * 1e-3 / 2, "clamp_m": p["clamp_mm"] * 1e-3,
+        "half_length": sim_length_mm(p) * 1e-3 / 2, "clamp_m": p["clamp_mm"] * 1e-3,
         "bond_gap": p["gap"] * p["particle_diameter_mm"] * 1e-3, "pb_rmul": p["pb_rmul"], "pb_kn": q["pb_kn"],
         "pb_ks": q["pb_ks"], "pb_ten": q["pb_ten"], "pb_coh": q["pb_coh"], "beta_n": p["beta_n"],
         "bond_options": " ".join(f"{k} {v:.12g}" for k, v in bond_options.items()), "effects": effects.active(p),
         "beta_s": p["beta_s"], "nsteps": nsteps, "every": every, "stop_frac": p["stop_frac"],
+        "post_sever": post_sever,
         "params_hash": params_hash(p),
         "timestep": ts,
     }
@@ -128,7 +148,7 @@ def sim_box(p: Mapping[str, Any], blade_info: Mapping[str, Any]) -> tuple[float,
     m = 10 * p["particle_diameter_mm"] * (1 + p["size_spread"])
     (bx0, by0, bz0), (bx1, by1, bz1) = blade_info["bbox_mm"]
     R = p["diameter_mm"] / 2
-    hx = max(p["length_mm"] / 2 + m, (bx1 - bx0) / 2 + m)
+    hx = max(sim_length_mm(p) / 2 + m, (bx1 - bx0) / 2 + m)
     hy = max(R + m, (by1 - by0) / 2 + 1.0)
     zlo = -R - p["support_height_mm"] - m - (p["overtravel_mm"] if p["type"] == "supports" else 0.0)
     zhi = R + p["clearance_mm"] + (bz1 - bz0) + m
@@ -141,7 +161,7 @@ def build_job(spec: specmod.RunSpec, stage: str = "run", label: Mapping[str, Any
     p = dict(spec.params)
     physics.timestep(stiffest_bond_params(p))  # refuse an unstable dt before any work
     blade_text, blade_info = blade_stl_text(spec)
-    packing = packing or make_packing(p)
+    packing = crop_packing(packing or make_packing(p), p)
     var = deck_variables(p, packing)
     box = sim_box(p, blade_info)
     inset = p["particle_diameter_mm"] * 1e-3
@@ -203,6 +223,8 @@ def parse_run(run_dir: Path) -> dict[str, Any]:
         "f_max_N": float(ft["force_N"].iloc[i]),
         "displacement_at_f_max_mm": float(ft["displacement_mm"].iloc[i]),
         "cut_complete": bool(reason == "severed" or int(ft["ends_connected"].iloc[-1]) == 0),
+        "severed_at_mm": (float(ft["displacement_mm"][ft["ends_connected"] == 0].iloc[0])
+                          if (ft["ends_connected"] == 0).any() else None),
         "stop_reason": reason,
         "bonds_total": total, "bonds_cut_plane": cross, "bonds_broken": int(len(breaks)),
         "bonds_per_particle": 2.0 * total / n0, "particles": n0, "lost_atoms": lost,

@@ -22,6 +22,9 @@ SCHEMA: dict[str, dict[str, tuple[Any, str, str]]] = {
     "straw": {
         "diameter_mm": (15.0, "pos", "straw diameter d"),
         "length_mm": (120.0, "pos", "straw length L"),
+        "section_mm": (0.0, "nonneg", "length simulated, centred on the cut plane: the length_mm packing cropped "
+                       "to |x| <= section_mm/2 (0 = the whole straw); valid where shown not to change F_max "
+                       "(docs/physics.md)"),
         "particle_diameter_mm": (1.8, "pos", "particle diameter dp"),
         "size_spread": (0.0, "frac", "relative half-width of the particle size range (0 = monodisperse)"),
         "density": (243.0, "pos", "particle density rho (kg/m3)"),
@@ -66,7 +69,9 @@ SCHEMA: dict[str, dict[str, tuple[Any, str, str]]] = {
         "dt_s": (0.0, "nonneg", "timestep (0 = automatic from the stiffest spring)"),
         "dt_safety": (0.15, "pos", "automatic dt = dt_safety x sqrt(m_min / k_max)"),
         "samples": (400, "int+", "force samples over the full stroke (force averaged over each interval)"),
-        "stop_frac": (0.2, "frac", "severed once all cut-plane bonds broke and force < stop_frac x peak"),
+        "stop_frac": (0.2, "frac", "stop once severed and the force < stop_frac x peak"),
+        "post_sever_mm": (1.0, "nonneg", "stop once severed and the blade has moved this far since (0 = off): "
+                          "the cutting force is over; later force is fragments jammed in the slot"),
         "timeout_s": (7200.0, "pos", "wall-clock limit of one engine run"),
         "vtk": (False, "bool", "write VTK files (particles, bonds, blade) for ParaView"),
     },
@@ -174,6 +179,11 @@ def validate_consistency(spec: RunSpec, where: str = "") -> RunSpec:
         raise SpecError(f"{where}[straw].length_mm must be at least 4 particle diameters")
     if 2 * p["clamp_mm"] + p["support_gap_mm"] >= p["length_mm"]:
         raise SpecError(f"{where}[fixture].clamp_mm x 2 + support_gap_mm must be shorter than [straw].length_mm")
+    if p["section_mm"] > p["length_mm"]:
+        raise SpecError(f"{where}[straw].section_mm ({p['section_mm']}) must not exceed [straw].length_mm "
+                        f"({p['length_mm']}): it is the part of the straw simulated")
+    if p["section_mm"] and 2 * p["clamp_mm"] + p["support_gap_mm"] >= p["section_mm"]:
+        raise SpecError(f"{where}[fixture].clamp_mm x 2 + support_gap_mm must be shorter than [straw].section_mm")
     if p["type"] not in ("anvil", "supports"):
         raise SpecError(f"{where}[fixture].type must be 'anvil' or 'supports', got {p['type']!r}")
     if p["type"] == "anvil" and p["end_gap_mm"] >= p["diameter_mm"]:

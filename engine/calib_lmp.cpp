@@ -12,9 +12,9 @@
 //   calib_bond dump FILE every N    intact bond state every N steps (tests)
 //   calib_bond list FILE            the bonds as formed: id1,id2,d0,area,cross
 //   calib_bond timer reset          zero the bond-time account printed at exit (CALIB_BOND_TIME)
-//   calib_run NSTEPS every N series FILE [force FIXID] [stop_frac F] [ends XL XR]
+//   calib_run NSTEPS every N series FILE [force FIXID] [stop_frac F] [post_sever S] [ends XL XR]
 //       run NSTEPS in chunks of N, writing step,time,natoms,intact,intact_cross,connected,fx,fy,fz per chunk; stop
-//       early when the straw is severed and |fz| fell below F x peak.  Severed: no path of intact bonds joins a
+//       early when the straw is severed and |fz| fell below F x peak, or S steps after it was first severed.  Severed: no path of intact bonds joins a
 //       particle with x < XL to one with x > XR (with `ends`), else every bond crossing the cut plane is broken.
 //
 // Parallel bond (Potyondy & Cundall 2004, PFC 5 linear parallel bond): bond radius Rb = rmul*min(R1,R2),
@@ -641,12 +641,14 @@ void calib_run(LAMMPS *lmp, const std::vector<std::string> &w) {
   bigint every = 1000;
   std::string series, force_fix;
   double stop_frac = -1, xl = NAN, xr = NAN;
+  bigint post_sever = 0;
   for (size_t k = 2; k < w.size(); k += 2) {
     if (k + 1 >= w.size()) die("calib_run: missing value for " + w[k]);
     if (w[k] == "every") every = (bigint)num(w, k + 1, "every");
     else if (w[k] == "series") series = w[k + 1];
     else if (w[k] == "force") force_fix = w[k + 1];
     else if (w[k] == "stop_frac") stop_frac = num(w, k + 1, "stop_frac");
+    else if (w[k] == "post_sever") post_sever = (bigint)num(w, k + 1, "post_sever");
     else if (w[k] == "ends") {  // ends XL XR: the straw is severed when no bonded path joins x < XL to x > XR
       xl = num(w, k + 1, "ends XL");
       xr = num(w, k + 2, "ends XR");
@@ -654,7 +656,7 @@ void calib_run(LAMMPS *lmp, const std::vector<std::string> &w) {
     }
     else die("calib_run: unknown keyword " + w[k]);
   }
-  if (every <= 0 || nsteps < 0) die("calib_run: NSTEPS >= 0 and every > 0 required");
+  if (every <= 0 || nsteps < 0 || post_sever < 0) die("calib_run: NSTEPS >= 0, every > 0, post_sever >= 0 required");
   Fix *ff = nullptr;
   if (!force_fix.empty()) {
     const int ifix = lmp->modify->find_fix(force_fix.c_str());
@@ -663,7 +665,7 @@ void calib_run(LAMMPS *lmp, const std::vector<std::string> &w) {
   }
   FILE *out = series.empty() ? nullptr : open_out(series, "step,time,natoms,intact,intact_cross,connected,fx,fy,fz");
   double peak = 0;
-  bigint done = 0;
+  bigint done = 0, severed_at = -1;
   bool first = true;
   std::string reason = "stroke";
   while (done < nsteps) {
@@ -687,7 +689,12 @@ void calib_run(LAMMPS *lmp, const std::vector<std::string> &w) {
     if (!std::isfinite(f[0] + f[1] + f[2])) { reason = "nan"; break; }
     peak = std::max(peak, std::fabs(f[2]));
     const bool severed = have_ends ? connected == 0 : (g.total_cross > 0 && g.intact_cross == 0);
+    if (severed && severed_at < 0) severed_at = done;
     if (stop_frac > 0 && severed && peak > 0 && std::fabs(f[2]) < stop_frac * peak) {
+      reason = "severed";
+      break;
+    }
+    if (post_sever > 0 && severed && done - severed_at >= post_sever) {
       reason = "severed";
       break;
     }

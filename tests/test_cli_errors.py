@@ -89,3 +89,14 @@ def test_bad_cli_usage(tmp_path, args, words):
     out = tmp_path / "out"
     res = run_cli([str(out) if a == "OUT" else a for a in args])
     check_clean_error(res, out, *words)
+
+
+def test_help_shows_toml_section_names_literally():
+    """TOML section names in help texts ([campaign], [[factor]]) must not be eaten as rich markup."""
+    from typer.testing import CliRunner
+
+    from calib.cli import app
+
+    res = CliRunner().invoke(app, ["calibrate", "--help"])
+    assert res.exit_code == 0
+    assert "[[factor]]" in res.output and "[campaign]" in res.output

@@ -437,3 +437,19 @@ def test_assumed_cv_is_recorded_as_an_assumption(tmp_path):
     assert list(m.conditions["f_max_N_sd"]) == pytest.approx([15.1, 19.9])
     assert any(s.startswith("ASSUMPTION") for s in m.statements)
     assert np.isfinite(m.conditions["f_max_N_ci_low"]).all()
+
+
+def test_calibrated_values_come_from_the_newer_stage_manifest(tmp_path):
+    import os
+
+    camp, cfg = loop.load(SPEC)
+    assert loop.calibrated_parameters(camp, tmp_path, cfg) == ({}, "the campaign's model values")
+    for stage, val, t in (("ccd", 1e4, 1000), ("calibrate", 2e4, 2000)):
+        (tmp_path / stage).mkdir()
+        man = tmp_path / stage / "manifest.json"
+        man.write_text(json.dumps({"calibrated": {"pb_ten": val}}))
+        os.utime(man, (t, t))
+    cal, src = loop.calibrated_parameters(camp, tmp_path, cfg)
+    assert cal == {"pb_ten": 2e4} and "calibrate" in src
+    os.utime(tmp_path / "ccd" / "manifest.json", (3000, 3000))
+    assert loop.calibrated_parameters(camp, tmp_path, cfg)[0] == {"pb_ten": 1e4}

@@ -356,11 +356,13 @@ def _clean(obj: Any) -> Any:
 
 # ------------------------------------------------------------------ the loop
 def calibrated_parameters(camp, out: Path, cfg: LoopConfig) -> tuple[dict[str, Any], str]:
-    """The calibrated model's values: OUT/ccd/manifest.json 'calibrated' (as calib verify), then [loop].calibrated."""
+    """The calibrated model's values: 'calibrated' of OUT/ccd/manifest.json (calib ccd --optimize, as calib verify)
+    or OUT/calibrate/manifest.json (calib calibrate), the newer when both exist, then [loop].calibrated on top."""
     cal: dict[str, Any] = {}
     src = "the campaign's model values"
-    man = Path(out) / "ccd" / "manifest.json"
-    if man.exists():
+    found = [m for m in (Path(out) / "ccd" / "manifest.json", Path(out) / "calibrate" / "manifest.json") if m.exists()]
+    if found:
+        man = max(found, key=lambda m: m.stat().st_mtime)
         cal.update(json.loads(man.read_text()).get("calibrated") or {})
         src = f"{man} (calibrated)"
     if cfg.calibrated:

@@ -1,0 +1,88 @@
+"""Does simulating only a centred section of the straw change F_max? Paired check on the same packings.
+
+    python bench/section_check.py [--spec campaigns/zheng2021.toml] [--sections 60,40] [--seeds 1,2,3]
+                                  [--set KEY=VALUE ...] [--out DIR]
+
+Each packing (seed) is cut whole (`section_mm` = 0, the reference) and cropped to each section (`section_mm`:
+the same particles near the cut, clamped section_mm/2 - clamp_mm from the cut plane). A section is valid when the
+mean F_max is within 3 % of the whole straw's (the quasi-static criterion of docs/quasi-static.md), and shown so
+with 95 % confidence when the paired t interval lies inside +-3 %. Prints the per-run table, the verdicts and the
+cost ratio (steps x particles), and with --out writes DIR/section_check.csv and .json. Runs go through the store.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import pandas as pd
+
+REPO = Path(__file__).resolve().parents[1]
+if str(REPO) not in sys.path:
+    sys.path.insert(0, str(REPO))
+
+from bench.quasi_static import CRITERION, verdicts  # noqa: E402
+from calib import simulate, spec  # noqa: E402
+from calib.io import write_csv_atomic, write_json  # noqa: E402
+from calib.run import run_jobs  # noqa: E402
+from calib.stages.run import default_store  # noqa: E402
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--spec", default="campaigns/zheng2021.toml")
+    ap.add_argument("--sections", default="60,40", help="comma-separated section lengths in mm")
+    ap.add_argument("--seeds", default="1,2,3", help="comma-separated packing seeds")
+    ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument("--set", action="append", default=[], dest="sets", metavar="KEY=VALUE")
+    ap.add_argument("--out", type=Path, default=None)
+    args = ap.parse_args(argv)
+    s = spec.load(Path(args.spec))
+    if args.sets:
+        s = s.with_values(spec.parse_set(args.sets))
+    try:
+        sections = [float(x) for x in args.sections.split(",")]
+        seeds = [int(x) for x in args.seeds.split(",")]
+    except ValueError:
+        ap.error("--sections and --seeds are comma-separated numbers, e.g. --sections 60,40 --seeds 1,2,3")
+    cases = [(seed, sec) for seed in seeds for sec in [0.0, *sections]]
+    jobs = [simulate.build_job(s.with_values({"section_mm": sec, "seed": seed}), stage="section-check",
+                               label={"section_mm": sec, "packing_seed": seed}) for seed, sec in cases]
+    rep = run_jobs(jobs, default_store(), n_jobs=args.jobs)
+    rows = []
+    for (seed, sec), summ in zip(cases, rep.summaries):
+        if summ is None:
+            raise SystemExit(f"run at seed {seed}, section {sec} mm failed: {rep.rows['reason'].tolist()}")
+        rows.append({"seed": seed, "section_mm": sec or s.params["length_mm"], "f_max_N": summ["f_max_N"],
+                     "displacement_at_f_max_mm": summ["displacement_at_f_max_mm"],
+                     "severed_at_mm": summ.get("severed_at_mm"), "cut_complete": summ["cut_complete"],
+                     "particles": summ["particles"], "steps": summ["steps"], "wall_s": summ["wall_s"],
+                     "bonds_broken": summ["bonds_broken"]})
+    runs = pd.DataFrame(rows)
+    print(runs.to_string(index=False))
+    whole = float(s.params["length_mm"])
+    res = verdicts(runs, col="section_mm", pairs=[(sec, whole) for sec in sections])
+    cost = runs.assign(cost=runs["steps"] * runs["particles"]).groupby("section_mm")["cost"].mean()
+    for r in res:
+        sec = r.pop("v_m_s")
+        r.pop("v_half_m_s")
+        r["section_mm"] = sec
+        r["cost_ratio"] = float(cost[sec] / cost[whole])
+        ci = r["paired_rel_diff_ci"]
+        print(f"\nsection {sec:g} mm vs the whole {whole:g} mm, {r['n_pairs']} packing(s): mean F_max "
+              f"{r['f_max_mean_v']:.4g} vs {r['f_max_mean_half']:.4g} N, difference of means "
+              f"{100 * r['rel_diff_of_means']:.2f} %; paired {100 * r['paired_rel_diff_mean']:+.2f} % "
+              f"(95 % CI {100 * ci[0]:+.2f} .. {100 * ci[1]:+.2f} %); cost {r['cost_ratio']:.2f} x")
+        print("  " + ("valid (<= 3 %)" if r["within_criterion"] else "NOT valid (> 3 %)")
+              + ("; shown with 95 % confidence" if r["shown_with_95pct_confidence"] else
+                 "; not shown with 95 % confidence"))
+    if args.out:
+        args.out.mkdir(parents=True, exist_ok=True)
+        write_csv_atomic(runs, args.out / "section_check.csv")
+        write_json(args.out / "section_check.json", {"spec": str(args.spec), "set": args.sets,
+                                                    "criterion": CRITERION, "runs": rows, "verdicts": res})
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
