@@ -101,7 +101,7 @@ def effective_bond_params(p: Mapping[str, Any]) -> tuple[dict[str, Any], dict[st
     for key in ("pb_kn", "pb_ks"):
         q[key] = p[key] * a.kmul
     for key in ("pb_ten", "pb_coh"):
-        q[key] = p[key] * a.smul
+        q[key] = p[key] * a.smul * p["pb_strength_mul"]
     return q, dict(a.bond_options)
 
 

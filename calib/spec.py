@@ -46,6 +46,8 @@ SCHEMA: dict[str, dict[str, tuple[Any, str, str]]] = {
         "pb_ks": (2e7, "pos", "bond shear stiffness (Pa/m)"),
         "pb_ten": (5e4, "pos", "bond tensile strength (Pa)"),
         "pb_coh": (1e5, "pos", "bond cohesion (shear) strength (Pa)"),
+        "pb_strength_mul": (1.0, "pos", "scales pb_ten and pb_coh together (their ratio fixed): one factor for the "
+                            "bond strength when both failure modes matter"),
         "pb_rmul": (0.5, "pos", "bond radius multiplier: bond radius = pb_rmul x min(R1, R2)"),
         "gap": (0.1, "nonneg", "bond formation gap tolerance, as a fraction of dp"),
     },

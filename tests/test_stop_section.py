@@ -80,3 +80,15 @@ def test_section_run_uses_the_crop_and_its_clamps():
 def test_bad_section_is_refused(values, field):
     with pytest.raises(SpecError, match=field):
         spec.load(TINY).with_values(values)
+
+
+def test_strength_multiplier_scales_both_strengths_in_the_deck():
+    s = spec.load(TINY)
+    p1 = dict(s.params)
+    p2 = dict(s.with_values({"pb_strength_mul": 2.5, "rind_thickness_mm": 0.5, "rind_strength_mul": 3.0}).params)
+    pk = make_packing(p1)
+    v1, v2 = simulate.deck_variables(p1, pk), simulate.deck_variables(p2, pk)
+    assert v2["pb_ten"] == pytest.approx(2.5 * v1["pb_ten"]) and v2["pb_coh"] == pytest.approx(2.5 * v1["pb_coh"])
+    assert v2["pb_kn"] == v1["pb_kn"] and "shell_smul 3" in v2["bond_options"]  # the rind multiplies on top
+    deck = simulate.build_job(s.with_values({"pb_strength_mul": 2.5})).files["cut.in"]
+    assert f" ten {2.5 * p1['pb_ten']} coh {2.5 * p1['pb_coh']} " in deck
