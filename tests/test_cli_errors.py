@@ -100,3 +100,6 @@ def test_help_shows_toml_section_names_literally():
     res = CliRunner().invoke(app, ["calibrate", "--help"])
     assert res.exit_code == 0
     assert "[[factor]]" in res.output and "[campaign]" in res.output
+    res = CliRunner().invoke(app, ["loop", "--help"])
+    text = " ".join(res.output.split())
+    assert res.exit_code == 0 and "default [loop].measured" in text and "\\[" not in text

@@ -25,10 +25,10 @@ def _parse_maps(items: list[str] | None) -> dict[str, str]:
 
 def register(app: typer.Typer) -> None:
     @app.command("loop")
-    def loop(spec: Path = typer.Argument(..., help="campaign TOML (with an optional \\[loop] section)"),
+    def loop(spec: Path = typer.Argument(..., help="campaign TOML (with an optional [loop] section)"),
              measured: Optional[Path] = typer.Option(None, "--measured",
                                                      help="folder (specimens.csv + one curve CSV per specimen) "
-                                                          "or a summary CSV; default \\[loop].measured"),
+                                                          "or a summary CSV; default [loop].measured"),
              out: Path = typer.Option(..., "--out", help="output folder: writes OUT/loop/"),
              map_: Optional[List[str]] = typer.Option(None, "--map",
                                                       help="map a covariate to a spec key: COVARIATE=KEY "
