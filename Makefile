@@ -3,7 +3,7 @@ VENV := .venv/bin
 CALIB := $(VENV)/calib
 OUT ?= out
 
-.PHONY: setup engine example test test-fast bench bench-engine bench-runner bench-calibrate workflow paper-ci paper paper-tables clean
+.PHONY: setup engine example test test-fast bench bench-engine bench-runner bench-calibrate workflow paper-ci paper paper-loop paper-tables section-check quasi-static clean
 
 setup:
 	@bash scripts/setup.sh
@@ -35,6 +35,11 @@ bench-runner: setup
 quasi-static: setup
 	$(VENV)/python bench/quasi_static.py --spec campaigns/zheng2021.toml
 
+## Whole straw vs a 60 and a 40 mm centred section on the same packings (docs/calibrate.md; about 40 min).
+section-check: setup
+	$(VENV)/python bench/section_check.py --sections 60,40 --seeds 1,2,3 --set pb_kn=2e10 --set pb_ks=2e10 \
+		--set pb_ten=8e6 --set pb_coh=1.6e7 --set ball_facet_kn=2e5 --set ball_facet_ks=6e5 --set speed_m_s=0.1
+
 bench-calibrate: setup
 	$(VENV)/pip install -q --no-deps grainlearning==2.0.5
 	$(VENV)/python bench/bench_calibrate.py --jobs 2
@@ -54,6 +59,11 @@ paper-ci:
 
 paper:
 	$(MAKE) workflow CAMPAIGN=campaigns/zheng2021_campaign.toml WF=$(OUT)/paper
+
+## The loop on the paper's Table 8 (docs/loop.md section 6): calibrate at 15 mm, then the loop (about 1.5 h on 2 cores).
+paper-loop: setup
+	$(CALIB) calibrate campaigns/loop_paper.toml --out $(OUT)/paper-loop --budget 10 --n-init 4 --quiet
+	$(CALIB) loop campaigns/loop_paper.toml --out $(OUT)/paper-loop --quiet
 
 paper-tables: setup
 	$(CALIB) steepest --results tests/data/paper/table3_steepest.csv --target 199 --out $(OUT)/paper-tables

@@ -324,7 +324,8 @@ class LoopResult:
         if self.recalibration is not None:
             return self.recalibration.plot(ax)
         r = self.residuals[self.feature]
-        ax.plot(r.measured, r.simulated, "o", label="calibrated model")
+        ax.errorbar(r.measured, r.simulated, yerr=np.sqrt(r.noise.vs), fmt="o", capsize=3,
+                    label="calibrated model (± se of the replicate mean)")
         lim = [0, 1.1 * float(np.nanmax(np.concatenate([r.measured, r.simulated])))]
         ax.plot(lim, lim, "k--", lw=1)
         ax.set_xlabel("measured")
