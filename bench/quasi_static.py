@@ -71,6 +71,32 @@ def verdicts(runs: pd.DataFrame, criterion: float = CRITERION, col: str = "speed
     return out
 
 
+def paired_runs(s, key: str, values: list, seeds: list[int], stage: str, n_jobs: int) -> list[tuple]:
+    """Every packing seed at every value of `key` (a paired design), through the runner and its store:
+    [(seed, value, summary)]; exits with the failure reason when a run failed."""
+    cases = [(seed, v) for seed in seeds for v in values]
+    jobs = [simulate.build_job(s.with_values({key: v, "seed": seed}), stage=stage,
+                               label={key: v, "packing_seed": seed}) for seed, v in cases]
+    rep = run_jobs(jobs, default_store(), n_jobs=n_jobs)
+    out = []
+    for (seed, v), summ, reason in zip(cases, rep.summaries, rep.rows["reason"]):
+        if summ is None:
+            raise SystemExit(f"run at seed {seed}, {key} = {v:g} failed: {reason}")
+        out.append((seed, v, summ))
+    return out
+
+
+def verdict_text(r: dict, what: str, ok: str) -> str:
+    """Two printed lines for one verdict of `verdicts`: the means and paired difference, then the verdict."""
+    ci = r["paired_rel_diff_ci"]
+    return (f"\n{what}, {r['n_pairs']} packing(s): mean F_max {r['f_max_mean_v']:.4g} vs "
+            f"{r['f_max_mean_half']:.4g} N, difference of means {100 * r['rel_diff_of_means']:.2f} %; paired "
+            f"difference {100 * r['paired_rel_diff_mean']:+.2f} % (95 % CI {100 * ci[0]:+.2f} .. "
+            f"{100 * ci[1]:+.2f} %)\n  " + (f"{ok} (<= 3 %)" if r["within_criterion"] else f"NOT {ok} (> 3 %)")
+            + ("; the whole 95 % interval is inside +-3 %" if r["shown_with_95pct_confidence"] else
+               "; the 95 % interval is not inside +-3 % (more packings would narrow it)"))
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--spec", default="campaigns/zheng2021.toml")
@@ -92,14 +118,8 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError:
         ap.error("--seeds must be comma-separated integers, e.g. 1,2,3")
     speeds = [v / 2 ** h for h in range(args.halvings + 1)]
-    cases = [(seed, u) for seed in seeds for u in speeds]
-    jobs = [simulate.build_job(s.with_values({"speed_m_s": u, "seed": seed}), stage="quasi-static",
-                               label={"speed_m_s": u, "packing_seed": seed}) for seed, u in cases]
-    rep = run_jobs(jobs, default_store(), n_jobs=args.jobs)
     rows = []
-    for (seed, u), summ in zip(cases, rep.summaries):
-        if summ is None:
-            raise SystemExit(f"run at seed {seed}, {u} m/s failed: {rep.rows['reason'].tolist()}")
+    for seed, u, summ in paired_runs(s, "speed_m_s", speeds, seeds, "quasi-static", args.jobs):
         rows.append({"seed": seed, "speed_m_s": u, "f_max_N": summ["f_max_N"],
                      "displacement_at_f_max_mm": summ["displacement_at_f_max_mm"],
                      "cut_complete": summ["cut_complete"], "steps": summ["steps"], "wall_s": summ["wall_s"]})
@@ -107,14 +127,7 @@ def main(argv: list[str] | None = None) -> int:
     print(runs.to_string(index=False))
     res = verdicts(runs)
     for r in res:
-        ci = r["paired_rel_diff_ci"]
-        print(f"\nv = {r['v_m_s']:g} vs {r['v_half_m_s']:g} m/s, {r['n_pairs']} packing(s): "
-              f"mean F_max {r['f_max_mean_v']:.4g} vs {r['f_max_mean_half']:.4g} N, "
-              f"difference of means {100 * r['rel_diff_of_means']:.2f} %; paired difference "
-              f"{100 * r['paired_rel_diff_mean']:+.2f} % (95 % CI {100 * ci[0]:+.2f} .. {100 * ci[1]:+.2f} %)")
-        print("  " + ("quasi-static at v (<= 3 %)" if r["within_criterion"] else "NOT quasi-static at v (> 3 %)")
-              + ("; the whole 95 % interval is inside +-3 %" if r["shown_with_95pct_confidence"] else
-                 "; the 95 % interval is not inside +-3 % (more packings would narrow it)"))
+        print(verdict_text(r, f"v = {r['v_m_s']:g} vs {r['v_half_m_s']:g} m/s", "quasi-static at v"))
     if args.out:
         args.out.mkdir(parents=True, exist_ok=True)
         write_csv_atomic(runs, args.out / "quasi_static.csv")

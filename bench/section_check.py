@@ -21,11 +21,9 @@ REPO = Path(__file__).resolve().parents[1]
 if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
 
-from bench.quasi_static import CRITERION, verdicts  # noqa: E402
-from calib import simulate, spec  # noqa: E402
+from bench.quasi_static import CRITERION, paired_runs, verdict_text, verdicts  # noqa: E402
+from calib import spec  # noqa: E402
 from calib.io import write_csv_atomic, write_json  # noqa: E402
-from calib.run import run_jobs  # noqa: E402
-from calib.stages.run import default_store  # noqa: E402
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -45,14 +43,8 @@ def main(argv: list[str] | None = None) -> int:
         seeds = [int(x) for x in args.seeds.split(",")]
     except ValueError:
         ap.error("--sections and --seeds are comma-separated numbers, e.g. --sections 60,40 --seeds 1,2,3")
-    cases = [(seed, sec) for seed in seeds for sec in [0.0, *sections]]
-    jobs = [simulate.build_job(s.with_values({"section_mm": sec, "seed": seed}), stage="section-check",
-                               label={"section_mm": sec, "packing_seed": seed}) for seed, sec in cases]
-    rep = run_jobs(jobs, default_store(), n_jobs=args.jobs)
     rows = []
-    for (seed, sec), summ in zip(cases, rep.summaries):
-        if summ is None:
-            raise SystemExit(f"run at seed {seed}, section {sec} mm failed: {rep.rows['reason'].tolist()}")
+    for seed, sec, summ in paired_runs(s, "section_mm", [0.0, *sections], seeds, "section-check", args.jobs):
         rows.append({"seed": seed, "section_mm": sec or s.params["length_mm"], "f_max_N": summ["f_max_N"],
                      "displacement_at_f_max_mm": summ["displacement_at_f_max_mm"],
                      "severed_at_mm": summ.get("severed_at_mm"), "cut_complete": summ["cut_complete"],
@@ -68,14 +60,8 @@ def main(argv: list[str] | None = None) -> int:
         r.pop("v_half_m_s")
         r["section_mm"] = sec
         r["cost_ratio"] = float(cost[sec] / cost[whole])
-        ci = r["paired_rel_diff_ci"]
-        print(f"\nsection {sec:g} mm vs the whole {whole:g} mm, {r['n_pairs']} packing(s): mean F_max "
-              f"{r['f_max_mean_v']:.4g} vs {r['f_max_mean_half']:.4g} N, difference of means "
-              f"{100 * r['rel_diff_of_means']:.2f} %; paired {100 * r['paired_rel_diff_mean']:+.2f} % "
-              f"(95 % CI {100 * ci[0]:+.2f} .. {100 * ci[1]:+.2f} %); cost {r['cost_ratio']:.2f} x")
-        print("  " + ("valid (<= 3 %)" if r["within_criterion"] else "NOT valid (> 3 %)")
-              + ("; shown with 95 % confidence" if r["shown_with_95pct_confidence"] else
-                 "; not shown with 95 % confidence"))
+        print(verdict_text(r, f"section {sec:g} mm vs the whole {whole:g} mm", "valid")
+              + f"\n  cost {r['cost_ratio']:.2f} x the whole straw's (steps x particles)")
     if args.out:
         args.out.mkdir(parents=True, exist_ok=True)
         write_csv_atomic(runs, args.out / "section_check.csv")

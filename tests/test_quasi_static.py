@@ -46,3 +46,17 @@ def test_three_speeds_give_two_verdicts_fast_first():
     assert b["rel_diff_of_means"] == pytest.approx(0.01 / 0.99)
     assert b["within_criterion"]
     assert b["paired_rel_diff_sd"] != b["paired_rel_diff_sd"]  # one pair: no sd (nan)
+
+
+def test_explicit_pairs_on_another_column_reference_second():
+    # the section check: section 60 vs the whole 120 mm (the reference), rel diffs +3 % and -2 %
+    runs = pd.DataFrame([{"seed": 1, "section_mm": 120.0, "f_max_N": 100.0},
+                         {"seed": 1, "section_mm": 60.0, "f_max_N": 103.0},
+                         {"seed": 2, "section_mm": 120.0, "f_max_N": 200.0},
+                         {"seed": 2, "section_mm": 60.0, "f_max_N": 196.0}])
+    (r,) = qs.verdicts(runs, col="section_mm", pairs=[(60.0, 120.0)])
+    assert r["paired_rel_diff_mean"] == pytest.approx(0.005)
+    assert r["rel_diff_of_means"] == pytest.approx(0.5 / 150.0)  # means 149.5 vs 150
+    assert r["within_criterion"]
+    text = qs.verdict_text(r, "section 60 mm", "valid")
+    assert "paired difference +0.50 %" in text and "valid (<= 3 %)" in text and "NOT" not in text
