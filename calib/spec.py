@@ -179,13 +179,12 @@ def validate_consistency(spec: RunSpec, where: str = "") -> RunSpec:
                         f"[straw].diameter_mm ({p['diameter_mm']})")
     if p["length_mm"] < 4 * p["particle_diameter_mm"]:
         raise SpecError(f"{where}[straw].length_mm must be at least 4 particle diameters")
-    if 2 * p["clamp_mm"] + p["support_gap_mm"] >= p["length_mm"]:
-        raise SpecError(f"{where}[fixture].clamp_mm x 2 + support_gap_mm must be shorter than [straw].length_mm")
     if p["section_mm"] > p["length_mm"]:
         raise SpecError(f"{where}[straw].section_mm ({p['section_mm']}) must not exceed [straw].length_mm "
                         f"({p['length_mm']}): it is the part of the straw simulated")
-    if p["section_mm"] and 2 * p["clamp_mm"] + p["support_gap_mm"] >= p["section_mm"]:
-        raise SpecError(f"{where}[fixture].clamp_mm x 2 + support_gap_mm must be shorter than [straw].section_mm")
+    simulated = "section_mm" if p["section_mm"] else "length_mm"  # the straw the clamps hold
+    if 2 * p["clamp_mm"] + p["support_gap_mm"] >= p[simulated]:
+        raise SpecError(f"{where}[fixture].clamp_mm x 2 + support_gap_mm must be shorter than [straw].{simulated}")
     if p["type"] not in ("anvil", "supports"):
         raise SpecError(f"{where}[fixture].type must be 'anvil' or 'supports', got {p['type']!r}")
     if p["type"] == "anvil" and p["end_gap_mm"] >= p["diameter_mm"]:
