@@ -3,7 +3,7 @@ VENV := .venv/bin
 CALIB := $(VENV)/calib
 OUT ?= out
 
-.PHONY: setup engine example test test-fast bench bench-engine bench-runner bench-calibrate workflow paper-ci paper paper-loop paper-tables section-check quasi-static clean
+.PHONY: setup engine example test test-fast bench bench-engine bench-runner bench-calibrate bench-paper workflow paper-ci paper paper-loop paper-tables section-check quasi-static clean
 
 setup:
 	@bash scripts/setup.sh
@@ -43,6 +43,12 @@ section-check: setup
 bench-calibrate: setup
 	$(VENV)/pip install -q --no-deps grainlearning==2.0.5
 	$(VENV)/python bench/bench_calibrate.py --jobs 2
+
+## The same three methods on the paper-size straw (campaigns/bench_paper.toml, docs/calibrate.md; about 1.5 h).
+bench-paper: setup
+	$(VENV)/pip install -q --no-deps grainlearning==2.0.5
+	$(VENV)/python bench/bench_calibrate.py --spec campaigns/bench_paper.toml --one-packing --jobs 2 \
+		--out $(OUT)/bench-paper
 
 ## The paper's workflow, end to end. paper-ci: the tiny campaign (minutes); paper: the paper's resolution (hours).
 CAMPAIGN ?= campaigns/tiny_campaign.toml

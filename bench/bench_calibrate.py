@@ -110,7 +110,7 @@ def first_within(f: np.ndarray, target: float, tol: float):
 def method_calib(camp, facs, args, out: Path, simulate) -> dict:
     t0 = time.time()
     res = calibrate(camp, out, factors=facs, target=args.target, tol=args.tol, budget=args.budget, batch=args.jobs,
-                    n_jobs=args.jobs, store=args.store, quiet=True, simulate=simulate)
+                    n_jobs=args.jobs, store=args.store, quiet=True, simulate=simulate, one_packing=args.one_packing)
     f = res.runs["f_max_N"].to_numpy(float)
     return {"method": "calib calibrate", "runs": res.runs_used, "first_within": first_within(f, args.target, args.tol),
             "error": res.final_error, "stopped": res.stopped_because, "wall_s": time.time() - t0,
@@ -180,7 +180,7 @@ def method_grainlearning(camp, facs, args, out: Path, simulate) -> dict:
                 "note": f"grainlearning is not installed ({exc}); .venv/bin/pip install --no-deps "
                         f"grainlearning==2.0.5"}
     names = [f.name for f in facs]
-    seeds = camp.seeds
+    seeds = camp.seeds[:1] if args.one_packing else camp.seeds
     target, tol, budget = args.target, args.tol, args.budget
     runs: list[dict] = []
 
@@ -246,10 +246,11 @@ def method_grainlearning(camp, facs, args, out: Path, simulate) -> dict:
 def check(camp, answer: dict | None, args, out: Path, simulate) -> tuple[float | None, int, float | None]:
     """Relative error of the mean of ``--check-seeds`` fresh-seed runs at a method's answer (not counted as its
     runs): a single run within tol can be luck when the seed scatter is larger than tol. Also the standard error of
-    that mean (relative), since the check is itself a sample."""
-    if not answer or args.check_seeds <= 0:
+    that mean (relative), since the check is itself a sample. With ``--one-packing`` the yardstick is the run at the
+    answer on that packing (the first campaign seed): the response is deterministic there, so one run is exact."""
+    if not answer or (args.check_seeds <= 0 and not args.one_packing):
         return None, 0, None
-    seeds = [9001 + i for i in range(args.check_seeds)]
+    seeds = camp.seeds[:1] if args.one_packing else [9001 + i for i in range(args.check_seeds)]
     rows = pd.DataFrame([{**answer, "seed": s} for s in seeds])
     out.mkdir(parents=True, exist_ok=True)
     if isinstance(simulate, EngineSimulator):
@@ -270,7 +271,7 @@ def table(rows: list[dict]) -> str:
         return f"{100 * e:.2f} %" + (f" ± {100 * se:.1f}" if se is not None and math.isfinite(se) else "")
 
     n = max([r.get("check_n") or 0 for r in rows] + [0])
-    chk = f"check |error| ± se (n={n})"
+    chk = f"check |error| ± se (n={n})" if n != 1 else "check |error| (1 packing)"
     lines = [f"{'method':<17} {'DEM runs':>8} {'first within tol':>16} {'final |error|':>13} {chk:>25}  stopped"]
     for r in rows:
         runs = "-" if r["runs"] is None else str(r["runs"])
@@ -295,6 +296,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--store", type=Path, default=None, help="run store (default $CALIB_STORE or ~/.cache)")
     ap.add_argument("--out", type=Path, default=REPO / "out" / "bench-calibrate")
     ap.add_argument("--methods", default="calib,paper,grainlearning")
+    ap.add_argument("--one-packing", action="store_true",
+                    help="(a) and (c) run every point on the first seed's packing and the check is the run at the "
+                         "answer on it (deterministic, so 2 %% is meaningful); (b) keeps the campaign's seeds, "
+                         "which its ANOVA needs (the paper's three straw models)")
     ap.add_argument("--response", choices=("engine", "analytic"), default="engine",
                     help="analytic: a power law with 2 %% seed noise instead of the engine (seconds)")
     args = ap.parse_args(argv)

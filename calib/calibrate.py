@@ -163,6 +163,7 @@ class CalibrationResult:
     noise_sd_rel: float | None = None
     kernel: str = ""
     log_response: bool = True
+    one_packing: bool = False
     warnings: list[str] = field(default_factory=list)
     surrogate: Surrogate | None = field(default=None, repr=False)
 
@@ -193,7 +194,7 @@ class CalibrationResult:
             "factors": [{"name": f.name, "low": f.low, "high": f.high, "scale": f.scale} for f in self.factors],
             "target_f_max_N": self.target, "tol": self.tol, "confidence": self.confidence, "budget": self.budget,
             "batch": self.batch, "n_init": self.n_init, "runs_used": self.runs_used,
-            "stopped_because": self.stopped_because,
+            "stopped_because": self.stopped_because, "one_packing": self.one_packing,
             "chosen": {"coded": self.chosen_coded, "actual": self.chosen_actual,
                        "predicted_f_max_N": self.predicted_f_max_N, "predicted_sd_N": self.predicted_sd_N,
                        "probability_within_tol": self.probability, "simulated_mean_N": self.simulated_mean_N,
@@ -376,14 +377,18 @@ def calibrate(camp, out: Path | str | None, factors=None, target: float | None =
               simulate: Simulate | None = None, n_jobs: int = 0, store: Path | None = None, quiet: bool = False,
               measured_sd: float | None = None, seeds: Sequence[int] | None = None, design_seed: int | None = None,
               log_response: bool = True, fixed: Mapping[str, Any] | None = None,
-              scheduler: str | None = None, fresh_seeds: bool = False) -> CalibrationResult:
+              scheduler: str | None = None, fresh_seeds: bool = False,
+              one_packing: bool = False) -> CalibrationResult:
     """Sequential GP calibration of F_max to ``target`` within ``tol``; see the module docstring.
 
     ``batch`` defaults to ``n_jobs`` (or [campaign].jobs, else every core). ``n_init`` defaults to
     ``max(3 * n_factors, batch)`` rounded up to a multiple of ``batch`` (at most ``budget``). Runs cycle through the
     campaign seeds; a replicate at an already-run point takes a seed not yet used there (seed + 1000 k beyond the
     list); ``fresh_seeds`` gives every run its own seed instead (the GP then sees the packing scatter of the
-    population, not of the campaign's few packings). ``out=None`` writes nothing.
+    population, not of the campaign's few packings). ``one_packing`` runs every point on the first seed's packing
+    only, as the paper calibrated on fixed straw models: the response is then deterministic, a replicate would repeat
+    a run, so none is made, and it stops at the first run within ``tol`` (that run *is* the answer on this packing;
+    the packing-to-packing scatter is not in the uncertainty). ``out=None`` writes nothing.
     """
     facs = resolve_factors(camp, factors)
     d = len(facs)
@@ -404,6 +409,8 @@ def calibrate(camp, out: Path | str | None, factors=None, target: float | None =
         raise CalibrationInputError(f"calibrate: --confidence must be in (0, 1), e.g. 0.9; got {confidence}")
     if measured_sd is not None and (not math.isfinite(measured_sd) or measured_sd < 0):
         raise CalibrationInputError(f"calibrate: the measured sd must be >= 0 N, got {measured_sd}")
+    if fresh_seeds and one_packing:
+        raise CalibrationInputError("calibrate: --fresh-seeds and --one-packing contradict each other; pick one")
     if int(budget) != budget or budget < 1:
         raise CalibrationInputError(f"calibrate: --budget must be a whole number of runs >= 1, got {budget}")
     budget = int(budget)
@@ -426,6 +433,8 @@ def calibrate(camp, out: Path | str | None, factors=None, target: float | None =
             raise CalibrationInputError(f"calibrate: --budget ({budget}) is below --n-init ({n_init}); raise the "
                                         f"budget or lower n_init")
     seeds = list(seeds if seeds is not None else (camp.seeds if camp is not None else [1, 2, 3]))
+    if one_packing:
+        seeds = seeds[:1]
     design_seed = int(design_seed if design_seed is not None else seeds[0])
     out = Path(out) if out is not None else None
     if simulate is None:
@@ -453,6 +462,8 @@ def calibrate(camp, out: Path | str | None, factors=None, target: float | None =
         """The next campaign seed for a new point; for a replicate, a seed not yet used at that point.
 
         With ``fresh_seeds`` every run takes the next seed of seeds + 1000 k (a new packing for every run)."""
+        if one_packing:
+            return seeds[0]
         if fresh_seeds:
             j = seed_counter[0]
             seed_counter[0] += 1
@@ -585,7 +596,7 @@ def calibrate(camp, out: Path | str | None, factors=None, target: float | None =
     # ---- the start design
     # a Latin hypercube, plus (when there is room) a replicate of its most central point with another seed, so
     # the GP sees the seed noise from the start instead of interpolating it
-    n_rep = 1 if n_init >= d + 2 else 0
+    n_rep = 1 if n_init >= d + 2 and not one_packing else 0
     X0 = list(_lhs(d, n_init - n_rep, gen))
     roles0 = ["initial"] * len(X0)
     if n_rep:
@@ -620,14 +631,23 @@ def calibrate(camp, out: Path | str | None, factors=None, target: float | None =
         if (evaluated and info["probability_within_tol"] >= confidence and err_at is not None and err_at <= tol):
             stopped, chosen = STOP_MET, x_best
             break
+        if one_packing:  # deterministic: a run within tol is the answer on this packing, whatever the GP says
+            hit = _closest_run_within(runs, facs, target, tol)
+            if hit is not None:
+                stopped, chosen = STOP_MET, hit
+                entry.update({"stop": "a run within tol on the one packing", "chosen_run": _coded_dict(hit, names)})
+                break
         if used >= budget:
             break
         k = min(batch, budget - used)
         radius = float(np.clip(0.3 * np.min(sur.length_scales), 0.05, 0.3))
         failed = [_coded_row(r, facs) for r in runs if r["status"] == "failed"]
         picks, roles = [x_best], ["replicate" if evaluated else "best"]
+        if one_packing and evaluated:  # a replicate would repeat the same run: the best unrun point instead
+            picks, roles = [maximise(sur, failed + evaluated_points(), RERUN_RADIUS)], ["best"]
         while len(picks) < k:
-            picks.append(maximise(sur, picks + failed, radius))
+            avoid = picks + failed + (evaluated_points() if one_packing else [])
+            picks.append(maximise(sur, avoid, radius))
             roles.append("explore")
         entry["proposed"] = [{"coded": {n: float(v) for n, v in zip(names, x)}, "role": r}
                              for x, r in zip(picks, roles)]
@@ -648,6 +668,9 @@ def calibrate(camp, out: Path | str | None, factors=None, target: float | None =
     mean_at = float(np.mean(at)) if at else None
     consistent, statement = _consistent_set(sur, facs, target, confidence, measured_sd,
                                             seeded_rng(design_seed, "calibrate:dense"))
+    if one_packing:
+        notes.append(f"one packing (seed {seeds[0]}): the answer and its consistent set hold for this packing; the "
+                     f"packing-to-packing scatter is not in them")
     n_failed = int((table["status"] == "failed").sum())
     if n_failed:
         notes.append(f"{n_failed} run(s) failed and were left out of the fit")
@@ -659,13 +682,29 @@ def calibrate(camp, out: Path | str | None, factors=None, target: float | None =
         final_error=abs(mean_at - target) / target if mean_at is not None else None, stopped_because=stopped,
         runs_used=len(runs), consistent=consistent, statement=statement, measured_sd=measured_sd,
         noise_sd_rel=sur.noise_sd if sur.log else sur.noise_sd / target, kernel=sur.kernel_text,
-        log_response=sur.log, warnings=notes, surrogate=sur)
+        log_response=sur.log, one_packing=bool(one_packing), warnings=notes, surrogate=sur)
     say(f"{stopped} after {len(runs)} runs: {_fmt(res.chosen_actual)}, simulated "
         f"{mean_at if mean_at is None else round(mean_at, 6)} N (n={len(at)}), error "
         f"{'n/a' if res.final_error is None else f'{100 * res.final_error:.2f}%'}; {statement}")
     if out is not None:
         write_outputs(res, camp, out)
     return res
+
+
+RERUN_RADIUS = 0.01  # coded: one packing, points this close to a run are (nearly) that run again
+
+
+def _closest_run_within(runs: list[dict], facs: Sequence[Factor], target: float, tol: float) -> np.ndarray | None:
+    """The coded point of the successful run closest to ``target`` if it is within ``tol``, else None."""
+    ok = [r for r in runs if r["status"] != "failed" and np.isfinite(r[RESPONSE])]
+    if not ok:
+        return None
+    best = min(ok, key=lambda r: abs(r[RESPONSE] - target))
+    return _coded_row(best, facs) if abs(best[RESPONSE] - target) <= tol * target else None
+
+
+def _coded_dict(x: np.ndarray, names: Sequence[str]) -> dict[str, float]:
+    return {n: float(v) for n, v in zip(names, x)}
 
 
 def _fmt(actual: Mapping[str, float]) -> str:

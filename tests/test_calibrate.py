@@ -215,3 +215,29 @@ def test_a_lucky_run_alone_does_not_stop_it():
     assert res.stopped_because == "budget spent" and res.runs_used == 16
     assert res.probability < res.confidence
     assert 0.04 < res.noise_sd_rel < 0.25  # the scatter is seen, not interpolated
+
+
+def test_one_packing_runs_one_seed_never_replicates_and_stops_at_a_run_within_tol():
+    """One packing makes the response deterministic (5 % 'packing' roughness, frozen): every run takes the first
+    seed, no point is run twice, and it stops at the first batch that holds a run within tol; that run is the
+    answer, and its error is the run's own."""
+    sim = Analytic(noise=0.05)
+    res = calibrate(None, None, factors=FACTORS, target=250.0, budget=30, batch=2, simulate=sim, seeds=[7, 8],
+                    quiet=True, one_packing=True)
+    t = res.runs
+    assert set(t["seed"]) == {7}
+    assert not t["role"].str.contains("replicate").any()
+    assert not t[["kn_coded", "ks_coded"]].round(6).duplicated().any()
+    assert res.stopped_because == "target met" and res.one_packing
+    err = (t["f_max_N"] - 250.0).abs() / 250.0
+    assert res.final_error == pytest.approx(err.min()) and err.min() <= 0.02
+    hit = int(np.flatnonzero(err.to_numpy() <= 0.02)[0])
+    assert res.runs_used == len(t) == int((t["batch"] <= t.loc[hit, "batch"]).sum())  # stopped at that batch
+    assert res.runs_used < 30 and all(c <= 2 for c in sim.calls[1:])
+    assert res.simulated_n == 1 and any("one packing" in w for w in res.warnings)
+
+
+def test_one_packing_and_fresh_seeds_are_refused():
+    with pytest.raises(CalibrationInputError, match="--one-packing"):
+        calibrate(None, None, factors=FACTORS, target=100.0, budget=10, simulate=Analytic(), quiet=True,
+                  fresh_seeds=True, one_packing=True)

@@ -30,6 +30,9 @@ def register(app: typer.Typer) -> None:
                                                     help="sd of the measured F_max (N), widens the consistent set"),
         fresh_seeds: bool = typer.Option(False, "--fresh-seeds",
                                          help="a new seed (packing) for every run instead of cycling [campaign].seeds"),
+        one_packing: bool = typer.Option(False, "--one-packing",
+                                         help="every run on the first seed's packing (deterministic; no replicates; "
+                                              "stops at the first run within --tol)"),
         store: Optional[Path] = typer.Option(None, "--store", help="run store folder (default $CALIB_STORE or "
                                                                     "~/.cache/calib/store)"),
         quiet: bool = typer.Option(False, "--quiet", help="no progress bar"),
@@ -46,7 +49,8 @@ def register(app: typer.Typer) -> None:
         facs = [parse_factor(f, camp) for f in factor] if factor else None
         res = run_calibration(camp, out, factors=facs, target=target, tol=tol, confidence=confidence,
                               budget=budget, batch=batch, n_init=n_init, n_jobs=jobs, store=store, quiet=quiet,
-                              measured_sd=measured_sd, scheduler=scheduler, fresh_seeds=fresh_seeds)
+                              measured_sd=measured_sd, scheduler=scheduler, fresh_seeds=fresh_seeds,
+                              one_packing=one_packing)
         t = res.runs
         per_batch = t.groupby("batch").agg(runs=("run", "size"), f_min=("f_max_N", "min"), f_max=("f_max_N", "max"))
         typer.echo(per_batch.to_string())
