@@ -175,6 +175,9 @@ def test_cli_bad_input(tmp_path):
     assert isinstance(res.exception, CalibrationInputError)
     res = CliRunner().invoke(_app(), ["calibrate", str(TINY), "--out", str(tmp_path), "--factor", "nope"])
     assert isinstance(res.exception, CalibrationInputError)
+    res = CliRunner().invoke(_app(), ["calibrate", str(TINY), "--out", str(tmp_path), "--one-packing",
+                                      "--fresh-seeds"])
+    assert isinstance(res.exception, CalibrationInputError) and "--one-packing" in str(res.exception)
     assert not (tmp_path / "calibrate").exists()
 
 
@@ -194,6 +197,23 @@ def test_calibrate_on_the_engine(tmp_path):
     full = pd.read_csv(d / "results.csv")  # the runner's record of every run, not only the last batch
     assert len(full) == info["runs_used"] and set(full["stage"]) == {"calibrate"}
     assert "chosen:" in res.output
+
+
+@pytest.mark.engine
+@pytest.mark.slow
+def test_one_packing_on_the_engine_is_deterministic(tmp_path):
+    """--one-packing rests on the engine being deterministic on one packing: the chosen run, computed again from
+    scratch (a fresh store), gives the same F_max to the last digit, and every run used seed 1."""
+    camp = load(TINY)
+    res = calibrate(camp, tmp_path / "a", budget=6, batch=2, n_init=4, n_jobs=2, store=tmp_path / "s1",
+                    quiet=True, one_packing=True)
+    assert set(res.runs["seed"]) == {camp.seeds[0]} and res.simulated_n == 1
+    again = calibrate(camp, tmp_path / "b", budget=4, batch=2, n_init=4, n_jobs=2, store=tmp_path / "s2",
+                      quiet=True, one_packing=True)
+    first4 = res.runs.head(4)
+    assert np.array_equal(first4["f_max_N"].to_numpy(), again.runs["f_max_N"].to_numpy())
+    assert np.array_equal(first4[[f"{f.name}_coded" for f in res.factors]].to_numpy(),
+                          again.runs[[f"{f.name}_coded" for f in res.factors]].to_numpy())
 
 
 def test_fresh_seeds_give_every_run_its_own_seed():
