@@ -56,6 +56,13 @@ PAPER_STAGES = ("single_factor", "steepest", "ccd", "ccd_verify")
 
 
 # ------------------------------------------------------------------ the analytic stand-in (--response analytic)
+def point_eps(seed: int, tag: str, row, facs) -> float:
+    """A standard normal deterministic in (seed, parameter values): a stand-in run repeated at one point on one
+    packing gives the same force, as the engine does."""
+    key = ":".join(f"{float(row[fac.name]):.9g}" for fac in facs)
+    return rng(int(seed), f"{tag}:{key}").standard_normal()
+
+
 def analytic_response(camp, facs, noise: float = 0.02):
     """F = target * prod (x_i / centre_i)^w_i * (1 + noise eps(seed, x)), w = 0.8, 0.2, 0.1, ...: the paper's kn/ks
     shape with a trade-off contour through the centre of the box; eps is deterministic in (seed, parameters)."""
@@ -66,8 +73,7 @@ def analytic_response(camp, facs, noise: float = 0.02):
         v = target
         for fac, w in zip(facs, weights):
             v *= (float(row[fac.name]) / fac.center) ** w
-        key = ":".join(f"{float(row[fac.name]):.9g}" for fac in facs)
-        return v * (1 + noise * rng(int(row["seed"]), f"bench-noise:{key}").standard_normal())
+        return v * (1 + noise * point_eps(row["seed"], "bench-noise", row, facs))
 
     def simulate(rows: pd.DataFrame) -> pd.DataFrame:
         t = rows.reset_index(drop=True).copy()

@@ -34,7 +34,7 @@ for p in (REPO, REPO / "bench"):
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
-from bench_calibrate import method_grainlearning  # noqa: E402
+from bench_calibrate import method_grainlearning, point_eps  # noqa: E402
 from calib.calibrate import RESPONSE, Surrogate, calibrate  # noqa: E402
 from calib.campaign import load  # noqa: E402
 from calib.design.factors import Factor, actual_to_coded, coded_to_actual  # noqa: E402
@@ -82,8 +82,7 @@ class Emulator:
 
     def __call__(self, rows: pd.DataFrame) -> pd.DataFrame:
         t = rows.reset_index(drop=True).copy()
-        eps = [rng(self.seed, "emulator:" + ":".join(f"{float(r[f.name]):.9g}" for f in self.factors))
-               .standard_normal() for _, r in t.iterrows()]
+        eps = [point_eps(self.seed, "emulator", r, self.factors) for _, r in t.iterrows()]
         t[RESPONSE] = self.smooth(t) * (1 + self.rough * np.asarray(eps))
         t["status"] = "ok"
         return t

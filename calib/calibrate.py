@@ -635,19 +635,20 @@ def calibrate(camp, out: Path | str | None, factors=None, target: float | None =
             hit = _closest_run_within(runs, facs, target, tol)
             if hit is not None:
                 stopped, chosen = STOP_MET, hit
-                entry.update({"stop": "a run within tol on the one packing", "chosen_run": _coded_dict(hit, names)})
+                entry.update({"stop": "a run within tol on the one packing",
+                              "chosen_run": {n: float(v) for n, v in zip(names, hit)}})
                 break
         if used >= budget:
             break
         k = min(batch, budget - used)
         radius = float(np.clip(0.3 * np.min(sur.length_scales), 0.05, 0.3))
         failed = [_coded_row(r, facs) for r in runs if r["status"] == "failed"]
+        run_pts = evaluated_points() if one_packing else []  # one packing: never propose a run again
         picks, roles = [x_best], ["replicate" if evaluated else "best"]
         if one_packing and evaluated:  # a replicate would repeat the same run: the best unrun point instead
-            picks, roles = [maximise(sur, failed + evaluated_points(), RERUN_RADIUS)], ["best"]
+            picks, roles = [maximise(sur, failed + run_pts, RERUN_RADIUS)], ["best"]
         while len(picks) < k:
-            avoid = picks + failed + (evaluated_points() if one_packing else [])
-            picks.append(maximise(sur, avoid, radius))
+            picks.append(maximise(sur, picks + failed + run_pts, radius))
             roles.append("explore")
         entry["proposed"] = [{"coded": {n: float(v) for n, v in zip(names, x)}, "role": r}
                              for x, r in zip(picks, roles)]
@@ -701,10 +702,6 @@ def _closest_run_within(runs: list[dict], facs: Sequence[Factor], target: float,
         return None
     best = min(ok, key=lambda r: abs(r[RESPONSE] - target))
     return _coded_row(best, facs) if abs(best[RESPONSE] - target) <= tol * target else None
-
-
-def _coded_dict(x: np.ndarray, names: Sequence[str]) -> dict[str, float]:
-    return {n: float(v) for n, v in zip(names, x)}
 
 
 def _fmt(actual: Mapping[str, float]) -> str:
