@@ -72,8 +72,8 @@ paper-loop: setup
 	$(CALIB) loop campaigns/loop_paper.toml --out $(OUT)/paper-loop --quiet
 
 paper-tables: setup
-	$(CALIB) steepest --results tests/data/paper/table3_steepest.csv --target 199 --out $(OUT)/paper-tables
-	$(CALIB) ccd --results tests/data/paper/table5_ccd.csv --optimize --target 199 --out $(OUT)/paper-tables
+	$(CALIB) steepest --results calib/data/paper/table3_steepest.csv --target 199 --out $(OUT)/paper-tables
+	$(CALIB) ccd --results calib/data/paper/table5_ccd.csv --optimize --target 199 --out $(OUT)/paper-tables
 	$(CALIB) report $(OUT)/paper-tables
 
 clean:

@@ -9,6 +9,8 @@
 """
 from __future__ import annotations
 
+import difflib
+import json
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping
@@ -29,6 +31,15 @@ STAGE_SCHEMA: dict[str, dict[str, tuple[Any, type | tuple]]] = {
                "replicates": (3, int)},
 }
 FACTOR_KEYS = {"name", "low", "high", "scale", "base"}
+_KIND = {str: "a string", int: "a whole number", float: "a number", (int, float): "a number", list: "a list",
+         dict: "a table", bool: "true or false"}
+# sections only a campaign has ([loop] belongs to `calib loop`, calib.loop.load validates it)
+CAMPAIGN_SECTIONS = frozenset({*STAGE_SCHEMA, "factor", "loop"})
+
+
+def is_campaign(data: Mapping[str, Any]) -> bool:
+    """True if a parsed TOML has campaign sections (else it is a plain run spec)."""
+    return any(k in CAMPAIGN_SECTIONS for k in data)
 
 
 @dataclass(frozen=True)
@@ -88,20 +99,23 @@ def load(path: Path) -> Campaign:
         vals = {}
         for key, (default, typ) in keys.items():
             val = table.get(key, default)
-            if isinstance(val, bool) and typ is not bool:
-                raise SpecError(f"{where}[{sec}].{key} has the wrong type: got {val!r}")
-            if not isinstance(val, typ):
-                raise SpecError(f"{where}[{sec}].{key} has the wrong type: got {val!r}")
+            if (isinstance(val, bool) and typ is not bool) or not isinstance(val, typ):
+                raise SpecError(f"{where}[{sec}].{key} has the wrong type: got {val!r}; give {_KIND[typ]}, "
+                                f"e.g. {key} = {json.dumps(default)}")
             vals[key] = val
         unknown = set(table) - set(keys)
         if unknown:
             raise SpecError(f"{where}unknown key [{sec}].{sorted(unknown)[0]}; known keys in [{sec}]: "
                             f"{', '.join(keys)}")
         settings[sec] = vals
-    # [loop] belongs to `calib loop` (calib.loop.load validates it)
-    unknown_sections = set(data) - set(specmod.SCHEMA) - set(STAGE_SCHEMA) - {"factor", "loop"}
+    unknown_sections = set(data) - set(specmod.SCHEMA) - CAMPAIGN_SECTIONS
     if unknown_sections:
-        raise SpecError(f"{where}unknown section [{sorted(unknown_sections)[0]}]")
+        name = sorted(unknown_sections)[0]
+        known = [*specmod.SCHEMA, *STAGE_SCHEMA, "[factor]", "loop"]
+        near = difflib.get_close_matches(name, known, n=1)
+        hint = f"did you mean [{near[0]}]? " if near else ""
+        raise SpecError(f"{where}unknown section [{name}]; {hint}known sections: "
+                        f"{', '.join(f'[{k}]' for k in known)}")
     seeds = settings["campaign"]["seeds"]
     if not seeds or not all(isinstance(s, int) and not isinstance(s, bool) and s >= 1 for s in seeds):
         raise SpecError(f"{where}[campaign].seeds must be a list of positive integers, e.g. [1, 2, 3]")
@@ -118,22 +132,29 @@ def load(path: Path) -> Campaign:
                             f"{', '.join(sorted(FACTOR_KEYS))}")
         name = ft.get("name")
         if name not in specmod.FLAT:
-            raise SpecError(f"{where}[[factor]] #{i + 1}: name {name!r} is not a model parameter")
+            near = difflib.get_close_matches(str(name), list(specmod.FLAT), n=1)
+            hint = f"did you mean {near[0]!r}? " if near else ""
+            raise SpecError(f"{where}[[factor]] #{i + 1}: name {name!r} is not a model parameter; {hint}use a key "
+                            f"of the model sections (e.g. pb_ten, ball_facet_kn; docs/physics.md)")
         try:
             lo, hi = float(ft["low"]), float(ft["high"])
         except (KeyError, TypeError, ValueError):
             raise SpecError(f"{where}[[factor]] {name}: give numeric low and high") from None
         if not lo < hi:
-            raise SpecError(f"{where}[[factor]] {name}: low ({lo}) must be below high ({hi})")
+            raise SpecError(f"{where}[[factor]] {name}: low ({lo}) must be below high ({hi}); swap them or widen "
+                            f"the range")
         scale = ft.get("scale", "log")
         if scale not in ("log", "linear"):
             raise SpecError(f"{where}[[factor]] {name}: scale must be 'log' or 'linear', got {scale!r}")
         if scale == "log" and lo <= 0:
-            raise SpecError(f"{where}[[factor]] {name}: a log-scale factor needs low > 0")
+            raise SpecError(f"{where}[[factor]] {name}: a log-scale factor needs low > 0; give low > 0 or "
+                            f"scale = \"linear\"")
         model.with_values({name: lo}, where)  # the range must be valid model values
         model.with_values({name: hi}, where)
         base = float(ft.get("base", model.params[name]))
         factors.append(Factor(name, lo, hi, scale=scale, base=base))
-    if len({f.name for f in factors}) != len(factors):
-        raise SpecError(f"{where}[[factor]] names repeat")
+    names = [f.name for f in factors]
+    twice = sorted({n for n in names if names.count(n) > 1})
+    if twice:
+        raise SpecError(f"{where}[[factor]] {', '.join(twice)} appears more than once; give each factor once")
     return Campaign(model, tuple(factors), settings, path, model_sections)

@@ -13,7 +13,7 @@ app = typer.Typer(add_completion=False, rich_markup_mode=None, no_args_is_help=T
                   pretty_exceptions_enable=False,
                   help="Calibrate bonded-particle DEM models of crop straw being cut (LIGGGHTS + calib's bond).")
 
-SPEC = typer.Argument(..., help="spec / campaign TOML file", exists=False)
+SPEC = typer.Argument(..., help="run-spec TOML, or a campaign TOML (its model sections are run)", exists=False)
 SET = typer.Option(None, "--set", help="override a parameter: KEY=VALUE (repeatable)")
 STORE = typer.Option(None, "--store", help="run store folder (default $CALIB_STORE or ~/.cache/calib/store)")
 QUIET = typer.Option(False, "--quiet", help="no progress bar: one log line per finished run")
@@ -49,21 +49,27 @@ from .stages import verbs as _verbs  # noqa: E402  (workflow verbs: single-facto
 _verbs.register(app)
 
 
+def failure(exc: BaseException) -> tuple[str, int] | None:
+    """The one line and exit code the command line gives for ``exc``; None for a bug (it keeps its traceback)."""
+    if isinstance(exc, CalibError):
+        return f"error: {exc}", exc.exit_code
+    if isinstance(exc, KeyboardInterrupt):
+        return "interrupted: finished runs are kept; run the same command again to resume", 130
+    message = getattr(exc, "format_message", None)  # usage errors of typer's click: bad option, missing argument
+    if isinstance(exc, Exception) and callable(message):
+        return f"error: {message()} (see calib --help)", getattr(exc, "exit_code", 2) or 2
+    return None
+
+
 def main() -> None:
     try:
         app(standalone_mode=False)
-    except CalibError as exc:
-        typer.echo(f"error: {exc}", err=True)
-        sys.exit(exc.exit_code)
-    except KeyboardInterrupt:
-        typer.echo("interrupted: finished runs are kept; run the same command again to resume", err=True)
-        sys.exit(130)
-    except Exception as exc:  # usage errors of typer's click: bad option, missing argument, unknown command
-        message = getattr(exc, "format_message", None)
-        if not callable(message):
+    except (Exception, KeyboardInterrupt) as exc:
+        report = failure(exc)
+        if report is None:
             raise
-        typer.echo(f"error: {message()} (see calib --help)", err=True)
-        sys.exit(getattr(exc, "exit_code", 2) or 2)
+        typer.echo(report[0], err=True)
+        sys.exit(report[1])
 
 
 if __name__ == "__main__":

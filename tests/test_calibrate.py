@@ -225,11 +225,21 @@ def test_fresh_seeds_give_every_run_its_own_seed():
     assert set(cycled.runs.loc[cycled.runs["role"] != "replicate", "seed"]) <= {1, 2, 1001, 1002}
 
 
+class LuckyAnalytic(Analytic):
+    """Analytic, except that the first run of the third batch hits the target exactly (a lucky run, by design)."""
+
+    def __call__(self, rows):
+        out = super().__call__(rows)
+        if len(self.calls) == 3:
+            out[0] = 100.0
+        return out
+
+
 def test_a_lucky_run_alone_does_not_stop_it():
-    """10 % seed scatter, 2 % tol: single runs land within tol by luck, but 16 runs cannot make the seed-averaged
-    response 90 % sure, so the rule (P >= confidence AND a run within tol) must spend the budget."""
-    res = calibrate(None, None, factors=FACTORS, target=100.0, budget=16, batch=2, simulate=Analytic(noise=0.10),
-                    quiet=True)
+    """10 % seed scatter, 2 % tol: a single run within tol (here made so) does not make the seed-averaged response
+    90 % sure in 16 runs, so the rule (P >= confidence AND a run within tol) must spend the budget."""
+    res = calibrate(None, None, factors=FACTORS, target=100.0, budget=16, batch=2,
+                    simulate=LuckyAnalytic(noise=0.10), quiet=True)
     lucky = (res.runs["f_max_N"] - 100).abs() <= 2
     assert lucky.any()
     assert res.stopped_because == "budget spent" and res.runs_used == 16

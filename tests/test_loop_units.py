@@ -16,6 +16,7 @@ from scipy import stats
 from typer.testing import CliRunner
 
 from calib import loop
+from calib.data import paper_table
 from calib.errors import InputError, SpecError, StatsError
 from calib.loop import attribution as att, measured as ms, recalibrate as rc, residuals as rs
 from tests.test_loop_fakes import fake_f_max, fake_simulator, make_specimens, triangle
@@ -119,10 +120,9 @@ def test_summary_table_like_the_papers_table8():
     assert list(m.conditions["f_max_N_mean"]) == [151, 199, 241]
     assert list(m.conditions["condition"]) == ["diameter_mm=13", "diameter_mm=15", "diameter_mm=17"]
     assert any("gives no sd" in s for s in m.statements) and any("does not give n" in s for s in m.statements)
-    paper = ROOT.parent / "shared" / "paper" / "table8_verification.csv"
-    if paper.exists():
-        p = ms.load_measured(paper, ms.MeasuredConfig(mean_col="f_max_experiment_N", covariates=("diameter_mm",)))
-        assert list(p.conditions["f_max_N_mean"]) == [151, 199, 241]
+    p = ms.load_measured(paper_table("table8_verification.csv"),
+                         ms.MeasuredConfig(mean_col="f_max_experiment_N", covariates=("diameter_mm",)))
+    assert list(p.conditions["f_max_N_mean"]) == [151, 199, 241]
 
 
 def test_summary_table_errors(tmp_path):

@@ -8,6 +8,7 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 import pytest  # noqa: E402
 
+from calib.data import paper_table  # noqa: E402
 from calib.design import rotatable_ccd  # noqa: E402
 from calib.errors import StatsError  # noqa: E402
 from calib.stats import analyse_ccd_table, choose_point, fit_quadratic, target_contour  # noqa: E402
@@ -73,7 +74,7 @@ def test_curved_surface_kkt():
 
 
 def test_table5_target_199_and_plot():
-    df = pd.read_csv("/work/shared/paper/table5_ccd.csv")
+    df = pd.read_csv(paper_table("table5_ccd.csv"))
     model, opt = analyse_ccd_table(df, target=199)
     x = np.array(list(opt.coded.values()))
     assert opt.predicted == pytest.approx(199.0, abs=1e-6)

@@ -1,18 +1,18 @@
 """Quadratic response-surface fit against hand computations with numpy, and the paper's Table 5."""
 
 import json
-from pathlib import Path
 
 import numpy as np
 import pandas as pd
 import pytest
 from scipy import stats
 
+from calib.data import paper_table
 from calib.design import rotatable_ccd
 from calib.errors import StatsError
 from calib.stats import analyse_ccd_table, fit_quadratic
 
-TABLE5 = Path("/work/shared/paper/table5_ccd.csv")
+TABLE5 = paper_table("table5_ccd.csv")
 
 
 def quad_matrix(A, B):

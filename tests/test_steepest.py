@@ -1,7 +1,6 @@
 """Steepest-ascent direction, path and analysis (synthetic and the paper's Table 3)."""
 
 import json
-from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -9,9 +8,10 @@ import pytest
 
 from calib.design import (Factor, analyse_steepest, direction_from_screening, fit_first_order, one_at_a_time,
                           steepest_path)
+from calib.data import paper_table
 from calib.errors import SpecError, StatsError
 
-TABLE3 = Path("/work/shared/paper/table3_steepest.csv")
+TABLE3 = paper_table("table3_steepest.csv")
 KN = Factor("ball_facet_kn", 1e4, 3e4, "linear")
 KS = Factor("ball_facet_ks", 5e4, 1.5e5, "linear")
 

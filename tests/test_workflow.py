@@ -8,11 +8,10 @@ import pytest
 from typer.testing import CliRunner
 
 from calib.cli import app
+from calib.data import PAPER_DIR
 
 ROOT = Path(__file__).resolve().parents[1]
-PAPER = ROOT.parent / "shared" / "paper"
-if not PAPER.exists():  # CI clones the repo alone: the tables are copied under tests/data
-    PAPER = ROOT / "tests" / "data" / "paper"
+PAPER = PAPER_DIR  # the paper's tables, shipped with the package (calib/data/paper)
 TINY = ROOT / "campaigns" / "tiny_campaign.toml"
 
 

@@ -152,7 +152,8 @@ def _numeric(col: pd.Series, path: Path, name: str, first_line: int) -> np.ndarr
     bad = np.nonzero(~np.isfinite(vals.to_numpy(dtype=float)))[0]
     if len(bad):
         k = int(bad[0])
-        raise InputError(f"{path}: line {first_line + k}: {name} value {col.iloc[k]!r} is not a finite number")
+        raise InputError(f"{path}: line {first_line + k}: {name} value {col.iloc[k]!r} is not a finite number; "
+                         "fix the cell")
     return vals.to_numpy(dtype=float)
 
 
@@ -390,7 +391,8 @@ def read_summary(path: Path, cfg: MeasuredConfig = MeasuredConfig()) -> Measured
             try:
                 v = float(df[col].iloc[k])
             except ValueError:
-                raise InputError(f"{path}: line {k + 2}: {col} value {df[col].iloc[k]!r} is not a number") from None
+                raise InputError(f"{path}: line {k + 2}: {col} value {df[col].iloc[k]!r} is not a number; "
+                                 "fix the cell") from None
             if kind == "n" and (v < 1 or v != int(v)):
                 raise InputError(f"{path}: line {k + 2}: {col} must be a positive whole number, got {v:g}")
             if kind == "sd" and not v >= 0:

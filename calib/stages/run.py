@@ -10,7 +10,7 @@ from typing import Any, Mapping
 import numpy as np
 import pandas as pd
 
-from .. import engine, simulate, spec as specmod
+from .. import engine, geometry, simulate, spec as specmod
 from ..errors import EngineError
 from ..pack import cache_root
 from ..run import run_jobs
@@ -25,6 +25,7 @@ def run_spec(spec: specmod.RunSpec, out: Path, store: Path | None = None, quiet:
              vtk: bool | None = None) -> dict[str, Any]:
     """Run one simulation (or reuse it) and write decks, log, force.csv, breaks.csv, force.png, summary.json."""
     out = Path(out)
+    geometry.load_stl(spec.blade_path(), units=spec.units)  # a bad blade STL fails now, not after the packing
     job = simulate.build_job(spec)
     report = run_jobs([job], store or default_store(), n_jobs=1, quiet=quiet)
     row = report.rows.iloc[0]
@@ -88,8 +89,18 @@ def write_vtk(run_dir: Path, out: Path) -> None:
     meshio.write(out / "vtk" / "fixture.vtu", meshio.Mesh(fixture.points * 1e-3, fixture.cells))
 
 
+def load_model(path: Path) -> specmod.RunSpec:
+    """The model of a run spec, or of a campaign file (its model sections; the campaign's own are validated and
+    otherwise unused: [campaign], [[factor]], the stage tables, [loop])."""
+    from .. import campaign
+
+    if campaign.is_campaign(specmod.read_toml(path)):
+        return campaign.load(path).model
+    return specmod.load(path)
+
+
 def load_with_overrides(path: Path, sets: list[str] | None) -> specmod.RunSpec:
-    s = specmod.load(path)
+    s = load_model(path)
     return s.with_values(specmod.parse_set(sets), where="--set: ") if sets else s
 
 

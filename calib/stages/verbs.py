@@ -12,6 +12,9 @@ JOBS = typer.Option(0, "--jobs", help="engines at once (default: [campaign].jobs
 STORE = typer.Option(None, "--store", help="run store folder (default $CALIB_STORE or ~/.cache/calib/store)")
 QUIET = typer.Option(False, "--quiet", help="no progress bar")
 SCHED = typer.Option(None, "--scheduler", help="tcp://HOST:PORT of an existing Dask cluster")
+DROP = typer.Option(False, "--drop-bad-rows",
+                    help="leave out rows of --results/--measured with an empty or non-numeric cell (listed as a "
+                         "warning) instead of stopping")
 
 
 def _camp(spec: Optional[Path]):
@@ -28,6 +31,17 @@ def _jobs(camp, jobs: int) -> int:
     return jobs or (camp.settings["campaign"]["jobs"] if camp else 0)
 
 
+def _warn(warnings) -> None:
+    for w in warnings or ():
+        typer.echo(f"warning: {w}", err=True)
+
+
+def _num(info: dict, key: str, fmt: str) -> str:
+    """A statistic for the console; "n/a" when the model cannot give it (None: e.g. no terms left)."""
+    v = info.get(key)
+    return "n/a" if v is None else format(v, fmt)
+
+
 def register(app: typer.Typer) -> None:
     from . import calibrate_cli, loop_cli, workflow
 
@@ -37,11 +51,12 @@ def register(app: typer.Typer) -> None:
     @app.command("single-factor")
     def single_factor(spec: Optional[Path] = typer.Argument(None), out: Path = OUT, results: Optional[Path] = RESULTS,
                       jobs: int = JOBS, store: Optional[Path] = STORE, quiet: bool = QUIET,
-                      scheduler: Optional[str] = SCHED) -> None:
+                      scheduler: Optional[str] = SCHED, drop_bad_rows: bool = DROP) -> None:
         """Screening: one factor at a time over log-spaced levels, replicate seeds, one-way ANOVA per factor."""
         camp = _camp(spec)
         res = workflow.single_factor(camp, out, results=results, n_jobs=_jobs(camp, jobs), store=store,
-                                     quiet=quiet, scheduler=scheduler)
+                                     quiet=quiet, scheduler=scheduler, drop_bad_rows=drop_bad_rows)
+        _warn(res.warnings)
         typer.echo(res.to_frame().to_string())
         typer.echo(f"significant: {', '.join(res.significant) or 'none'}  -> {out}/single_factor/")
 
@@ -49,11 +64,12 @@ def register(app: typer.Typer) -> None:
     def steepest(spec: Optional[Path] = typer.Argument(None), out: Path = OUT, results: Optional[Path] = RESULTS,
                  target: Optional[float] = typer.Option(None, "--target", help="target F_max (N)"),
                  jobs: int = JOBS, store: Optional[Path] = STORE, quiet: bool = QUIET,
-                 scheduler: Optional[str] = SCHED) -> None:
+                 scheduler: Optional[str] = SCHED, drop_bad_rows: bool = DROP) -> None:
         """Steepest ascent on the significant factors: best step and the CCD levels."""
         camp = _camp(spec)
         res = workflow.steepest(camp, out, results=results, target=target, n_jobs=_jobs(camp, jobs), store=store,
-                                quiet=quiet, scheduler=scheduler)
+                                quiet=quiet, scheduler=scheduler, drop_bad_rows=drop_bad_rows)
+        _warn(res.warnings)
         typer.echo(res.to_frame().to_string(index=False))
         typer.echo(f"best step {res.best_step}; CCD levels {res.ccd_levels}  -> {out}/steepest/")
 
@@ -66,17 +82,18 @@ def register(app: typer.Typer) -> None:
             elimination: Optional[bool] = typer.Option(None, "--elimination/--no-elimination",
                                                        help="hierarchical backward elimination"),
             jobs: int = JOBS, store: Optional[Path] = STORE, quiet: bool = QUIET,
-            scheduler: Optional[str] = SCHED) -> None:
+            scheduler: Optional[str] = SCHED, drop_bad_rows: bool = DROP) -> None:
         """Rotatable central composite design, quadratic response surface, ANOVA, optimisation."""
         camp = _camp(spec)
         model, opt, info = workflow.ccd(camp, out, results=results, optimize=optimize, target=target,
                                         factor_cols=tuple(factor_cols or ("A_coded", "B_coded")),
                                         n_jobs=_jobs(camp, jobs), store=store, quiet=quiet,
-                                        elimination=elimination, scheduler=scheduler)
+                                        elimination=elimination, scheduler=scheduler, drop_bad_rows=drop_bad_rows)
+        _warn([*info.get("warnings", []), *(opt.warnings if opt is not None else ())])
         typer.echo(model.to_frame().to_string())
-        lof = "n/a" if info.get("lack_of_fit_p") is None else f"{info['lack_of_fit_p']:.3g}"
-        typer.echo(f"R2 {info['r2']:.4f}  adj R2 {info['adj_r2']:.4f}  pred R2 {info['pred_r2']:.4f}  model F "
-                   f"{info['model_F']:.3g} p {info['model_p']:.3g}  lack-of-fit p {lof}")
+        typer.echo(f"R2 {_num(info, 'r2', '.4f')}  adj R2 {_num(info, 'adj_r2', '.4f')}  pred R2 "
+                   f"{_num(info, 'pred_r2', '.4f')}  model F {_num(info, 'model_F', '.3g')} p "
+                   f"{_num(info, 'model_p', '.3g')}  lack-of-fit p {_num(info, 'lack_of_fit_p', '.3g')}")
         if opt is not None:
             typer.echo(f"chosen point ({opt.rule}): coded {opt.coded} actual {opt.actual} predicted "
                        f"{opt.predicted:.4g}")
@@ -90,11 +107,12 @@ def register(app: typer.Typer) -> None:
     def verify(spec: Path = typer.Argument(...), out: Path = OUT,
                measured: Optional[Path] = typer.Option(None, "--measured", help="measured table CSV"),
                results: Optional[Path] = RESULTS, jobs: int = JOBS, store: Optional[Path] = STORE,
-               quiet: bool = QUIET, scheduler: Optional[str] = SCHED) -> None:
+               quiet: bool = QUIET, scheduler: Optional[str] = SCHED, drop_bad_rows: bool = DROP) -> None:
         """The calibrated model at every measured condition: simulated vs measured (the paper's Table 8)."""
         camp = _camp(spec)
         t = workflow.verify(camp, out, measured=measured, results=results, n_jobs=_jobs(camp, jobs),
-                            store=store, quiet=quiet, scheduler=scheduler)
+                            store=store, quiet=quiet, scheduler=scheduler, drop_bad_rows=drop_bad_rows)
+        _warn(t.attrs.get("warnings"))
         typer.echo(t.to_string(index=False))
 
     @app.command()

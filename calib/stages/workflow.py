@@ -6,6 +6,7 @@ OUT. Every stage can instead analyse a stored results table (``results=``) witho
 """
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 from pathlib import Path
@@ -24,6 +25,7 @@ from ..errors import SpecError, StatsError
 from ..io import write_csv_atomic, write_json
 from ..pack import make_packing
 from ..run import run_jobs, write_results
+from ..run.results import RESULT_COLUMNS
 from ..stats import analyse_ccd_table
 
 RESPONSE = "f_max_N"
@@ -98,15 +100,21 @@ def simulate_rows(camp: Campaign, rows: pd.DataFrame, stage: str, out: Path, fix
 # ------------------------------------------------------------------ single factor
 def single_factor(camp: Campaign | None, out: Path, results: Path | None = None, n_jobs: int = 0,
                   store: Path | None = None, quiet: bool = False, factors: Sequence[Factor] | None = None,
-                  scheduler: str | None = None):
-    """Screening: each factor swept over its levels, the others at base; one-way ANOVA per factor."""
+                  scheduler: str | None = None, drop_bad_rows: bool = False):
+    """Screening: each factor swept over its levels, the others at base; one-way ANOVA per factor.
+
+    With ``results``, a bad number in the table is an InputError unless ``drop_bad_rows`` (the rows left out are
+    listed first in the result's warnings)."""
     out = Path(out)
+    notes: list[str] = []
     if results is not None:
-        table = _read_results(results, ["factor", RESPONSE])
         if factors is None:
             if camp is None:
                 raise SpecError("--results for single-factor needs the campaign SPEC (for the factors)")
             factors = camp.factors
+        names = [f.name for f in factors]
+        table, notes = _read_results(results, ["factor", RESPONSE], numeric=[RESPONSE, *names],
+                                     rows={n: ("factor", n) for n in names}, drop_bad_rows=drop_bad_rows)
     else:
         if camp is None or not camp.factors:
             raise SpecError("single-factor: the campaign has no [[factor]] tables; add the factors to screen")
@@ -117,6 +125,8 @@ def single_factor(camp: Campaign | None, out: Path, results: Path | None = None,
     alpha = camp.stage("single_factor")["alpha"] if camp else 0.05
     res = analyse_single_factor(table, factors, response=RESPONSE,
                                 cut_col="cut_complete" if "cut_complete" in table else None, alpha=alpha)
+    if notes:
+        res = dataclasses.replace(res, warnings=(*notes, *res.warnings))
     d = out / "single_factor"
     d.mkdir(parents=True, exist_ok=True)
     write_csv_atomic(res.to_frame().reset_index(), d / "single_factor.csv")
@@ -135,20 +145,30 @@ def single_factor(camp: Campaign | None, out: Path, results: Path | None = None,
 
 # ------------------------------------------------------------------ steepest ascent
 def steepest(camp: Campaign | None, out: Path, results: Path | None = None, target: float | None = None,
-             n_jobs: int = 0, store: Path | None = None, quiet: bool = False, scheduler: str | None = None):
-    """Steepest ascent along the significant factors; best step and the CCD's centre and +-1 levels."""
+             n_jobs: int = 0, store: Path | None = None, quiet: bool = False, scheduler: str | None = None,
+             drop_bad_rows: bool = False):
+    """Steepest ascent along the significant factors; best step and the CCD's centre and +-1 levels.
+
+    With ``results``, the factor columns are the table's numeric columns; a bad number in them or in the
+    response is an InputError unless ``drop_bad_rows``."""
     out = Path(out)
     target = float(target if target is not None else (camp.target if camp else float("nan")))
     if not math.isfinite(target):
         raise SpecError("steepest: give --target (or target_f_max_N in the campaign)")
+    if target <= 0:
+        raise SpecError(f"steepest: --target must be a positive F_max in N, got {target:g}; give e.g. --target 199")
     d = out / "steepest"
     fixed: dict[str, Any] = {}
     direction = None
     if results is not None:
-        table = _read_results(results, ["step", RESPONSE])
-        names = [c for c in table.columns if c not in ("step", RESPONSE, "seed", "run") and "error" not in c
-                 and pd.api.types.is_numeric_dtype(table[c])]
+        table, notes = _read_results(results, ["step", RESPONSE], numeric=["step", RESPONSE],
+                                     numeric_like="strict", drop_bad_rows=drop_bad_rows)
+        names = [c for c in table.columns if c not in ("step", RESPONSE, "seed", "run", *RESULT_COLUMNS)
+                 and "error" not in c and pd.api.types.is_numeric_dtype(table[c])
+                 and not pd.api.types.is_bool_dtype(table[c]) and table[c].notna().any()]
         res = analyse_steepest(table, target, response=RESPONSE, factors=names)
+        if notes:
+            res = dataclasses.replace(res, warnings=(*notes, *res.warnings))
     else:
         if camp is None:
             raise SpecError("steepest needs the campaign SPEC")
@@ -193,16 +213,27 @@ def steepest(camp: Campaign | None, out: Path, results: Path | None = None, targ
 def ccd(camp: Campaign | None, out: Path, results: Path | None = None, optimize: bool = True,
         target: float | None = None, factor_cols: Sequence[str] = ("A_coded", "B_coded"), n_jobs: int = 0,
         store: Path | None = None, quiet: bool = False, elimination: bool | None = None,
-        scheduler: str | None = None):
-    """Rotatable CCD, full quadratic (statsmodels formula), ANOVA, lack of fit, target contour, chosen point."""
+        scheduler: str | None = None, drop_bad_rows: bool = False):
+    """Rotatable CCD, full quadratic (statsmodels formula), ANOVA, lack of fit, target contour, chosen point.
+
+    With ``results``, a bad number in the factor or response columns (or text in another numeric column, the
+    actual values) is an InputError unless ``drop_bad_rows``; ``info["warnings"]`` lists the rows left out."""
     out = Path(out)
     d = out / "ccd"
     target = target if target is not None else (camp.target if camp else None)
     elim = elimination if elimination is not None else (camp.stage("ccd")["elimination"] if camp else False)
     fixed: dict[str, Any] = {}
     facs: list[Factor] | None = None
+    notes: list[str] = []
+    if optimize and target is None:
+        raise SpecError("ccd --optimize needs a target: give --target F (N), or target_f_max_N in the campaign's "
+                        "[campaign]")
+    if optimize and not (math.isfinite(float(target)) and float(target) > 0):
+        raise SpecError(f"ccd: --target must be a positive, finite F_max in N, got {float(target):g}; give e.g. "
+                        "--target 199")
     if results is not None:
-        table = _read_results(results, [*factor_cols, RESPONSE])
+        table, notes = _read_results(results, [*factor_cols, RESPONSE], numeric=[*factor_cols, RESPONSE],
+                                     numeric_like="text", drop_bad_rows=drop_bad_rows)
         model, opt = analyse_ccd_table(table, factor_cols=tuple(factor_cols), response=RESPONSE,
                                        target=target if optimize else None, elimination=elim)
         design = table
@@ -231,6 +262,7 @@ def ccd(camp: Campaign | None, out: Path, results: Path | None = None, optimize:
     write_csv_atomic(table, d / "ccd_design.csv")
     write_csv_atomic(model.to_frame().reset_index(), d / "ccd_terms.csv")
     info = model.to_dict()
+    info["warnings"] = [*notes, *info["warnings"]]
     info["optimum"] = opt.to_dict() if opt is not None else None
     info["fixed"] = fixed
     if opt is not None and opt.contour is not None:
@@ -255,8 +287,12 @@ def ccd(camp: Campaign | None, out: Path, results: Path | None = None, optimize:
 
 # ------------------------------------------------------------------ verification
 def verify(camp: Campaign, out: Path, measured: Path | None = None, results: Path | None = None,
-           n_jobs: int = 0, store: Path | None = None, quiet: bool = False, scheduler: str | None = None):
-    """The calibrated parameters at every measured condition: simulated vs measured, relative error, parity."""
+           n_jobs: int = 0, store: Path | None = None, quiet: bool = False, scheduler: str | None = None,
+           drop_bad_rows: bool = False):
+    """The calibrated parameters at every measured condition: simulated vs measured, relative error, parity.
+
+    A bad number in the measured or results table is an InputError unless ``drop_bad_rows``; the returned
+    table's ``attrs["warnings"]`` lists the rows left out."""
     out = Path(out)
     st = camp.stage("verify")
     cond = st["condition"]
@@ -264,12 +300,15 @@ def verify(camp: Campaign, out: Path, measured: Path | None = None, results: Pat
     if not str(mpath) or not mpath.is_file():
         raise SpecError(f"verify: measured data file {str(mpath)!r} not found: give --measured or "
                         f"[verify].measured")
-    meas = _read_results(mpath, [cond, st["measured_column"]])
+    meas, notes = _read_results(mpath, [cond, st["measured_column"]], numeric=[cond, st["measured_column"]],
+                                drop_bad_rows=drop_bad_rows, what="measured data")
     calibrated: dict[str, Any] = {}
     if (out / "ccd" / "manifest.json").exists():
         calibrated = dict(read_manifest(out, "ccd").get("calibrated") or {})
     if results is not None:
-        table = _read_results(results, [cond, RESPONSE])
+        table, more = _read_results(results, [cond, RESPONSE], numeric=[cond, RESPONSE],
+                                    drop_bad_rows=drop_bad_rows)
+        notes += more
     else:
         rows = pd.DataFrame([{cond: float(c), "seed": s} for c in meas[cond] for s in
                              (camp.seeds * st["replicates"])[:st["replicates"]]])
@@ -296,21 +335,14 @@ def verify(camp: Campaign, out: Path, measured: Path | None = None, results: Pat
     man = _base_manifest(camp, "verify")
     man.update({"calibrated": calibrated, "measured": str(mpath), "table": t.to_dict(orient="records"),
                 "rmse_N": float(np.sqrt(np.nanmean((t["simulated_N"] - t["measured_N"]) ** 2)))})
+    man["warnings"] = notes
     write_json(d / "manifest.json", man)
+    t.attrs["warnings"] = notes
     return t
 
 
-def _read_results(path: Path, required: Sequence[str]) -> pd.DataFrame:
-    from ..errors import InputError
+def _read_results(path: Path, required: Sequence[str], **kw) -> tuple[pd.DataFrame, list[str]]:
+    """A stored table, checked (calib.stages.tables.read_table): the table and the notes for the console."""
+    from .tables import read_table
 
-    path = Path(path)
-    if not path.is_file():
-        raise InputError(f"{path}: results file not found")
-    try:
-        df = pd.read_csv(path)
-    except Exception as exc:  # pandas parser errors
-        raise InputError(f"{path}: not a readable CSV ({exc})") from None
-    missing = [c for c in required if c not in df.columns]
-    if missing:
-        raise InputError(f"{path}: missing column(s) {', '.join(missing)}; columns are {', '.join(df.columns)}")
-    return df
+    return read_table(path, required, **kw)

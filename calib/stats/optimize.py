@@ -120,7 +120,7 @@ class Optimum:
     def to_dict(self) -> dict:
         return {"target": self.target, "rule": self.rule, "coded": dict(self.coded),
                 "actual": None if self.actual is None else dict(self.actual), "predicted": self.predicted,
-                "distance_coded": self.distance, "success": self.success, "message": self.message,
+                "distance_coded": self.distance, "success": bool(self.success), "message": self.message,
                 "warnings": list(self.warnings)}
 
     def plot(self, ax):
@@ -233,7 +233,7 @@ def choose_point(model, target: float, rule: str = "nearest_center", bounds_code
     x = _polish(model, target, np.asarray(res.x, dtype=float), b)
     inside = bool(np.all(x >= b[:, 0] - 1e-9) and np.all(x <= b[:, 1] + 1e-9))
     meets = abs(model.predict(x)[0] - target) <= 1e-7 * max(1.0, abs(target))
-    ok = inside and meets
+    ok = bool(inside and meets)
     if not ok:
         warns.append(f"SLSQP did not converge ({res.message}); the nearest grid contour point is reported")
         x = np.asarray(x0, dtype=float)

@@ -320,6 +320,10 @@ def fit_quadratic(df: pd.DataFrame, factor_cols: Sequence[str], response: str = 
     k = len(factor_cols)
     if k < 1 or k > 26:
         raise SpecError(f"response-surface fit: need 1..26 factor columns, got {k}")
+    twice = sorted({c for c in factor_cols if factor_cols.count(c) > 1})
+    if twice:
+        raise SpecError(f"response-surface fit: factor column(s) {', '.join(twice)} given more than once; give each "
+                        "coded column once (--factor-col)")
     missing = [c for c in [*factor_cols, response] if c not in df.columns]
     if missing:
         raise StatsError(f"response-surface table lacks column(s) {', '.join(missing)}; add them "

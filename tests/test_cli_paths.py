@@ -1,0 +1,172 @@
+"""Silent or broken paths of the command line (issue 15): each used to end in a traceback, or to drop data or do
+nothing with exit 0. In-process (typer's CliRunner on calib.cli.app), no engine."""
+import json
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from calib.data import paper_table
+from tests.clirun import calib, check_clean_error
+
+ROOT = Path(__file__).resolve().parents[1]
+TABLE3 = paper_table("table3_steepest.csv")
+TABLE5 = paper_table("table5_ccd.csv")
+TABLE8 = paper_table("table8_verification.csv")
+TINY = ROOT / "campaigns" / "tiny_campaign.toml"
+
+
+def edit_csv(src: Path, dst: Path, line: int, col: str, text: str) -> Path:
+    """Copy CSV ``src`` to ``dst`` with the cell at file line ``line`` (header = line 1), column ``col`` set."""
+    lines = src.read_text().splitlines()
+    header = lines[0].split(",")
+    cells = lines[line - 1].split(",")
+    cells[header.index(col)] = text
+    lines[line - 1] = ",".join(cells)
+    dst.write_text("\n".join(lines) + "\n")
+    return dst
+
+
+# ------------------------------------------------------------------ ccd --elimination printed a None pred R2
+def test_ccd_elimination_prints_missing_statistics_as_na(tmp_path):
+    res = calib(["ccd", "--results", TABLE5, "--elimination", "--out", tmp_path / "o"])
+    assert res.code == 0, res.stderr
+    line = next(ln for ln in res.stdout.splitlines() if ln.startswith("R2 "))
+    assert "model F n/a p n/a" in line  # every term eliminated: no model F test
+    info = json.loads((tmp_path / "o" / "ccd" / "ccd_model.json").read_text())
+    assert info["model_F"] is None and info["terms"][0]["term"] == "Intercept" and len(info["terms"]) == 1
+
+
+# ------------------------------------------------------------------ bad cells in --results were dropped silently
+@pytest.mark.parametrize("line,col,text,shown", [
+    (6, "f_max_N", "abc", "'abc'"),      # non-numeric response
+    (6, "f_max_N", "nan", "'nan'"),      # NaN response
+    (3, "f_max_N", "", "empty"),         # empty response
+    (4, "A_coded", "x", "'x'"),          # non-numeric coded factor
+    (9, "B_coded", "", "empty"),         # missing coded factor
+    (5, "ball_facet_kn", "12929x", "'12929x'"),  # typo in an actual-value column (the optimum's actual values)
+])
+def test_ccd_results_bad_cell_is_an_error(tmp_path, line, col, text, shown):
+    bad = edit_csv(TABLE5, tmp_path / "t5.csv", line, col, text)
+    out = tmp_path / "o"
+    msg = check_clean_error(calib(["ccd", "--results", bad, "--optimize", "--target", "199", "--out", out]), out,
+                            "t5.csv", f"line {line}", f"column {col}", shown, "--drop-bad-rows")
+    assert msg.startswith("error: ")
+
+
+def test_ccd_results_drop_bad_rows_warns_and_lists_them(tmp_path):
+    bad = edit_csv(TABLE5, tmp_path / "t5.csv", 6, "f_max_N", "abc")
+    bad = edit_csv(bad, bad, 9, "B_coded", "")
+    out = tmp_path / "o"
+    res = calib(["ccd", "--results", bad, "--optimize", "--target", "199", "--out", out, "--drop-bad-rows"])
+    assert res.code == 0, res.stderr
+    warn = [ln for ln in res.lines if "--drop-bad-rows" in ln]
+    assert len(warn) == 1 and warn[0].startswith("warning: ")
+    assert "left out 2 row(s)" in warn[0] and "line 6 (f_max_N 'abc')" in warn[0]
+    assert "line 9 (B_coded empty)" in warn[0]
+    info = json.loads((out / "ccd" / "ccd_model.json").read_text())
+    assert info["n_runs"] == 11 and any("line 6" in w for w in info["warnings"])
+    assert len(pd.read_csv(out / "ccd" / "ccd_design.csv")) == 11
+
+
+def test_single_factor_results_bad_cell(tmp_path):
+    t = pd.DataFrame({"factor": ["pb_ten"] * 6 + ["ball_facet_kn"] * 6,
+                      "pb_ten": [5e4, 5e4, 1e5, 1e5, 2e5, 2e5] + [1e5] * 6,
+                      "ball_facet_kn": [2e4] * 6 + [1e4, 1e4, 2e4, 2e4, 4e4, 4e4],
+                      "seed": [1, 2] * 6, "f_max_N": [1.0, 1.1, 2.0, 2.1, 3.0, 3.2, 1.5, 1.4, 2.0, 2.2, 2.5, 2.4]})
+    t.to_csv(tmp_path / "sf.csv", index=False)
+    bad = edit_csv(tmp_path / "sf.csv", tmp_path / "bad.csv", 10, "ball_facet_kn", "2e4?")
+    out = tmp_path / "o"
+    check_clean_error(calib(["single-factor", TINY, "--results", bad, "--out", out]), out,
+                      "bad.csv", "line 10", "ball_facet_kn", "'2e4?'")
+    res = calib(["single-factor", TINY, "--results", bad, "--out", out, "--drop-bad-rows"])
+    assert res.code == 0, res.stderr
+    assert any(ln.startswith("warning: ") and "line 10 (ball_facet_kn '2e4?')" in ln for ln in res.lines)
+
+
+def test_verify_measured_bad_cell(tmp_path):
+    bad = edit_csv(TABLE8, tmp_path / "m.csv", 3, "f_max_experiment_N", "n/a")
+    out = tmp_path / "o"
+    res = calib(["verify", ROOT / "campaigns" / "zheng2021_campaign.toml", "--measured", bad,
+                 "--results", TABLE8, "--out", out])
+    check_clean_error(res, out, "m.csv", "line 3", "f_max_experiment_N", "'n/a'")
+
+
+# ------------------------------------------------------------------ steepest dropped a whole factor silently
+def test_steepest_results_bad_factor_cell_is_an_error(tmp_path):
+    bad = edit_csv(TABLE3, tmp_path / "t3.csv", 5, "ball_facet_ks", "1.25e5x")
+    out = tmp_path / "o"
+    check_clean_error(calib(["steepest", "--results", bad, "--target", "199", "--out", out]), out,
+                      "t3.csv", "line 5", "column ball_facet_ks", "'1.25e5x'", "--drop-bad-rows")
+    bad = edit_csv(TABLE3, tmp_path / "t3e.csv", 2, "ball_facet_kn", "")
+    check_clean_error(calib(["steepest", "--results", bad, "--target", "199", "--out", out]), out,
+                      "t3e.csv", "line 2", "column ball_facet_kn", "empty")
+
+
+def test_steepest_results_drop_bad_rows_keeps_the_factor(tmp_path):
+    bad = edit_csv(TABLE3, tmp_path / "t3.csv", 5, "ball_facet_ks", "1.25e5x")
+    out = tmp_path / "o"
+    res = calib(["steepest", "--results", bad, "--target", "199", "--out", out, "--drop-bad-rows"])
+    assert res.code == 0, res.stderr
+    assert any(ln.startswith("warning: ") and "line 5 (ball_facet_ks '1.25e5x')" in ln for ln in res.lines)
+    man = json.loads((out / "steepest" / "manifest.json").read_text())
+    assert set(man["ccd_levels"]) == {"ball_facet_kn", "ball_facet_ks"}  # the factor is kept, step 4 is not
+    assert [r["step"] for r in man["table"]] == [1, 2, 3, 5]
+
+
+# ------------------------------------------------------------------ --optimize without --target did nothing
+def test_ccd_optimize_needs_a_target(tmp_path):
+    out = tmp_path / "o"
+    check_clean_error(calib(["ccd", "--results", TABLE5, "--optimize", "--out", out]), out, "--optimize",
+                      "--target")
+
+
+# ------------------------------------------------------------------ "success": "True" (a string) in ccd_model.json
+def test_ccd_model_json_success_is_a_boolean(tmp_path):
+    res = calib(["ccd", "--results", TABLE5, "--optimize", "--target", "199", "--out", tmp_path])
+    assert res.code == 0, res.stderr
+    text = (tmp_path / "ccd" / "ccd_model.json").read_text()
+    info = json.loads(text)
+    assert info["optimum"]["success"] is True
+    man = json.loads((tmp_path / "ccd" / "manifest.json").read_text())
+    assert man["model"]["optimum"]["success"] is True
+    assert '"True"' not in text and '"False"' not in text
+
+
+# ------------------------------------------------------------------ a spec with non-UTF-8 bytes: traceback
+@pytest.mark.parametrize("verb", [["run"], ["single-factor"], ["calibrate"]])
+def test_spec_not_utf8(tmp_path, verb):
+    spec = tmp_path / "latin1.toml"
+    spec.write_bytes("[straw]\n# diamètre\ndiameter_mm = 6.0\n".encode("latin-1"))
+    out = tmp_path / "o"
+    check_clean_error(calib([*verb, spec, "--out", out]), out, "latin1.toml", "UTF-8")
+
+
+# ------------------------------------------------------------------ `calib run` refused every campaign
+def test_run_accepts_a_campaign_file(tmp_path):
+    from calib import campaign
+    from calib.stages.run import load_with_overrides
+
+    for name in ("tiny_campaign.toml", "loop_tiny.toml", "zheng2021_campaign.toml", "loop_paper.toml"):
+        path = ROOT / "campaigns" / name
+        s = load_with_overrides(path, ["pb_ten=1e5"])
+        assert s.params == {**campaign.load(path).model.params, "pb_ten": 1e5}, name
+    # on the CLI it gets as far as the engine (here: none installed), not "unknown section [campaign]"
+    out = tmp_path / "o"
+    res = calib(["run", TINY, "--out", out],
+                env={"CALIB_LIGGGHTS": str(tmp_path / "no-liggghts"), "CALIB_CACHE": str(tmp_path / "cache")})
+    check_clean_error(res, out, "LIGGGHTS")
+    assert "[campaign]" not in res.stderr
+
+
+def test_run_on_a_campaign_still_validates_it(tmp_path):
+    text = TINY.read_text().replace("[campaign]", "[campaign]\nnot_a_key = 1", 1)
+    spec = tmp_path / "camp.toml"
+    spec.write_text(text)
+    out = tmp_path / "o"
+    check_clean_error(calib(["run", spec, "--out", out]), out, "camp.toml", "not_a_key")
+
+
+def test_run_help_says_spec_or_campaign():
+    res = calib(["run", "--help"])
+    assert res.code == 0 and "run-spec TOML, or a campaign TOML" in " ".join(res.stdout.split())
