@@ -3,7 +3,7 @@ VENV := .venv/bin
 CALIB := $(VENV)/calib
 OUT ?= out
 
-.PHONY: setup engine example test test-fast bench bench-engine bench-runner bench-calibrate bench-paper workflow paper-ci paper paper-loop paper-tables section-check quasi-static clean
+.PHONY: setup engine example test test-fast bench bench-engine bench-runner bench-calibrate bench-paper bench-pack bench-run workflow paper-ci paper paper-loop paper-tables section-check quasi-static clean
 
 setup:
 	@bash scripts/setup.sh
@@ -28,6 +28,17 @@ bench-engine: setup
 	$(VENV)/python bench/bench_engine.py --steps 5000
 	$(VENV)/python bench/bench_engine.py --steps 5000 --into-mm 3
 	$(VENV)/python bench/bench_engine.py --full-stroke
+
+## Packing wall / cut wall for both packing methods, the tiny and the paper-size straw (docs/packing.md; ~30 min).
+bench-pack: setup
+	$(VENV)/python bench/bench_pack.py --spec campaigns/tiny.toml --seeds 10 --cut-seeds 10 \
+		--spec campaigns/bench_paper.toml --seeds 2 --cut-seeds 1 --out $(OUT)/bench-pack
+
+## The paper-size cut, today's settings vs cheaper ones (NEW=...), same packings, quasi-static check (hours).
+NEW ?= --new neighbor_skin=0.1
+bench-run: setup
+	$(VENV)/python bench/bench_run.py --spec campaigns/bench_paper.toml --seeds 1,2,3,4,5 $(NEW) \
+		--diameters 13,15,17 --out $(OUT)/bench-run
 
 bench-runner: setup
 	$(VENV)/python bench/bench_runner.py --jobs 2 --n 8 --factory calib.stages.tiny_jobs:make

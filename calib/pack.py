@@ -1,13 +1,16 @@
-"""The straw packing: a dense random packing of spheres in a cylinder, computed once per (geometry, dp, seed).
+"""Straw packings: a dense random packing of spheres filling the straw cylinder, one per (geometry, dp, seed).
 
-Method (templates/pack.in.j2): insert N spheres at 1/1.5 of their size in a closed cylinder of height H, grow them
-to size (frictionless, damped), release the top and settle under gravity, keep the slab of length L starting one
-diameter above the floor, remove the walls and relax. N is chosen for a solid fraction of 0.60 over H so the slab
-is jammed; the solid fraction is then *measured* (not assumed) over the slab and over its core (one dp in from
-every surface), with the largest overlap and the residual kinetic energy. The result is cached under
-$CALIB_CACHE/packings/<hash of the rendered deck + LIGGGHTS version>/.
-
-The packing's axis is rotated onto x and centred at the origin for the cutting deck.
+Two methods ([straw].pack_method):
+- "carve" (default, calib.block): each specimen is carved out of a dense periodic block that is computed once per
+  particle size class and cached; a new seed costs a carve (milliseconds), not a packing.
+- "grow-settle" (templates/pack.in.j2, LIGGGHTS): insert N spheres at 1/1.5 of their size in a closed cylinder of
+  height H, grow them to size (frictionless, damped), release the top and settle under gravity, keep the slab of
+  length L starting one diameter above the floor, remove the walls and relax. N is chosen for a solid fraction of
+  0.60 over H so the slab is jammed. Cached under $CALIB_CACHE/packings/<hash of the rendered deck + LIGGGHTS
+  version>/.
+Either way the packing facts are *measured* (not assumed): solid fraction over the nominal cylinder and over its core
+(one dp in from every surface), the largest overlap, the bond-orientation fabric anisotropy and the residual kinetic
+energy. The packing's axis is x, centred at the origin.
 """
 from __future__ import annotations
 
@@ -21,12 +24,12 @@ import subprocess
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any, Mapping, Sequence
 
 import numpy as np
 from scipy.spatial import cKDTree
 
-from . import deck, engine, seeds
+from . import block, deck, engine, seeds
 from .errors import EngineError
 from .geometry import box, write_stl
 
@@ -42,12 +45,24 @@ def cache_root() -> Path:
 
 @dataclass(frozen=True)
 class Packing:
-    """Particle centres (m, straw axis = x, centred), radii (m) and the measured packing facts."""
+    """Particle centres (m, straw axis = x, centred), radii (m) and the measured packing facts; `source` holds each
+    particle's index in its block (carved packings) so that replicates can be checked to share none."""
 
     x: np.ndarray
     radius: np.ndarray
     info: Mapping[str, Any]
     folder: Path
+    source: np.ndarray | None = None
+
+    def z_extent(self, diameter_mm: float) -> tuple[float, float]:
+        """Lowest and highest particle surface (mm), never inside the nominal cylinder: the fixture rests on the
+        straw's own extremes (a grow-settle packing lies within its wall, so these are -d/2 and d/2)."""
+        r = diameter_mm / 2
+        if self.source is None or not len(self.radius):  # grown inside a wall of radius d/2
+            return -r, r
+        z = self.x[:, 2] * 1e3
+        rad = self.radius * 1e3
+        return min(-r, float((z - rad).min())), max(r, float((z + rad).max()))
 
     def data_file(self, density: float, box: tuple[float, ...] | None = None, types: int = 2) -> str:
         """LIGGGHTS read_data text (atom_style granular: id type diameter density x y z) in `box`
@@ -97,10 +112,30 @@ def pack_params(p: Mapping[str, Any]) -> dict[str, Any]:
     }
 
 
-def measure(xyz: np.ndarray, radius: np.ndarray, vel: np.ndarray, p: Mapping[str, Any]) -> dict[str, Any]:
-    """Solid fraction (nominal cylinder and core), overlaps, residual kinetic energy of a packing (axis x)."""
+def fabric_anisotropy(xyz: np.ndarray, radius: np.ndarray, gap_m: float) -> tuple[float, int]:
+    """Anisotropy of the bond-orientation fabric F = <n n> over pairs with surface gap <= gap_m: a = sqrt(3/2 F':F'),
+    F' = F - tr(F) I/3 (0 isotropic, 1 all bonds parallel; = lambda_max - lambda_min for an axisymmetric fabric),
+    and the number of such pairs."""
+    if len(radius) < 2:
+        return float("nan"), 0
+    pairs = cKDTree(xyz).query_pairs(2 * float(radius.max()) + gap_m, output_type="ndarray")
+    d = xyz[pairs[:, 1]] - xyz[pairs[:, 0]]
+    r = np.linalg.norm(d, axis=1)
+    bonded = r - radius[pairs[:, 0]] - radius[pairs[:, 1]] <= gap_m
+    n = d[bonded] / r[bonded, None]
+    if not len(n):
+        return float("nan"), 0
+    f = n.T @ n / len(n)
+    dev = f - np.trace(f) / 3 * np.eye(3)
+    return float(math.sqrt(1.5 * float((dev * dev).sum()))), int(len(n))
+
+
+def measure(xyz: np.ndarray, radius: np.ndarray, vel: np.ndarray, p: Mapping[str, Any],
+            length_mm: float | None = None) -> dict[str, Any]:
+    """Solid fraction (nominal cylinder of length `length_mm`, default length_mm, and its core), overlaps and
+    residual kinetic energy of a packing (axis x)."""
     R = p["diameter_mm"] * 1e-3 / 2
-    L = p["length_mm"] * 1e-3
+    L = (length_mm or p["length_mm"]) * 1e-3
     dp = p["particle_diameter_mm"] * 1e-3
     vol = 4 / 3 * math.pi * radius ** 3
     rad = np.hypot(xyz[:, 1], xyz[:, 2])
@@ -141,12 +176,81 @@ def _load(folder: Path) -> Packing:
     return Packing(data["x"], data["radius"], info, folder)
 
 
+def _die_with_parent() -> None:
+    """In the child before exec: SIGKILL it when calib dies, even by SIGKILL (Linux prctl PR_SET_PDEATHSIG)."""
+    import ctypes
+    import signal
+
+    try:
+        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG = 1
+    except (OSError, AttributeError):  # not Linux: the timeout still bounds the orphan
+        pass
+
+
 def make_packing(p: Mapping[str, Any], cache: Path | None = None) -> Packing:
-    """Return the packing for these parameters, computing it (about 10-40 s) only if not cached."""
+    """The packing of this straw and seed by [straw].pack_method (computed only if not cached)."""
+    if p.get("pack_method", "carve") == "carve":
+        return carved_packing(p, cache)
+    return grow_settle_packing(p, cache)
+
+
+def carved_packing(p: Mapping[str, Any], cache: Path | None = None) -> Packing:
+    """Specimen `seed` of the whole straw (length_mm; a section is cropped from it as from any packing), carved out
+    of its cached block (calib.block); the facts of the carve are measured here (milliseconds)."""
+    length_mm = float(p["length_mm"])
+    g = block.BlockGeometry.of(p, length_mm)
+    bx, brad, binfo, folder = block.load_block(g, cache or cache_root())
+    radius_m = p["diameter_mm"] * 1e-3 / 2
+    where = block.Carve.of(g, int(p["seed"]), radius_m)
+    xyz, radius, source = block.carve(bx, brad, g.box, where, radius_m, length_mm * 1e-3)
+    info = measure(xyz, radius, np.zeros_like(xyz), {**p, "density": PACK_DENSITY}, length_mm=length_mm)
+    aniso, n_bonds = fabric_anisotropy(xyz, radius, p["gap"] * p["particle_diameter_mm"] * 1e-3)
+    info.update({"seed": int(p["seed"]), "method": block.METHOD, "key": binfo["key"], "length_mm": length_mm,
+                 "bond_fabric_anisotropy": aniso, "bonds_per_particle_at_gap": 2.0 * n_bonds / max(len(radius), 1),
+                 "block": {k: binfo[k] for k in ("particles", "max_overlap_rel")},
+                 "carve": {"cell": list(where.cell), "axis_m": list(where.centre), "roll_rad": where.roll,
+                           "flip": where.flip}})
+    if info["solid_fraction"] < MIN_SOLID_FRACTION:
+        raise EngineError(f"carved packing has solid fraction {info['solid_fraction']:.3f} < {MIN_SOLID_FRACTION}: "
+                          f"straw too thin for dp? ([straw] diameter_mm / particle_diameter_mm)")
+    return Packing(xyz, radius, info, folder, source)
+
+
+def _grow_settle_folder(p: Mapping[str, Any], cache: Path) -> tuple[dict[str, Any], str, str, Path]:
+    """Deck variables, deck text, cache key and folder of a grow-settle packing."""
     params = pack_params(p)
     text = deck.render("pack.in.j2", params)
     key = hashlib.sha256((text + engine.liggghts_version()).encode()).hexdigest()[:20]
-    folder = (cache or cache_root()) / "packings" / key
+    return params, text, key, cache / "packings" / key
+
+
+def _missing(p: Mapping[str, Any], cache: Path) -> tuple[str, Any, tuple] | None:
+    """(key, function, args) of what packing p still needs computed (a block or a grow-settle packing), or None."""
+    if p.get("pack_method", "carve") == "carve":
+        g = block.BlockGeometry.of(p, float(p["length_mm"]))
+        done = (cache / "packings" / g.key() / "block.json").exists()
+        return None if done else (g.key(), block.load_block, (g, cache))
+    _, _, key, folder = _grow_settle_folder(p, cache)
+    return None if (folder / "packing.json").exists() else (key, grow_settle_packing, (dict(p), cache))
+
+
+def make_packings(params: Sequence[Mapping[str, Any]], n_jobs: int = 1, cache: Path | None = None) -> list[Packing]:
+    """The packing of every p in params; what is not cached yet (blocks, grow-settle packings) is computed first,
+    n_jobs processes at a time, as cuts are."""
+    cache = cache or cache_root()
+    todo = {m[0]: m[1:] for m in (_missing(p, cache) for p in params) if m}
+    if len(todo) > 1 and n_jobs > 1:
+        from concurrent.futures import ProcessPoolExecutor
+
+        with ProcessPoolExecutor(max_workers=min(n_jobs, len(todo))) as pool:
+            for fut in [pool.submit(fn, *args) for fn, args in todo.values()]:
+                fut.result()
+    return [make_packing(p, cache) for p in params]
+
+
+def grow_settle_packing(p: Mapping[str, Any], cache: Path | None = None) -> Packing:
+    """The grow-settle packing for these parameters, computing it (LIGGGHTS, 10-200 s) only if not cached."""
+    params, text, key, folder = _grow_settle_folder(p, cache or cache_root())
     if (folder / "packing.json").exists():
         return _load(folder)
     folder.parent.mkdir(parents=True, exist_ok=True)
@@ -162,8 +266,13 @@ def make_packing(p: Mapping[str, Any], cache: Path | None = None) -> Packing:
                       params["height"] + params["margin"] / 5), tmp / "lid.stl")
         t0 = time.time()
         with open(tmp / "log.txt", "w") as log:
-            res = subprocess.run([str(engine.liggghts_exe()), "-in", "pack.in"], cwd=tmp, stdout=log,
-                                 stderr=subprocess.STDOUT)
+            try:
+                res = subprocess.run([str(engine.liggghts_exe()), "-in", "pack.in"], cwd=tmp, stdout=log,
+                                     stderr=subprocess.STDOUT, timeout=float(p["timeout_s"]),
+                                     preexec_fn=_die_with_parent)
+            except subprocess.TimeoutExpired:
+                raise EngineError(f"packing took longer than [run].timeout_s = {p['timeout_s']} s "
+                                  f"(in {tmp}): raise timeout_s or use pack_method = \"carve\"") from None
         log_text = (tmp / "log.txt").read_text(errors="replace")
         err = next((ln for ln in log_text.splitlines() if ln.startswith("ERROR")), None)
         if res.returncode != 0 or err or not (tmp / "packing.dump").exists():

@@ -5,10 +5,12 @@ I = pi Rb^4 / 4, J = 2 I; the bond's normal spring is pb_kn * A (N/m), its shear
 Breaking loads of an isolated bond: tension F = pb_ten * A; shear F = pb_coh * A; pure bending M = pb_ten * I / Rb.
 Damping: a critical ratio beta gives the dashpot c = 2 beta sqrt(m_eff k); LIGGGHTS' gamman/gammat are per
 effective mass, gamma = c / m_eff = 2 beta sqrt(k / m_eff).
-Timestep: LIGGGHTS does not check it for linear springs. calib takes dt = safety * min sqrt(m_eff / k) over every
-spring (contacts and bonds, translational and rotational) and refuses a dt above STABLE_FRACTION of that time:
-a bonded packing went unstable at about 0.43 sqrt(m/k) (engine-facts), so 0.4 is the stated limit and 0.15 the
-default safety factor (also below the damped single-spring limit (2/w)(sqrt(1+b^2) - b) = 0.83/w for beta = 1).
+Timestep (LIGGGHTS does not check it; docs/physics.md): nve/sphere is velocity Verlet and every dashpot sees the
+half-step velocity, so M x'' = -K x - C x' is stepped as v+ = v- - dt M^-1 (K x + C v-), x+ = x + dt v+, which stays
+bounded while M - dt C / 2 - dt^2 K / 4 >= 0 (`stable_dt`; one mode: dt <= (2/w)(sqrt(1 + z^2) - z)). A shear
+spring at a sphere's surface also spins it: 1/m_mode = 1/m1 + R1^2/I1 + 1/m2 + R2^2/I2 (`shear_mode_mass`). The
+limit is the smallest `stable_dt` of the smallest particle carrying the springs of PARTICLES (`particle_modes`);
+the automatic dt is dt_safety times it.
 """
 from __future__ import annotations
 
@@ -16,9 +18,14 @@ import math
 from dataclasses import dataclass
 from typing import Mapping
 
+import numpy as np
+
 from .errors import SpecError
 
-STABLE_FRACTION = 0.4
+# The particles with the most springs in snapshots of the shipped models' cuts (docs/physics.md): (facet springs,
+# ball-ball contacts, bonds). On the blade's edge LIGGGHTS counts the contact once per face: two facet springs.
+PARTICLES = {"edge particle": (2, 4, 7), "bulk particle": (0, 9, 12)}
+ISOTROPIC = 2.0 / 3.0  # mean of sin^2 between a random contact normal and a fixed axis
 
 
 def particle_mass(diameter_m: float, density: float) -> float:
@@ -50,39 +57,141 @@ def gamma_per_mass(beta: float, k: float, m_eff: float) -> float:
     return 2.0 * beta * math.sqrt(k / m_eff)
 
 
-def springs(p: Mapping[str, float]) -> list[tuple[str, float, float]]:
-    """(name, stiffness, effective mass or inertia) of every spring, for the smallest particle."""
+def shear_mode_mass(m1: float, r1: float, m2: float = math.inf, r2: float = 0.0) -> float:
+    """Mass of a shear spring's mode between two free solid spheres (m2 = inf: a fixed facet):
+    1/m_mode = 1/m1 + r1^2/I1 + 1/m2 + r2^2/I2 with I = 2/5 m r^2 (m/3.5 on a facet, m/7 for equal spheres)."""
+    inv = 1.0 / m1 + r1 * r1 / (0.4 * m1 * r1 * r1)
+    if math.isfinite(m2):
+        inv += 1.0 / m2 + r2 * r2 / (0.4 * m2 * r2 * r2)
+    return 1.0 / inv
+
+
+def damped_limit(omega: float, zeta: float) -> float:
+    """Stability limit of one damped mode under velocity Verlet with half-step damping:
+    dt = (2/w)(sqrt(1 + z^2) - z), the root of w^2 dt^2 / 4 + z w dt = 1."""
+    return 2.0 / omega * (math.sqrt(1.0 + zeta * zeta) - zeta)
+
+
+def stable_dt(k: np.ndarray, c: np.ndarray) -> float:
+    """Largest dt with dt c/2 + dt^2 k/4 <= 1 as quadratic forms (k, c: mass-normalised stiffness and damping),
+    i.e. M - dt C/2 - dt^2 K/4 >= 0; found by bisection below the undamped limit 2 / w_max."""
+    k, c = np.atleast_2d(k), np.atleast_2d(c)
+    lo, hi = 0.0, 2.0 / math.sqrt(np.linalg.eigvalsh(k).max())
+    for _ in range(80):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if np.linalg.eigvalsh(mid * c / 2 + mid * mid * k / 4).max() <= 1.0 else (lo, mid)
+    return lo
+
+
+@dataclass(frozen=True)
+class Spring:
+    """One contact or bond of the smallest particle: normal/shear stiffness (N/m) and dashpots (N s/m)."""
+
+    kn: float
+    ks: float
+    cn: float
+    cs: float
+
+    def part(self, stiff: bool) -> tuple[float, float]:
+        """(normal, shear) stiffness, or dashpot when not stiff."""
+        return (self.kn, self.ks) if stiff else (self.cn, self.cs)
+
+
+def smallest_particle(p: Mapping[str, float]) -> tuple[float, float]:
+    """Mass and radius of the smallest particle."""
     d_min = p["particle_diameter_mm"] * 1e-3 * (1.0 - p["size_spread"])
-    r = d_min / 2.0
-    m = particle_mass(d_min, p["density"])
-    g = BondGeometry.of(r, r, p["pb_rmul"])
-    i_rot = 0.4 * m * r * r  # moment of inertia of a sphere
-    return [
-        ("ball_ball_kn", p["ball_ball_kn"], m / 2), ("ball_ball_ks", p["ball_ball_ks"], m / 2),
-        ("ball_facet_kn", p["ball_facet_kn"], m), ("ball_facet_ks", p["ball_facet_ks"], m),
-        ("bond_kn", p["pb_kn"] * g.area, m / 2), ("bond_ks", p["pb_ks"] * g.area, m / 2),
-        ("bond_bending", p["pb_kn"] * g.inertia, i_rot / 2), ("bond_twist", p["pb_ks"] * g.polar, i_rot / 2),
-    ]
+    return particle_mass(d_min, p["density"]), d_min / 2.0
 
 
-def critical_time(p: Mapping[str, float]) -> tuple[float, str]:
-    """min over springs of sqrt(m_eff / k), and the name of the stiffest spring."""
-    return min((math.sqrt(m / k), name) for name, k, m in springs(p))
+def particle_springs(p: Mapping[str, float]) -> tuple[Spring, Spring, Spring, tuple[float, float]]:
+    """Facet contact, ball-ball contact and bond of the smallest particle (mass m, partner of the same size), with
+    the dashpots the deck gives them: gamma * m_eff, gamma per the mean particle's m_eff (simulate.deck_variables),
+    and the bond's 2 beta sqrt(m_eff k); plus the bond's bending and twisting springs (N m / rad)."""
+    m, r = smallest_particle(p)
+    m_mean = particle_mass(p["particle_diameter_mm"] * 1e-3, p["density"])
+    g, bn, bs = gamma_per_mass, p["beta_n"], p["beta_s"]
+    kn_f, ks_f, kn_c, ks_c = p["ball_facet_kn"], p["ball_facet_ks"], p["ball_ball_kn"], p["ball_ball_ks"]
+    facet = Spring(kn_f, ks_f, g(bn, kn_f, m_mean) * m, g(bs, ks_f, m_mean) * m)
+    contact = Spring(kn_c, ks_c, g(bn, kn_c, m_mean / 2) * m / 2, g(bs, ks_c, m_mean / 2) * m / 2)
+    geo = BondGeometry.of(r, r, p["pb_rmul"])
+    kn_b, ks_b = p["pb_kn"] * geo.area, p["pb_ks"] * geo.area
+    bond = Spring(kn_b, ks_b, 2 * bn * math.sqrt(m / 2 * kn_b), 2 * bs * math.sqrt(m / 2 * ks_b))
+    return facet, contact, bond, (p["pb_kn"] * geo.inertia, p["pb_ks"] * geo.polar)
+
+
+def _neighbours(springs: list[tuple[Spring, int]], stiff: bool) -> tuple[float, float]:
+    """Translation and spin (x r^2) coefficients of n springs to neighbours that move opposite and spin alike
+    (the contact point moves twice as far), normals random: sum 2 n ((kn + 2 ks)/3, 2/3 ks)."""
+    parts = [(n, *s.part(stiff)) for s, n in springs]
+    return sum(2 * n * (kn + 2 * ks) / 3 for n, kn, ks in parts), sum(2 * n * ISOTROPIC * ks for n, _, ks in parts)
+
+
+def _blocks(p: Mapping[str, float], counts: tuple[int, int, int], stiff: bool) -> dict[str, np.ndarray]:
+    """Stiffness (or damping) of the three blocks on (translation, spin), before mass normalisation."""
+    nf, nc, nb = counts
+    facet, contact, bond, (kbend, ktwist) = particle_springs(p)
+    r = smallest_particle(p)[1]
+    fn, fs = facet.part(stiff)
+    tr, sp = _neighbours([(contact, nc), (bond, nb)], stiff)
+    turn = 2 * nb * (2 * kbend + ktwist) / 3 if stiff else 0.0  # bond rotation springs are undamped
+    return {"shear + spin": np.array([[nf * fs + tr, nf * fs * r], [nf * fs * r, r * r * (nf * fs + sp)]]),
+            "normal": np.array([[nf * fn + tr, 0.0], [0.0, 0.0]]),
+            "counter-spin": np.array([[0.0, 0.0], [0.0, nf * fs * r * r + turn]])}
+
+
+def particle_modes(p: Mapping[str, float], counts: tuple[int, int, int]) -> dict[str, tuple[np.ndarray, ...]]:
+    """Mass-normalised (K, C) of the smallest particle with `counts` = (facet springs, ball-ball contacts, bonds),
+    in three blocks: shear + spin (translation along the facet and the spin that moves its contact point the same
+    way; a facet spring adds k [[1, r], [r, r^2]]), normal (translation across the facet) and counter-spin
+    (neighbours spinning the other way: their shear springs cancel, bond bending and twist act, 2 n (2 kb + kt)/3)."""
+    m, r = smallest_particle(p)
+    scale = np.array([1 / math.sqrt(m), 1 / math.sqrt(0.4 * m * r * r)])
+    norm = np.outer(scale, scale)
+    k, c = _blocks(p, counts, True), _blocks(p, counts, False)
+    keep = {"shear + spin": slice(0, 2), "normal": slice(0, 1), "counter-spin": slice(1, 2)}
+    return {name: ((k[name] * norm)[sl, sl], (c[name] * norm)[sl, sl]) for name, sl in keep.items()}
+
+
+def stiffest_mode(p: Mapping[str, float]) -> dict[str, float | str]:
+    """The mode of PARTICLES with the smallest stable_dt: its limit, undamped frequency and damping ratio along
+    the direction that goes unstable (w^2 = u.K.u, z = u.C.u / 2w)."""
+    best: dict[str, float | str] = {}
+    for particle, counts in PARTICLES.items():
+        for mode, (k, c) in particle_modes(p, counts).items():
+            dt = stable_dt(k, c)
+            if best and dt >= best["dt_limit_s"]:
+                continue
+            u = np.linalg.eigh(dt * c / 2 + dt * dt * k / 4)[1][:, -1]
+            w = math.sqrt(u @ k @ u)
+            z = float(u @ c @ u) / (2 * w)
+            best = {"dt_limit_s": dt, "mode_omega_rad_s": w, "mode_damping_ratio": z,
+                    "name": f"{_spring_name(mode, counts[0])}: {particle} {mode}, {counts[0]} facet springs, "
+                            f"{counts[1]} contacts, {counts[2]} bonds; damping ratio {z:.2f}"}
+    return best
+
+
+def _spring_name(mode: str, n_facet: int) -> str:
+    """The spec key of the spring that dominates a mode block."""
+    if mode == "counter-spin":
+        return "ball_facet_ks" if n_facet else "bond bending"
+    return ("ball_facet_" if n_facet else "ball_ball_") + ("ks" if mode == "shear + spin" else "kn")
 
 
 def timestep(p: Mapping[str, float]) -> dict[str, float | str]:
-    """Choose (or check) the timestep; raises SpecError naming the spring when a user dt is unstable."""
-    t_c, name = critical_time(p)
-    limit = STABLE_FRACTION * t_c
+    """Choose (dt = dt_safety x the stable limit) or check the timestep; raises SpecError naming the mode when a
+    user dt is above the limit."""
+    mode = stiffest_mode(p)
+    limit, name = mode["dt_limit_s"], mode["name"]
     if p["dt_s"] > 0:
         if p["dt_s"] > limit:
-            raise SpecError(f"[run].dt_s = {p['dt_s']:.3g} s is above the stable limit {limit:.3g} s "
-                            f"({STABLE_FRACTION} sqrt(m/k) of the stiffest spring, {name}): lower dt_s or set 0 "
-                            f"for automatic")
+            raise SpecError(f"[run].dt_s = {p['dt_s']:.3g} s is above the stable limit {limit:.3g} s of the "
+                            f"stiffest mode ({name}): lower dt_s to at most {limit:.3g} or set 0 for automatic")
         dt = p["dt_s"]
+    elif p["dt_safety"] > 1:
+        raise SpecError(f"[run].dt_safety = {p['dt_safety']} gives dt above the stable limit {limit:.3g} s "
+                        f"({name}): use dt_safety <= 1")
     else:
-        dt = p["dt_safety"] * t_c
-        if dt > limit:
-            raise SpecError(f"[run].dt_safety = {p['dt_safety']} gives dt above the stable limit: use <= "
-                            f"{STABLE_FRACTION}")
-    return {"dt_s": dt, "critical_time_s": t_c, "stiffest_spring": name, "dt_limit_s": limit}
+        dt = p["dt_safety"] * limit
+    return {"dt_s": dt, "critical_time_s": 1.0 / mode["mode_omega_rad_s"], "stiffest_spring": name,
+            "dt_limit_s": limit, "mode_omega_rad_s": mode["mode_omega_rad_s"],
+            "mode_damping_ratio": mode["mode_damping_ratio"]}

@@ -36,8 +36,9 @@ def params_hash(params: Mapping[str, Any]) -> str:
     return hashlib.sha256(json.dumps(params, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
 
-def blade_stl_text(spec: specmod.RunSpec) -> tuple[str, dict]:
-    """The user's blade, checked, converted to metres and placed with its edge `clearance_mm` above the straw."""
+def blade_stl_text(spec: specmod.RunSpec, z_top_mm: float | None = None) -> tuple[str, dict]:
+    """The user's blade, checked, converted to metres and placed with its edge `clearance_mm` above the straw's top
+    (z_top_mm, default d/2)."""
     path = spec.blade_path()
     mesh = geometry.load_stl(path, units=spec.units)  # mm, checked closed and outward
     info = geometry.mesh_info(mesh, str(path))
@@ -50,7 +51,7 @@ def blade_stl_text(spec: specmod.RunSpec) -> tuple[str, dict]:
     edge = pts[np.isclose(pts[:, 2], zmin, atol=1e-6 * max(1.0, abs(zmin)))]
     pts[:, 0] -= edge[:, 0].mean()
     pts[:, 1] -= (ymin + ymax) / 2
-    pts[:, 2] += spec.diameter_mm / 2 + spec.clearance_mm - zmin
+    pts[:, 2] += (spec.diameter_mm / 2 if z_top_mm is None else z_top_mm) + spec.clearance_mm - zmin
     mesh.points = pts * 1e-3
     return _stl_text(mesh), info
 
@@ -68,15 +69,17 @@ def crop_packing(packing: Packing, p: Mapping[str, Any]) -> Packing:
     keep = np.abs(packing.x[:, 0]) <= p["section_mm"] * 1e-3 / 2
     info = {**packing.info, "particles": int(keep.sum()), "particles_whole_straw": int(len(keep)),
             "section_mm": float(p["section_mm"])}
-    return Packing(packing.x[keep], packing.radius[keep], info, packing.folder)
+    source = None if packing.source is None else packing.source[keep]
+    return Packing(packing.x[keep], packing.radius[keep], info, packing.folder, source)
 
 
-def supports_stl_text(spec: specmod.RunSpec) -> str:
-    """The fixture under the straw (metres): a flat anvil plate, or two support blocks either side of a slot."""
+def supports_stl_text(spec: specmod.RunSpec, z_bot_mm: float | None = None) -> str:
+    """The fixture under the straw (metres): a flat anvil plate, or two support blocks either side of a slot, its
+    top at the straw's lowest point (z_bot_mm, default -d/2)."""
     p = spec.params
     half = sim_length_mm(p) / 2 + 2 * p["particle_diameter_mm"]
     width = p["diameter_mm"] + 4 * p["particle_diameter_mm"]
-    top = -p["diameter_mm"] / 2
+    top = -p["diameter_mm"] / 2 if z_bot_mm is None else z_bot_mm
     if p["type"] == "anvil":
         mesh = geometry.box(-half, half, -width / 2, width / 2, top - p["support_height_mm"], top)
     else:
@@ -119,14 +122,15 @@ def deck_variables(p: Mapping[str, Any], packing: Packing) -> dict[str, Any]:
     dt = ts["dt_s"]
     d_mean = float(2 * packing.radius.mean())
     m = physics.particle_mass(d_mean, p["density"])
-    travel = p["clearance_mm"] + p["diameter_mm"]
+    z_bot, z_top = packing.z_extent(p["diameter_mm"])
+    travel = p["clearance_mm"] + (z_top - z_bot)
     travel = 1e-3 * (travel - p["end_gap_mm"] if p["type"] == "anvil" else travel + p["overtravel_mm"])
     nsteps = int(math.ceil(travel / (p["speed_m_s"] * dt)))
     every = max(1, nsteps // p["samples"])
     post_sever = int(math.ceil(p["post_sever_mm"] * 1e-3 / (p["speed_m_s"] * dt))) if p["post_sever_mm"] else 0
     g = physics.gamma_per_mass
     return {
-        "skin": 0.3 * p["particle_diameter_mm"] * 1e-3,
+        "skin": p["neighbor_skin"] * p["particle_diameter_mm"] * 1e-3,
         "kn_bb": p["ball_ball_kn"], "kn_bf": p["ball_facet_kn"], "ks_bb": p["ball_ball_ks"],
         "ks_bf": p["ball_facet_ks"],
         "gn_bb": g(p["beta_n"], p["ball_ball_kn"], m / 2), "gn_bf": g(p["beta_n"], p["ball_facet_kn"], m),
@@ -137,21 +141,24 @@ def deck_variables(p: Mapping[str, Any], packing: Packing) -> dict[str, Any]:
         "pb_ks": q["pb_ks"], "pb_ten": q["pb_ten"], "pb_coh": q["pb_coh"], "beta_n": p["beta_n"],
         "bond_options": " ".join(f"{k} {v:.12g}" for k, v in bond_options.items()), "effects": effects.active(p),
         "beta_s": p["beta_s"], "nsteps": nsteps, "every": every, "stop_frac": p["stop_frac"],
-        "post_sever": post_sever,
+        "post_sever": post_sever, "local_damping": p["local_damping"], "pb_fa": p["pb_fa"],
         "params_hash": params_hash(p),
         "timestep": ts,
     }
 
 
-def sim_box(p: Mapping[str, Any], blade_info: Mapping[str, Any]) -> tuple[float, ...]:
-    """Simulation box (m): straw + 10 particle diameters (walled), fixture, blade's whole stroke."""
+def sim_box(p: Mapping[str, Any], blade_info: Mapping[str, Any],
+            z_extent: tuple[float, float] | None = None) -> tuple[float, ...]:
+    """Simulation box (m): straw + 10 particle diameters (walled), fixture, blade's whole stroke; z_extent is the
+    straw's (lowest, highest) point in mm (default -d/2, d/2)."""
     m = 10 * p["particle_diameter_mm"] * (1 + p["size_spread"])
     (bx0, by0, bz0), (bx1, by1, bz1) = blade_info["bbox_mm"]
     R = p["diameter_mm"] / 2
+    z_bot, z_top = z_extent or (-R, R)
     hx = max(sim_length_mm(p) / 2 + m, (bx1 - bx0) / 2 + m)
     hy = max(R + m, (by1 - by0) / 2 + 1.0)
-    zlo = -R - p["support_height_mm"] - m - (p["overtravel_mm"] if p["type"] == "supports" else 0.0)
-    zhi = R + p["clearance_mm"] + (bz1 - bz0) + m
+    zlo = z_bot - p["support_height_mm"] - m - (p["overtravel_mm"] if p["type"] == "supports" else 0.0)
+    zhi = z_top + p["clearance_mm"] + (bz1 - bz0) + m
     return tuple(v * 1e-3 for v in (-hx, hx, -hy, hy, zlo, zhi))
 
 
@@ -160,10 +167,11 @@ def build_job(spec: specmod.RunSpec, stage: str = "run", label: Mapping[str, Any
     """Everything one engine run needs, as a content-addressed Job (packing computed or reused first)."""
     p = dict(spec.params)
     physics.timestep(stiffest_bond_params(p))  # refuse an unstable dt before any work
-    blade_text, blade_info = blade_stl_text(spec)
     packing = crop_packing(packing or make_packing(p), p)
+    z_extent = packing.z_extent(p["diameter_mm"])
+    blade_text, blade_info = blade_stl_text(spec, z_extent[1])
     var = deck_variables(p, packing)
-    box = sim_box(p, blade_info)
+    box = sim_box(p, blade_info, z_extent)
     inset = p["particle_diameter_mm"] * 1e-3
     var["box_walls"] = [(ax, box[2 * k] + inset, box[2 * k + 1] - inset) for k, ax in enumerate("xyz")]
     cut = deck.render("cut.in.j2", var)
@@ -172,7 +180,7 @@ def build_job(spec: specmod.RunSpec, stage: str = "run", label: Mapping[str, Any
             "params_hash": var["params_hash"]}
     files = {"cut.in": cut, "straw.data": packing.data_file(p["density"], box),
              "blade.stl": blade_text,
-             "supports.stl": supports_stl_text(spec), "params.json": json.dumps(meta, indent=2, default=str),
+             "supports.stl": supports_stl_text(spec, z_extent[0]), "params.json": json.dumps(meta, indent=2, default=str),
              "spec.toml": specmod.to_toml(p)}
     exe = engine.calib_lmp()
     return Job(stage=stage, label=dict(label or {}), seed=int(p["seed"]), files=files,

@@ -29,6 +29,9 @@ SCHEMA: dict[str, dict[str, tuple[Any, str, str]]] = {
         "size_spread": (0.0, "frac", "relative half-width of the particle size range (0 = monodisperse)"),
         "density": (243.0, "pos", "particle density rho (kg/m3)"),
         "seed": (1, "int+", "packing replicate seed"),
+        "pack_method": ("carve", "str", "carve: each seed carved out of a cached dense periodic block (milliseconds "
+                        "per seed, docs/packing.md); grow-settle: grown and settled under gravity in a cylinder "
+                        "(LIGGGHTS, tens of seconds per seed)"),
         "moisture_pct": (17.2, "nonneg", "straw moisture content (wet basis, %); used by the moisture effect"),
     },
     "contact": {
@@ -40,6 +43,10 @@ SCHEMA: dict[str, dict[str, tuple[Any, str, str]]] = {
         "mu_ball_ball": (0.35, "nonneg", "friction coefficient ball-ball (not in the paper; default = mu)"),
         "beta_n": (0.5, "ratio", "normal critical damping ratio (contacts and bonds)"),
         "beta_s": (1.0, "ratio", "shear critical damping ratio (contacts and bonds)"),
+        "local_damping": (0.0, "frac", "PFC local damping coefficient alpha (0 = off): each particle's force and "
+                          "moment components are reduced by alpha |F| against its velocity (non-viscous); a "
+                          "numerical device for quasi-static runs, valid where shown not to change F_max "
+                          "(docs/quasi-static.md)"),
     },
     "bond": {
         "pb_kn": (2e7, "pos", "bond normal stiffness (Pa/m)"),
@@ -50,6 +57,8 @@ SCHEMA: dict[str, dict[str, tuple[Any, str, str]]] = {
                             "bond strength when both failure modes matter"),
         "pb_rmul": (0.5, "pos", "bond radius multiplier: bond radius = pb_rmul x min(R1, R2)"),
         "gap": (0.1, "nonneg", "bond formation gap tolerance, as a fraction of dp"),
+        "pb_fa": (0.0, "nonneg", "bond friction angle (degrees, PFC 5's pb_fa): shear strength pb_coh - sigma "
+                  "tan(pb_fa), sigma the bond's normal stress (tension > 0), so compression strengthens it; 0 = off"),
     },
     "blade": {
         "stl": ("blades/wedge_3mm_30deg.stl", "str", "blade STL (closed surface, edge along y at its lowest z)"),
@@ -68,13 +77,17 @@ SCHEMA: dict[str, dict[str, tuple[Any, str, str]]] = {
         "overtravel_mm": (2.0, "nonneg", "supports: blade travel below the straw bottom at full stroke"),
     },
     "run": {
-        "dt_s": (0.0, "nonneg", "timestep (0 = automatic from the stiffest spring)"),
-        "dt_safety": (0.15, "pos", "automatic dt = dt_safety x sqrt(m_min / k_max)"),
+        "dt_s": (0.0, "nonneg", "timestep (0 = automatic: dt_safety x the stable limit); a dt_s above the "
+                 "stable limit of the stiffest mode is refused (docs/physics.md)"),
+        "dt_safety": (0.8, "pos", "automatic dt = dt_safety x the stable limit of the stiffest mode (rotation, "
+                      "damping and the particle's other springs included, docs/physics.md); at most 1"),
         "samples": (400, "int+", "force samples over the full stroke (force averaged over each interval)"),
         "stop_frac": (0.2, "frac", "stop once severed and the force < stop_frac x peak"),
         "post_sever_mm": (1.0, "nonneg", "stop once severed and the blade has moved this far since (0 = off): "
                           "the cutting force is over; later force is fragments jammed in the slot"),
         "timeout_s": (7200.0, "pos", "wall-clock limit of one engine run"),
+        "neighbor_skin": (0.3, "pos", "neighbour-list skin as a fraction of dp (numerical only: the list is "
+                          "rebuilt whenever a particle or the blade has moved half of it)"),
         "vtk": (False, "bool", "write VTK files (particles, bonds, blade) for ParaView"),
     },
 }
@@ -189,6 +202,12 @@ def validate_consistency(spec: RunSpec, where: str = "") -> RunSpec:
         raise SpecError(f"{where}[fixture].type must be 'anvil' or 'supports', got {p['type']!r}")
     if p["type"] == "anvil" and p["end_gap_mm"] >= p["diameter_mm"]:
         raise SpecError(f"{where}[fixture].end_gap_mm must be smaller than [straw].diameter_mm")
+    if p["pb_fa"] >= 90:
+        raise SpecError(f"{where}[bond].pb_fa must be below 90 degrees, got {p['pb_fa']}")
+    if p["local_damping"] >= 1:
+        raise SpecError(f"{where}[contact].local_damping must be below 1 (PFC uses 0.7), got {p['local_damping']}")
+    if p["pack_method"] not in ("carve", "grow-settle"):
+        raise SpecError(f"{where}[straw].pack_method must be 'carve' or 'grow-settle', got {p['pack_method']!r}")
     if p["units"] not in ("mm", "m"):
         raise SpecError(f"{where}[blade].units must be 'mm' or 'm', got {p['units']!r}")
     if p["size_spread"] > 0.3:
@@ -218,7 +237,9 @@ def read_toml(path: Path) -> dict[str, Any]:
     if not path.is_file():
         raise SpecError(f"{path}: spec file not found")
     try:
-        return tomllib.loads(path.read_text())
+        return tomllib.loads(path.read_text(encoding="utf-8"))
+    except UnicodeDecodeError as exc:
+        raise SpecError(f"{path}: not UTF-8 text (byte {exc.start}); save the spec as UTF-8 TOML") from None
     except tomllib.TOMLDecodeError as exc:
         raise SpecError(f"{path}: not valid TOML ({exc})") from None
 

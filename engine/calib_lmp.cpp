@@ -4,7 +4,7 @@
 // passes every line to the engine, except calib's own commands:
 //
 //   calib_bond create FIXID gap G rmul L kn KN ks KS ten T coh C [betan B] [betas B] [cut_x X]
-//                     [shell_r R shell_kmul K shell_smul S] [axial_kmul K axial_smul S]
+//                     [shell_r R shell_kmul K shell_smul S] [axial_kmul K axial_smul S] [local A] [fa DEG]
 //       Form bonds once between every pair whose surface gap is <= G (m) and install the bond force callback on the
 //       `fix FIXID all external pf/callback 1 1` defined earlier in the deck.  Bonds crossing the plane x = X are
 //       counted separately (the cut plane).
@@ -22,10 +22,14 @@
 // incremental update); shear force, twisting and bending moments are incremental:
 //   dFs = -ks A dUs,   dMt = -ks J dTheta_t,   dMb = -kn I dTheta_b,
 // rotated with the contact plane each step.  Breaks when sigma = Fn/A + |Mb| Rb/I >= ten (tension/bending) or
-// tau = |Fs|/A + |Mt| Rb/J >= coh (shear/twist).  Optional viscous bond damping with critical ratios betan, betas:
+// tau = |Fs|/A + |Mt| Rb/J >= coh - sigma_n tan(fa) (shear/twist; sigma_n = Fn/A, tension > 0; `fa` PFC 5's pb_fa).  Optional viscous bond damping with critical ratios betan, betas:
 // c = 2 beta sqrt(m_eff k) on the relative normal/shear velocity (not counted in the strength check).
 // Per-bond multipliers (calib's effect library): bonds in an outer shell (midpoint further than shell_r from the x
 // axis: rind over pith) and axial anisotropy (1 + (mul - 1) cos^2 of the bond's angle to the straw axis).
+// Local damping (PFC 5, Cundall 1987), `local A`: after the bond forces, every force and moment component of every
+// atom is reduced by A |F| against the sign of its velocity, F_i -= A |F_i| sign(v_i) (and M_i -= A |M_i| sign(w_i)):
+// non-viscous, it removes energy from accelerating motion only.  The callback is the deck's last post_force, so F is
+// each atom's whole unbalanced force (contacts, walls, gravity, bonds).
 // Serial only (boundary f f f, one process): forces on ghost atoms are not reverse-communicated by fix external.
 
 #include "lammps.h"
@@ -119,6 +123,8 @@ struct Model {
   FILE *breaks = nullptr;
   FILE *dump = nullptr;
   int dump_every = 0;
+  double local_alpha = 0;  // local damping coefficient (0 = off)
+  double tan_fa = 0;       // tan of the bond friction angle (0 = off)
   double seconds = 0;     // wall time inside the bond callback
   double bond_steps = 0;  // number of bond updates done
 };
@@ -195,6 +201,7 @@ struct Pass1Args {
   const float *knA, *ksA, *rb2, *rbm, *cn, *cs, *tenA, *cohA, *DR;
   double *FSX, *FSY, *FSZ, *MBX, *MBY, *MBZ, *MT;
   double dt, adv;  // adv = 1 advances the state, 0 re-applies it (setup call)
+  double tan_fa;   // tan of the bond friction angle: shear strength coh - sigma tan(fa)
 };
 
 // One bond at a time (the tail of each block, and builds without AVX2): the same template code on plain doubles.
@@ -356,7 +363,7 @@ int pass1_block(const Pass1Args &A, Scratch &s, size_t k0, int q0, int m) {
     const V q4 = S::ldf(A.rbm + k);
     const V mb2 = (mbx * mbx + mby * mby + mbz * mbz) * (q4 * q4);
     const V fs2 = fsx * fsx + fsy * fsy + fsz * fsz;
-    const V rt = S::ldf(A.tenA + k) - fn, rs = S::ldf(A.cohA + k) - S::abs(mt) * q4 * 0.5;
+    const V rt = S::ldf(A.tenA + k) - fn, rs = S::ldf(A.cohA + k) - A.tan_fa * fn - S::abs(mt) * q4 * 0.5;
     const V zero = rt - rt;
     const int mk = A.adv != 0.0 ? (S::le(rt, zero) | S::le(rt * rt, mb2) | S::le(rs, zero) | S::le(rs * rs, fs2)) : 0;
     s.broken[q >> 6] |= (uint64_t)mk << (q & 63);
@@ -387,6 +394,17 @@ constexpr int SIMD_WIDTH = SimdN::W;
 // Bonds [k0, k0 + m): SimdN::W at a time, then the rest one by one.
 inline void pass1(const Pass1Args &A, Scratch &s, size_t k0, int m) {
   pass1_block<Simd1>(A, s, k0, pass1_block<SimdN>(A, s, k0, 0, m), m);
+}
+
+inline double sgn(double a) { return (a > 0) - (a < 0); }
+
+// PFC local damping on n force and n torque components: F -= alpha |F| sign(v), M -= alpha |M| sign(w).
+void local_damping(double *__restrict F, const double *__restrict V, double *__restrict T,
+                   const double *__restrict W, int n, double alpha) {
+  for (int k = 0; k < n; ++k) {
+    F[k] -= alpha * std::fabs(F[k]) * sgn(V[k]);
+    T[k] -= alpha * std::fabs(T[k]) * sgn(W[k]);
+  }
 }
 
 // Force assembly and break check for every intact bond.  advance=false re-applies the state (setup call, same step).
@@ -428,7 +446,7 @@ void bond_callback(void *, bigint step, int nlocal, int *, double **x, double **
   const size_t nb = b.size();
   const double adv = advance ? 1.0 : 0.0;
   const Pass1Args pa{X, V, W, BI, BJ, d0, knA, ksA, rb2, rbm, cn, cs, tenA, cohA, DR,
-                     FSX, FSY, FSZ, MBX, MBY, MBZ, MT, dt, adv};
+                     FSX, FSY, FSZ, MBX, MBY, MBZ, MT, dt, adv, g.tan_fa};
   for (size_t k0 = 0; k0 < nb; k0 += BLOCK) {
     const int m = (int)std::min<size_t>(BLOCK, nb - k0);
     for (int w = 0; w < BLOCK / 64; ++w) s.broken[w] = 0;
@@ -451,9 +469,10 @@ void bond_callback(void *, bigint step, int nlocal, int *, double **x, double **
         if (b.cross[k]) --g.intact_cross;
         const double fs_mag = norm({FSX[k], FSY[k], FSZ[k]}), mb_mag = norm({MBX[k], MBY[k], MBZ[k]});
         const double sigA = s.fn[q] + mb_mag * rbm[k], tauA = fs_mag + std::fabs(MT[k]) * rbm[k] * 0.5;
+        const double cohA_eff = cohA[k] - g.tan_fa * s.fn[q];  // shear strength under the bond's normal stress
         if (g.breaks)
           std::fprintf(g.breaks, "%ld,%.9g,%d,%d,%s,%.9g,%.9g,%.9g,%.9g,%.9g,%.9g,%.9g\n", (long)step, time, b.t1[k],
-                       b.t2[k], sigA / tenA[k] >= tauA / cohA[k] ? "tension" : "shear", c.x, c.y, c.z,
+                       b.t2[k], sigA / tenA[k] >= tauA / cohA_eff ? "tension" : "shear", c.x, c.y, c.z,
                        sigA / b.A[k], tauA / b.A[k], s.fn[q], fs_mag);
         broken_now.push_back(k);
         for (int c3 = 0; c3 < 4; ++c3) s.fj[q][c3] = s.tj[q][c3] = s.ti[q][c3] = 0.0;  // no force at the break
@@ -481,6 +500,7 @@ void bond_callback(void *, bigint step, int nlocal, int *, double **x, double **
   }
   for (size_t r = broken_now.size(); r-- > 0;) b.remove(broken_now[r]);  // descending: pending indices stay put
   if (advance) g.bond_steps += (double)nb;
+  if (g.local_alpha > 0) local_damping(F, V, T, W, 3 * nlocal, g.local_alpha);
 
   if (g.dump && advance && g.dump_every > 0 && step % g.dump_every == 0) {
     for (size_t k = 0; k < b.size(); ++k) {
@@ -538,11 +558,13 @@ void bond_create(LAMMPS *lmp, const std::vector<std::string> &w) {
     else if (key == "shell_smul") shell_s = val;    //   and strength x shell_smul (rind vs pith)
     else if (key == "axial_kmul") axial_k = val;    // anisotropy: multiplier 1 + (mul - 1) cos^2(angle to x axis)
     else if (key == "axial_smul") axial_s = val;
+    else if (key == "local") g.local_alpha = val;   // local damping coefficient
+    else if (key == "fa") g.tan_fa = std::tan(val * M_PI / 180.0);  // friction angle (degrees)
     else die("calib_bond create: unknown keyword " + key);
   }
   if (kn <= 0 || ks <= 0 || ten <= 0 || coh <= 0 || rmul <= 0 || gap < 0 || shell_k <= 0 || shell_s <= 0 ||
-      axial_k <= 0 || axial_s <= 0)
-    die("calib_bond create: kn, ks, ten, coh, rmul and multipliers must be > 0 and gap >= 0");
+      axial_k <= 0 || axial_s <= 0 || !(g.local_alpha >= 0 && g.local_alpha < 1) || g.tan_fa < 0)
+    die("calib_bond create: kn, ks, ten, coh, rmul and multipliers must be > 0, gap >= 0 and 0 <= local < 1");
   g.lmp = lmp;
   Atom *atom = lmp->atom;
   const int nlocal = atom->nlocal;

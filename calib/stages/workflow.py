@@ -9,6 +9,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import os
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
@@ -23,7 +24,7 @@ from ..design.single_factor import analyse_single_factor, one_at_a_time
 from ..design.steepest import analyse_steepest, direction_from_screening, fit_first_order, steepest_path
 from ..errors import SpecError, StatsError
 from ..io import write_csv_atomic, write_json
-from ..pack import make_packing
+from ..pack import make_packings
 from ..run import run_jobs, write_results
 from ..run.results import RESULT_COLUMNS
 from ..stats import analyse_ccd_table
@@ -71,19 +72,18 @@ def simulate_rows(camp: Campaign, rows: pd.DataFrame, stage: str, out: Path, fix
     from .run import default_store
 
     params = [c for c in rows.columns if c in camp.model.params and c != "seed"]
-    jobs = []
-    packings: dict[tuple, Any] = {}
+    specs = []
     for _, r in rows.iterrows():
         values = {**fixed, **{c: (float(r[c]) if isinstance(r[c], (int, float, np.floating)) else r[c])
                               for c in params}}
         values["seed"] = int(r["seed"])
-        spec = camp.model.with_values(values, where=f"{stage}: ")
-        geo = tuple(spec.params[k] for k in ("diameter_mm", "length_mm", "particle_diameter_mm", "size_spread",
-                                             "seed"))
-        if geo not in packings:
-            packings[geo] = make_packing(spec.params)
-        label = {c: r[c] for c in rows.columns if c != "seed"}
-        jobs.append(simulate.build_job(spec, stage=stage, label=label, packing=packings[geo]))
+        specs.append(camp.model.with_values(values, where=f"{stage}: "))
+    geo_keys = ("diameter_mm", "length_mm", "particle_diameter_mm", "size_spread", "seed", "pack_method", "gap")
+    geos = {tuple(s.params[k] for k in geo_keys): s.params for s in specs}
+    packings = dict(zip(geos, make_packings(list(geos.values()), n_jobs=n_jobs or 1)))
+    jobs = [simulate.build_job(s, stage=stage, label={c: r[c] for c in rows.columns if c != "seed"},
+                               packing=packings[tuple(s.params[k] for k in geo_keys)])
+            for s, (_, r) in zip(specs, rows.iterrows())]
     report = run_jobs(jobs, store or default_store(), n_jobs=n_jobs or None, quiet=quiet, scheduler=scheduler)
     (out / stage).mkdir(parents=True, exist_ok=True)
     write_results(report, out / stage)

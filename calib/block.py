@@ -1,0 +1,221 @@
+"""Carved packings: one dense periodic block per particle size class, each straw specimen carved out of it.
+
+A block is a periodic box (period P along the straw axis x, a square cross-section of CELLS x CELLS cells of side c)
+filled with N spheres at solid fraction BLOCK_FRACTION (N = phi V / v_mean; sizes dp (1 - s), dp, dp (1 + s) in
+equal numbers). The spheres start at uniform random positions and are moved to a state without overlaps by
+minimising the harmonic overlap energy E = sum_pairs (r_i + r_j - |x_i - x_j|)^2 / 2 under minimum-image
+periodicity (L-BFGS, scipy): below jamming (phi_J ~ 0.64 for monodisperse spheres) the minimum is E = 0, a random
+dense packing with no preferred direction (no gravity, no walls), as in O'Hern et al. (2003), Phys. Rev. E 68,
+011306. The minimisation stops once the largest overlap is below OVERLAP_TOL dp.
+
+Specimen `seed` s takes cell (s - 1) mod CELLS^2 of block (s - 1) // CELLS^2, so two seeds of one geometry never
+share a particle; inside its cell the straw axis is placed at a seeded random offset (y, z within the cell's
+slack, x anywhere in the period), the particles whose centres lie within the straw's radius and half-length are
+kept, and the specimen is rotated by a seeded random roll about its axis and end-for-end flip. The straw's material
+cross-section is then phi pi R^2 and surface particles stand out of the nominal cylinder by up to one radius: the
+fixture rests on the specimen's own lowest and highest points (`Packing.z_extent`).
+
+The cell side and period are whole numbers of dp (c = floor(d/dp + 1/2) + 1 >= d/dp + 1/2, P likewise from L), so
+straws whose diameters differ by caliper jitter share blocks (and, for one seed, the same particles: common random numbers). A block is computed once
+and cached under $CALIB_CACHE/packings/<key>/ (the key hashes the method, the block's geometry and index, and the
+numpy/scipy versions that compute it).
+"""
+from __future__ import annotations
+
+import fcntl
+import hashlib
+import json
+import logging
+import math
+import os
+import shutil
+import time
+from dataclasses import dataclass
+from functools import lru_cache
+from pathlib import Path
+from typing import Any, Mapping
+
+import numpy as np
+import scipy
+from scipy.optimize import minimize
+from scipy.spatial import cKDTree
+
+from . import seeds
+from .errors import EngineError
+
+log = logging.getLogger(__name__)
+
+METHOD = "carve-1"
+BLOCK_FRACTION = 0.635
+CELLS = 2             # cells per side of the block's cross-section: CELLS^2 specimens per block
+OVERLAP_TOL = 4e-3    # largest overlap left in a block, in dp
+MAX_ITER = 20000
+
+
+@dataclass(frozen=True)
+class BlockGeometry:
+    """A block's size class: particle sizes, cell side and period (both in dp), and its index."""
+
+    dp: float          # m
+    spread: float
+    cell_dp: int
+    period_dp: int
+    index: int
+
+    @classmethod
+    def of(cls, p: Mapping[str, Any], length_mm: float) -> "BlockGeometry":
+        dp_mm = p["particle_diameter_mm"]
+        return cls(dp_mm * 1e-3, float(p["size_spread"]), math.floor(p["diameter_mm"] / dp_mm + 0.5) + 1,
+                   math.floor(length_mm / dp_mm + 0.5) + 1, (int(p["seed"]) - 1) // CELLS ** 2)
+
+    @property
+    def box(self) -> np.ndarray:
+        """Periodic box (x, y, z) in metres."""
+        side = CELLS * self.cell_dp * self.dp
+        return np.array([self.period_dp * self.dp, side, side])
+
+    def key(self) -> str:
+        text = json.dumps({"method": METHOD, "fraction": BLOCK_FRACTION, "cells": CELLS, "dp": self.dp,
+                           "spread": self.spread, "cell_dp": self.cell_dp, "period_dp": self.period_dp,
+                           "index": self.index, "numpy": np.__version__, "scipy": scipy.__version__},
+                          sort_keys=True)
+        return "block-" + hashlib.sha256(text.encode()).hexdigest()[:20]
+
+
+def block_radii(g: BlockGeometry, n: int, rng: np.random.Generator) -> np.ndarray:
+    """n radii: dp/2, or dp (1 - s)/2, dp/2, dp (1 + s)/2 in equal numbers, in random order."""
+    if g.spread == 0:
+        return np.full(n, g.dp / 2)
+    sizes = g.dp / 2 * np.array([1 - g.spread, 1.0, 1 + g.spread])
+    return rng.permutation(np.resize(sizes, n))
+
+
+def block_count(g: BlockGeometry) -> int:
+    """N = phi V / mean sphere volume (equal numbers of each size)."""
+    sizes = [g.dp] if g.spread == 0 else [g.dp * (1 - g.spread), g.dp, g.dp * (1 + g.spread)]
+    v_mean = float(np.mean([math.pi / 6 * d ** 3 for d in sizes]))
+    return int(round(BLOCK_FRACTION * float(np.prod(g.box)) / v_mean))
+
+
+class _Overlap:
+    """E(x) = sum (r_i + r_j - |x_ij|)^2 / 2 over overlapping pairs (minimum image) and its gradient; the pair list
+    is rebuilt (with a skin of 0.3 d_max) whenever a particle has moved more than half the skin."""
+
+    def __init__(self, radius: np.ndarray, box: np.ndarray):
+        self.radius, self.box = radius, box
+        self.skin = 0.6 * float(radius.max())
+        self.ref: np.ndarray | None = None
+        self.max_overlap = math.inf
+
+    def _pairs(self, x: np.ndarray) -> None:
+        moved = (x - self.ref + self.box / 2) % self.box - self.box / 2 if self.ref is not None else None
+        if moved is None or np.abs(moved).max() > self.skin / 2:
+            tree = cKDTree(x % self.box, boxsize=self.box)
+            self.pairs = tree.query_pairs(2 * float(self.radius.max()) + self.skin, output_type="ndarray")
+            self.rsum = self.radius[self.pairs[:, 0]] + self.radius[self.pairs[:, 1]]
+            self.ref = x.copy()
+
+    def __call__(self, v: np.ndarray) -> tuple[float, np.ndarray]:
+        x = v.reshape(-1, 3)
+        self._pairs(x)
+        i, j = self.pairs[:, 0], self.pairs[:, 1]
+        d = x[j] - x[i]
+        d -= self.box * np.round(d / self.box)
+        r = np.sqrt(np.einsum("ij,ij->i", d, d))
+        ov = self.rsum - r
+        m = ov > 0
+        ov, d, r, i, j = ov[m], d[m], r[m], i[m], j[m]
+        self.max_overlap = float(ov.max()) if len(ov) else 0.0
+        f = (ov / r)[:, None] * d  # dE/dx_i = +f, dE/dx_j = -f
+        n = len(x)
+        grad = np.column_stack([np.bincount(i, f[:, c], n) - np.bincount(j, f[:, c], n) for c in range(3)])
+        return 0.5 * float(ov @ ov), grad.ravel()
+
+
+def pack_block(g: BlockGeometry) -> tuple[np.ndarray, np.ndarray, dict[str, Any]]:
+    """Centres (wrapped into the box) and radii of block g, and what it took (pure, seeded by g.index)."""
+    from threadpoolctl import threadpool_limits
+
+    rng = seeds.rng(g.index, f"block-{g.dp:.9g}-{g.spread:.9g}-{g.cell_dp}-{g.period_dp}")
+    n = block_count(g)
+    radius = block_radii(g, n, rng)
+    x0 = rng.random((n, 3)) * g.box
+    energy = _Overlap(radius, g.box)
+    tol = OVERLAP_TOL * g.dp
+
+    def stop(intermediate_result: Any) -> None:
+        if energy.max_overlap < tol:
+            raise StopIteration
+
+    t0 = time.perf_counter()
+    with threadpool_limits(1):  # BLAS threads only contend on a vector this size
+        res = minimize(energy, x0.ravel(), jac=True, method="L-BFGS-B", callback=stop,
+                       options={"maxiter": MAX_ITER, "maxcor": 20, "ftol": 0.0, "gtol": 0.0})
+    if energy.max_overlap >= tol:
+        raise EngineError(f"block packing did not converge: largest overlap {energy.max_overlap / g.dp:.2e} dp "
+                          f"after {res.nit} iterations (size_spread too wide?)")
+    info = {"particles": n, "iterations": int(res.nit), "max_overlap_rel": energy.max_overlap / g.dp,
+            "block_wall_s": round(time.perf_counter() - t0, 3), "box_m": g.box.tolist()}
+    return res.x.reshape(-1, 3) % g.box, radius, info
+
+
+@lru_cache(maxsize=8)
+def _load_block(folder: Path) -> tuple[np.ndarray, np.ndarray, dict[str, Any]]:
+    data = np.load(folder / "block.npz")
+    return data["x"], data["radius"], json.loads((folder / "block.json").read_text())
+
+
+def load_block(g: BlockGeometry, cache: Path) -> tuple[np.ndarray, np.ndarray, dict[str, Any], Path]:
+    """Block g from the cache, computing it first if needed (one process computes, the others wait)."""
+    key = g.key()
+    folder = cache / "packings" / key
+    if not (folder / "block.json").exists():
+        folder.parent.mkdir(parents=True, exist_ok=True)
+        with open(folder.parent / f"{key}.lock", "w") as lock:
+            fcntl.flock(lock, fcntl.LOCK_EX)
+            if not (folder / "block.json").exists():
+                x, radius, info = pack_block(g)
+                log.info("packed block %s: %d particles in %.1f s", key, len(radius), info["block_wall_s"])
+                tmp = folder.parent / f".tmp-{key}-{os.getpid()}"
+                shutil.rmtree(tmp, ignore_errors=True)
+                tmp.mkdir()
+                np.savez(tmp / "block.npz", x=x, radius=radius)
+                (tmp / "block.json").write_text(json.dumps({**info, "key": key, "method": METHOD}, indent=2))
+                os.replace(tmp, folder)
+    return (*_load_block(folder), folder)
+
+
+@dataclass(frozen=True)
+class Carve:
+    """Where specimen `seed` lies in its block: cell, axis offset (m), roll angle (rad), end-for-end flip."""
+
+    cell: tuple[int, int]
+    centre: tuple[float, float, float]
+    roll: float
+    flip: bool
+
+    @classmethod
+    def of(cls, g: BlockGeometry, seed: int, radius_m: float) -> "Carve":
+        k = (seed - 1) % CELLS ** 2
+        cell = (k // CELLS, k % CELLS)
+        rng = seeds.rng(seed, "carve")
+        c = g.cell_dp * g.dp
+        slack = max(0.0, c / 2 - radius_m)
+        y, z = ((np.array(cell) + 0.5) * c + rng.uniform(-slack, slack, 2)).tolist()
+        x = float(rng.uniform(0, g.box[0]))
+        return cls(cell, (x, y, z), float(rng.uniform(0, 2 * math.pi)), bool(rng.integers(2)))
+
+
+def carve(x: np.ndarray, radius: np.ndarray, box: np.ndarray, where: Carve, radius_m: float,
+          length_m: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The block particles whose centres lie within radius_m of the axis through where.centre and within length_m/2
+    of it along x; returns (centres in the straw frame, radii, block indices). Pure."""
+    d = x - np.asarray(where.centre)
+    d -= box * np.round(d / box)  # minimum image: the straw's frame wraps around the periodic block
+    keep = np.flatnonzero((d[:, 1] ** 2 + d[:, 2] ** 2 <= radius_m ** 2) & (np.abs(d[:, 0]) <= length_m / 2))
+    d = d[keep]
+    c, s = math.cos(where.roll), math.sin(where.roll)
+    xyz = np.column_stack([d[:, 0], c * d[:, 1] - s * d[:, 2], s * d[:, 1] + c * d[:, 2]])
+    if where.flip:  # a half turn about z: x -> -x, y -> -y
+        xyz[:, :2] *= -1
+    return xyz, radius[keep], keep

@@ -1,0 +1,120 @@
+"""Carved packings (calib.block): geometry of the carve, replicate independence, packing facts, fixture placement."""
+from __future__ import annotations
+
+import itertools
+import math
+
+import numpy as np
+import pytest
+
+from calib import block, simulate, spec
+from calib.pack import Packing, fabric_anisotropy, make_packing
+
+TINY = {"diameter_mm": 6.0, "length_mm": 16.0, "particle_diameter_mm": 1.0}
+
+
+@pytest.fixture(scope="module")
+def tiny_spec(tmp_path_factory):
+    return spec.defaults() | TINY | {"section_mm": 0.0}
+
+
+def test_fabric_anisotropy_analytic():
+    # a chain along x: every bond parallel -> 1; a simple cubic lattice: <n n> = I/3 -> 0
+    chain = np.column_stack([np.arange(6.0), np.zeros(6), np.zeros(6)])
+    assert fabric_anisotropy(chain, np.full(6, 0.5), 0.01)[0] == pytest.approx(1.0)
+    cube = np.array(list(itertools.product(range(4), repeat=3)), float)
+    a, n = fabric_anisotropy(cube, np.full(len(cube), 0.5), 0.01)
+    assert n == 3 * 4 * 4 * 3 and a == pytest.approx(0.0, abs=1e-12)
+    # bonds along x and y only (a square lattice): eigenvalues (1/2, 1/2, 0) -> sqrt(3/2 * 1/6) = 1/2
+    sq = np.array([(i, j, 0.0) for i in range(5) for j in range(5)])
+    assert fabric_anisotropy(sq, np.full(len(sq), 0.5), 0.01)[0] == pytest.approx(0.5)
+
+
+def test_carve_keeps_exactly_the_particles_inside(tiny_spec):
+    """Against a brute-force carve over the 27 periodic images of the block."""
+    g = block.BlockGeometry.of(tiny_spec, 16.0)
+    rng = np.random.default_rng(3)
+    x = rng.random((4000, 3)) * g.box
+    radius = np.full(len(x), 0.5e-3)
+    where = block.Carve((1, 0), (0.001, 0.011, 0.004), 0.7, True)
+    xyz, rad, src = block.carve(x, radius, g.box, where, 3e-3, 16e-3)
+    images = [x + g.box * np.array(s) for s in itertools.product((-1, 0, 1), repeat=3)]
+    inside = set()
+    for im in images:
+        d = im - np.array(where.centre)
+        ok = (d[:, 1] ** 2 + d[:, 2] ** 2 <= 9e-6) & (np.abs(d[:, 0]) <= 8e-3)
+        inside |= set(np.flatnonzero(ok))
+    assert set(src) == inside and len(src) == len(inside)
+    # the rotation (roll 0.7 rad, flip) keeps the distance to the axis and |x|
+    assert np.hypot(xyz[:, 1], xyz[:, 2]).max() <= 3e-3 + 1e-15
+    assert np.abs(xyz[:, 0]).max() <= 8e-3 + 1e-15
+    assert np.allclose(rad, 0.5e-3)
+
+
+def test_seeds_share_no_particle_and_are_reproducible(tiny_spec, tmp_path):
+    packs = {s: make_packing(tiny_spec | {"seed": s}, cache=tmp_path) for s in range(1, 6)}
+    g = block.BlockGeometry.of(tiny_spec, 16.0)
+    assert [block.BlockGeometry.of(tiny_spec | {"seed": s}, 16.0).index for s in range(1, 6)] == [0, 0, 0, 0, 1]
+    for a, b in itertools.combinations(range(1, 5), 2):  # seeds 1-4: the four cells of block 0
+        assert not set(packs[a].source) & set(packs[b].source)
+    assert {tuple(packs[s].info["carve"]["cell"]) for s in range(1, 5)} == {(0, 0), (0, 1), (1, 0), (1, 1)}
+    assert packs[5].info["key"] != packs[1].info["key"] and g.key() == packs[1].info["key"]
+    again = make_packing(tiny_spec | {"seed": 2}, cache=tmp_path)
+    assert np.array_equal(again.x, packs[2].x) and np.array_equal(again.radius, packs[2].radius)
+
+
+def test_carved_packing_facts(tiny_spec, tmp_path):
+    """The issue's bars: solid fraction >= 0.58, largest overlap <= 0.5 % dp, fabric anisotropy <= 0.05; and the block
+    itself is at BLOCK_FRACTION with no overlap above its tolerance (checked here, not read from its json)."""
+    pk = make_packing(tiny_spec | {"seed": 1}, cache=tmp_path)
+    assert pk.info["solid_fraction"] >= 0.58
+    assert pk.info["max_overlap_rel"] <= 0.005
+    assert pk.info["bond_fabric_anisotropy"] <= 0.05
+    g = block.BlockGeometry.of(tiny_spec, 16.0)
+    x, radius, _, _ = block.load_block(g, tmp_path)
+    assert (4 / 3 * math.pi * radius ** 3).sum() / np.prod(g.box) == pytest.approx(block.BLOCK_FRACTION, rel=1e-3)
+    from scipy.spatial import cKDTree
+
+    pairs = cKDTree(x, boxsize=g.box).query_pairs(2 * radius.max(), output_type="ndarray")
+    d = x[pairs[:, 1]] - x[pairs[:, 0]]
+    d -= g.box * np.round(d / g.box)
+    overlap = (radius[pairs[:, 0]] + radius[pairs[:, 1]] - np.linalg.norm(d, axis=1)).max()
+    assert overlap < block.OVERLAP_TOL * g.dp
+
+
+def test_size_class_shares_blocks():
+    """Diameters that differ by caliper jitter fall in one block class; a new particle size is a new block."""
+    p = spec.defaults() | TINY
+    k = block.BlockGeometry.of(p, 16.0).key()
+    assert block.BlockGeometry.of(p | {"diameter_mm": 6.0167}, 16.0).key() == k
+    assert block.BlockGeometry.of(p | {"particle_diameter_mm": 0.9}, 16.0).key() != k
+    assert block.BlockGeometry.of(p | {"size_spread": 0.1}, 16.0).key() != k
+
+
+def test_fixture_rests_on_the_straw_extremes(tiny_spec):
+    """Supports' top at the lowest particle surface, blade edge clearance above the highest; a packing inside the
+    nominal cylinder (grow-settle) keeps the fixture at -d/2 and d/2."""
+    x = np.array([[0.0, 0.0, -3.2e-3], [1e-3, 0.0, 3.1e-3], [2e-3, 0.0, 0.0]])
+    r = np.full(3, 0.5e-3)
+    carved = Packing(x, r, {}, None, source=np.arange(3))
+    assert carved.z_extent(6.0) == pytest.approx((-3.7, 3.6))
+    assert Packing(x, r, {}, None).z_extent(6.0) == (-3.0, 3.0)
+    s = spec.from_mapping({"straw": {k: v for k, v in TINY.items()}, "fixture": {"clamp_mm": 3.0}})
+    supports = simulate.supports_stl_text(s, -3.7)
+    zs = [float(ln.split()[3]) for ln in supports.splitlines() if ln.strip().startswith("vertex")]
+    assert max(zs) == pytest.approx(-3.7e-3)
+    blade, _ = simulate.blade_stl_text(s, 3.6)
+    zb = [float(ln.split()[3]) for ln in blade.splitlines() if ln.strip().startswith("vertex")]
+    assert min(zb) == pytest.approx((3.6 + s.params["clearance_mm"]) * 1e-3)
+
+
+def test_packings_of_a_campaign_are_computed_in_parallel_and_equal_serial(tiny_spec, tmp_path):
+    """Two blocks (seeds 1 and 5) computed by two processes give the packings a serial call gives."""
+    from calib.pack import make_packings
+
+    params = [tiny_spec | {"seed": s} for s in (1, 5, 2)]
+    par = make_packings(params, n_jobs=2, cache=tmp_path / "par")
+    ser = [make_packing(p, cache=tmp_path / "ser") for p in params]
+    assert len(list((tmp_path / "par" / "packings").glob("block-*/block.json"))) == 2
+    for a, b in zip(par, ser):
+        assert np.array_equal(a.x, b.x) and a.info == b.info
