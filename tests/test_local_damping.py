@@ -12,6 +12,7 @@ import subprocess
 import numpy as np
 import pytest
 
+from tests.decks import PREAMBLE
 from calib import engine, simulate, spec
 from calib.errors import SpecError
 
@@ -26,13 +27,7 @@ def fall(tmp_path, alpha: float | None) -> np.ndarray:
     """Velocity of a lone falling sphere after STEPS steps (engine), with local damping alpha (None: keyword off)."""
     gmag = float(np.linalg.norm(G))
     local = "" if alpha is None else f" local {alpha!r}"
-    deck = f"""\
-atom_style granular
-atom_modify map array
-boundary f f f
-newton off
-communicate single vel yes
-units si
+    deck = PREAMBLE + f"""\
 region box block -0.01 0.01 -0.01 0.01 -0.01 0.01 units box
 create_box 1 box
 create_atoms 1 single 0 0 0 units box

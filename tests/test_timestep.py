@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from tests.decks import PREAMBLE
 from calib import engine, physics, simulate, spec
 from calib.errors import EngineError, SpecError
 from calib.run import run_jobs
@@ -180,13 +181,7 @@ def kicked_ball(exe: str, tmp: Path, dt: float, steps: int = 2000, v0: float = 1
     g, mu = 1000.0, 1000.0  # a 100 x gravity presses the ball; mu g m = 0.13 N caps a force 2500 x the kick's
     gam = physics.gamma_per_mass
     four = lambda v: " ".join([repr(v)] * 4)  # noqa: E731 - peratomtypepair 2
-    deck = f"""\
-atom_style granular
-atom_modify map array
-boundary f f f
-newton off
-communicate single vel yes
-units si
+    deck = PREAMBLE + f"""\
 region box block -0.005 0.005 -0.005 0.005 -0.005 0.005 units box
 create_box 2 box
 create_atoms 1 single 1e-3 -2e-3 {R - M * g / KN!r} units box
