@@ -28,6 +28,7 @@ if str(REPO) not in sys.path:
 
 from calib import block, simulate, spec  # noqa: E402
 from calib.io import write_csv_atomic  # noqa: E402
+from calib.loop.residuals import holm  # noqa: E402
 from calib.stages.run import load_model  # noqa: E402
 from calib.pack import fabric_anisotropy, make_packing  # noqa: E402
 from calib.run import run_jobs  # noqa: E402
@@ -70,12 +71,8 @@ def independence(df: pd.DataFrame) -> list[str]:
     """Pearson r of F_max with each carve coordinate, Holm-adjusted."""
     cols = ["carve_x_m", "carve_y_m", "carve_z_m", "carve_roll_rad"]
     res = [(c, *stats.pearsonr(df[c], df["f_max_N"])) for c in cols]
-    order = np.argsort([p for _, _, p in res])
-    adj, running = {}, 0.0
-    for rank, k in enumerate(order):
-        running = max(running, min(1.0, (len(res) - rank) * res[k][2]))
-        adj[res[k][0]] = running
-    return [f"  F_max vs {c}: r = {r:+.2f}, p = {p:.2f}, p_Holm = {adj[c]:.2f}" for c, r, p in res]
+    adj = holm([p for _, _, p in res])
+    return [f"  F_max vs {c}: r = {r:+.2f}, p = {p:.2f}, p_Holm = {a:.2f}" for (c, r, p), a in zip(res, adj)]
 
 
 def bench_spec(path: str, n_seeds: int, n_cut: int, jobs: int, root: Path,

@@ -63,10 +63,11 @@ class BlockGeometry:
     index: int
 
     @classmethod
-    def of(cls, p: Mapping[str, Any], length_mm: float) -> "BlockGeometry":
+    def of(cls, p: Mapping[str, Any]) -> "BlockGeometry":
+        """The block that specimen p (its whole length_mm) is carved from."""
         dp_mm = p["particle_diameter_mm"]
         return cls(dp_mm * 1e-3, float(p["size_spread"]), math.floor(p["diameter_mm"] / dp_mm + 0.5) + 1,
-                   math.floor(length_mm / dp_mm + 0.5) + 1, (int(p["seed"]) - 1) // CELLS ** 2)
+                   math.floor(p["length_mm"] / dp_mm + 0.5) + 1, (int(p["seed"]) - 1) // CELLS ** 2)
 
     @property
     def box(self) -> np.ndarray:
@@ -165,10 +166,15 @@ def _load_block(folder: Path) -> tuple[np.ndarray, np.ndarray, dict[str, Any]]:
     return data["x"], data["radius"], json.loads((folder / "block.json").read_text())
 
 
+def block_folder(g: BlockGeometry, cache: Path) -> Path:
+    """Where block g is cached; it is there once block.json exists."""
+    return cache / "packings" / g.key()
+
+
 def load_block(g: BlockGeometry, cache: Path) -> tuple[np.ndarray, np.ndarray, dict[str, Any], Path]:
     """Block g from the cache, computing it first if needed (one process computes, the others wait)."""
     key = g.key()
-    folder = cache / "packings" / key
+    folder = block_folder(g, cache)
     if not (folder / "block.json").exists():
         folder.parent.mkdir(parents=True, exist_ok=True)
         with open(folder.parent / f"{key}.lock", "w") as lock:

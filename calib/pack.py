@@ -130,12 +130,10 @@ def fabric_anisotropy(xyz: np.ndarray, radius: np.ndarray, gap_m: float) -> tupl
     return float(math.sqrt(1.5 * float((dev * dev).sum()))), int(len(n))
 
 
-def measure(xyz: np.ndarray, radius: np.ndarray, vel: np.ndarray, p: Mapping[str, Any],
-            length_mm: float | None = None) -> dict[str, Any]:
-    """Solid fraction (nominal cylinder of length `length_mm`, default length_mm, and its core), overlaps and
-    residual kinetic energy of a packing (axis x)."""
+def measure(xyz: np.ndarray, radius: np.ndarray, vel: np.ndarray, p: Mapping[str, Any]) -> dict[str, Any]:
+    """Solid fraction (nominal cylinder and core), overlaps, residual kinetic energy of a packing (axis x)."""
     R = p["diameter_mm"] * 1e-3 / 2
-    L = (length_mm or p["length_mm"]) * 1e-3
+    L = p["length_mm"] * 1e-3
     dp = p["particle_diameter_mm"] * 1e-3
     vol = 4 / 3 * math.pi * radius ** 3
     rad = np.hypot(xyz[:, 1], xyz[:, 2])
@@ -198,14 +196,14 @@ def carved_packing(p: Mapping[str, Any], cache: Path | None = None) -> Packing:
     """Specimen `seed` of the whole straw (length_mm; a section is cropped from it as from any packing), carved out
     of its cached block (calib.block); the facts of the carve are measured here (milliseconds)."""
     length_mm = float(p["length_mm"])
-    g = block.BlockGeometry.of(p, length_mm)
+    g = block.BlockGeometry.of(p)
     bx, brad, binfo, folder = block.load_block(g, cache or cache_root())
     radius_m = p["diameter_mm"] * 1e-3 / 2
     where = block.Carve.of(g, int(p["seed"]), radius_m)
     xyz, radius, source = block.carve(bx, brad, g.box, where, radius_m, length_mm * 1e-3)
-    info = measure(xyz, radius, np.zeros_like(xyz), {**p, "density": PACK_DENSITY}, length_mm=length_mm)
+    info = measure(xyz, radius, np.zeros_like(xyz), {**p, "density": PACK_DENSITY})
     aniso, n_bonds = fabric_anisotropy(xyz, radius, p["gap"] * p["particle_diameter_mm"] * 1e-3)
-    info.update({"seed": int(p["seed"]), "method": block.METHOD, "key": binfo["key"], "length_mm": length_mm,
+    info.update({"seed": int(p["seed"]), "method": block.METHOD, "key": binfo["key"],
                  "bond_fabric_anisotropy": aniso, "bonds_per_particle_at_gap": 2.0 * n_bonds / max(len(radius), 1),
                  "block": {k: binfo[k] for k in ("particles", "max_overlap_rel")},
                  "carve": {"cell": list(where.cell), "axis_m": list(where.centre), "roll_rad": where.roll,
@@ -227,8 +225,8 @@ def _grow_settle_folder(p: Mapping[str, Any], cache: Path) -> tuple[dict[str, An
 def _missing(p: Mapping[str, Any], cache: Path) -> tuple[str, Any, tuple] | None:
     """(key, function, args) of what packing p still needs computed (a block or a grow-settle packing), or None."""
     if p.get("pack_method", "carve") == "carve":
-        g = block.BlockGeometry.of(p, float(p["length_mm"]))
-        done = (cache / "packings" / g.key() / "block.json").exists()
+        g = block.BlockGeometry.of(p)
+        done = (block.block_folder(g, cache) / "block.json").exists()
         return None if done else (g.key(), block.load_block, (g, cache))
     _, _, key, folder = _grow_settle_folder(p, cache)
     return None if (folder / "packing.json").exists() else (key, grow_settle_packing, (dict(p), cache))

@@ -24,8 +24,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from calib import engine
-from calib.errors import EngineError
+from tests.decks import PREAMBLE
 from calib.physics import BondGeometry, breaking_loads
 
 pytestmark = pytest.mark.engine
@@ -42,26 +41,12 @@ COLS = ["id", "x", "y", "z", "vx", "vy", "vz", "wx", "wy", "wz", "fx", "fy", "fz
 REL = 0.02           # the brief's tolerance
 
 
-@pytest.fixture(scope="module")
-def exe() -> str:
-    try:
-        return str(engine.calib_lmp())
-    except EngineError as exc:  # pragma: no cover - no LIGGGHTS on this machine
-        pytest.skip(f"calib-lmp unavailable: {exc}")
-
-
 # ----------------------------------------------------------------------------------------------- deck and run
 
 
 def header(gap_surface: float = S0, kn_contact: float = KN_CONTACT) -> str:
     x2 = D + gap_surface
-    return f"""\
-atom_style granular
-atom_modify map array
-boundary f f f
-newton off
-communicate single vel yes
-units si
+    return PREAMBLE + f"""\
 region box block -0.01 0.01 -0.01 0.01 -0.01 0.01 units box
 create_box 1 box
 create_atoms 1 single 0 0 0 units box

@@ -14,7 +14,7 @@ import pytest
 
 from calib import simulate, spec
 from calib.errors import SpecError
-from tests.test_bond import DT, GEOM, REL, bond_lines, exe, header, read_breaks, run_engine  # noqa: F401
+from tests.test_bond import DT, GEOM, REL, bond_lines, header, read_breaks, run_engine
 
 pytestmark = pytest.mark.engine
 

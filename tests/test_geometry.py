@@ -14,6 +14,7 @@ import meshio
 import numpy as np
 import pytest
 
+from tests.decks import PREAMBLE
 from calib.errors import CalibError, InputError
 from calib.geometry import (
     bevel_height_mm,
@@ -303,13 +304,7 @@ def test_module_main_regenerates(tmp_path):
 
 # ----------------------------------------------------------------- real engine
 
-DECK = """\
-atom_style granular
-atom_modify map array
-boundary f f f
-newton off
-communicate single vel yes
-units si
+DECK = PREAMBLE + """\
 region domain block -0.05 0.05 -0.05 0.05 -0.05 0.05 units box
 create_box 1 domain
 neighbor 0.001 bin

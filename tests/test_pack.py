@@ -32,7 +32,7 @@ def test_fabric_anisotropy_analytic():
 
 def test_carve_keeps_exactly_the_particles_inside(tiny_spec):
     """Against a brute-force carve over the 27 periodic images of the block."""
-    g = block.BlockGeometry.of(tiny_spec, 16.0)
+    g = block.BlockGeometry.of(tiny_spec)
     rng = np.random.default_rng(3)
     x = rng.random((4000, 3)) * g.box
     radius = np.full(len(x), 0.5e-3)
@@ -53,8 +53,8 @@ def test_carve_keeps_exactly_the_particles_inside(tiny_spec):
 
 def test_seeds_share_no_particle_and_are_reproducible(tiny_spec, tmp_path):
     packs = {s: make_packing(tiny_spec | {"seed": s}, cache=tmp_path) for s in range(1, 6)}
-    g = block.BlockGeometry.of(tiny_spec, 16.0)
-    assert [block.BlockGeometry.of(tiny_spec | {"seed": s}, 16.0).index for s in range(1, 6)] == [0, 0, 0, 0, 1]
+    g = block.BlockGeometry.of(tiny_spec)
+    assert [block.BlockGeometry.of(tiny_spec | {"seed": s}).index for s in range(1, 6)] == [0, 0, 0, 0, 1]
     for a, b in itertools.combinations(range(1, 5), 2):  # seeds 1-4: the four cells of block 0
         assert not set(packs[a].source) & set(packs[b].source)
     assert {tuple(packs[s].info["carve"]["cell"]) for s in range(1, 5)} == {(0, 0), (0, 1), (1, 0), (1, 1)}
@@ -70,7 +70,7 @@ def test_carved_packing_facts(tiny_spec, tmp_path):
     assert pk.info["solid_fraction"] >= 0.58
     assert pk.info["max_overlap_rel"] <= 0.005
     assert pk.info["bond_fabric_anisotropy"] <= 0.05
-    g = block.BlockGeometry.of(tiny_spec, 16.0)
+    g = block.BlockGeometry.of(tiny_spec)
     x, radius, _, _ = block.load_block(g, tmp_path)
     assert (4 / 3 * math.pi * radius ** 3).sum() / np.prod(g.box) == pytest.approx(block.BLOCK_FRACTION, rel=1e-3)
     from scipy.spatial import cKDTree
@@ -85,10 +85,10 @@ def test_carved_packing_facts(tiny_spec, tmp_path):
 def test_size_class_shares_blocks():
     """Diameters that differ by caliper jitter fall in one block class; a new particle size is a new block."""
     p = spec.defaults() | TINY
-    k = block.BlockGeometry.of(p, 16.0).key()
-    assert block.BlockGeometry.of(p | {"diameter_mm": 6.0167}, 16.0).key() == k
-    assert block.BlockGeometry.of(p | {"particle_diameter_mm": 0.9}, 16.0).key() != k
-    assert block.BlockGeometry.of(p | {"size_spread": 0.1}, 16.0).key() != k
+    k = block.BlockGeometry.of(p).key()
+    assert block.BlockGeometry.of(p | {"diameter_mm": 6.0167}).key() == k
+    assert block.BlockGeometry.of(p | {"particle_diameter_mm": 0.9}).key() != k
+    assert block.BlockGeometry.of(p | {"size_spread": 0.1}).key() != k
 
 
 def test_fixture_rests_on_the_straw_extremes(tiny_spec):

@@ -21,8 +21,8 @@ import numpy as np
 import pytest
 
 from tests.decks import PREAMBLE
-from calib import engine, physics, simulate, spec
-from calib.errors import EngineError, SpecError
+from calib import physics, simulate, spec
+from calib.errors import SpecError
 from calib.run import run_jobs
 from calib.stages.run import load_with_overrides
 
@@ -221,14 +221,6 @@ def bounded(slip: np.ndarray) -> bool:
 
 def diverged(slip: np.ndarray) -> bool:
     return bool(not np.isfinite(slip).all() or np.abs(slip[-20:]).max() > 100 * slip[0])
-
-
-@pytest.fixture(scope="module")
-def exe() -> str:
-    try:
-        return str(engine.calib_lmp())
-    except EngineError as exc:  # pragma: no cover - no LIGGGHTS on this machine
-        pytest.skip(f"calib-lmp unavailable: {exc}")
 
 
 @pytest.mark.engine

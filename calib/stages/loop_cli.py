@@ -1,6 +1,6 @@
 """`calib loop SPEC.toml --measured PATH --out DIR`: close the loop between measurements and the calibrated model.
 
-The lead wires it into the CLI with ``from .stages import loop_cli; loop_cli.register(app)``.
+calib.stages.verbs registers it on the CLI (``loop_cli.register(app)``).
 """
 from __future__ import annotations
 
