@@ -3,8 +3,8 @@
 The straw lies on the fixture: an anvil plate (default; the blade stops `end_gap_mm` above it) or two supports
 either side of a slot (the blade travels `overtravel_mm` below the straw); its ends are clamped (particles within
 `clamp_mm` of each end held fixed). The blade starts `clearance_mm` above the straw.
-Severed = no path of intact bonds joins the two clamped ends any more (union-find over the bond graph in the
-engine); the run then stops once the force has also fallen below stop_frac x its peak, or once the blade has
+Severed = no path of intact bonds bridges the band the blade cuts in (`sever_band_mm`: from x < -b to x > +b;
+union-find over the bond graph in the engine), so a tear at a clamp is not a cut; the run then stops once the force has also fallen below stop_frac x its peak, or once the blade has
 moved `post_sever_mm` since (the cut is over: on the test machine the halves fall away, in the model the fragments
 stay jammed in the slot), otherwise it runs the full stroke. Displacement is measured from the first possible
 contact (the straw top), as on the test machine. The force is the z component of the total particle force on the
@@ -50,6 +50,7 @@ def blade_stl_text(spec: specmod.RunSpec, z_top_mm: float | None = None) -> tupl
                          f"blade wider than the straw")
     edge = pts[np.isclose(pts[:, 2], zmin, atol=1e-6 * max(1.0, abs(zmin)))]
     pts[:, 0] -= edge[:, 0].mean()
+    info["half_width_mm"] = float(np.abs(pts[:, 0]).max())
     pts[:, 1] -= (ymin + ymax) / 2
     pts[:, 2] += (spec.diameter_mm / 2 if z_top_mm is None else z_top_mm) + spec.clearance_mm - zmin
     mesh.points = pts * 1e-3
@@ -115,7 +116,21 @@ def stiffest_bond_params(p: Mapping[str, Any]) -> dict[str, Any]:
     return {**q, "pb_kn": q["pb_kn"] * m, "pb_ks": q["pb_ks"] * m}
 
 
-def deck_variables(p: Mapping[str, Any], packing: Packing) -> dict[str, Any]:
+def sever_band_mm(p: Mapping[str, Any], blade_half_width_mm: float) -> float:
+    """Half-width b of the band |x| <= b the blade cuts in: the blade's half-thickness plus one particle diameter,
+    and at least the slot's half-width on supports (fragments pushed into the slot stay inside it). The straw is
+    severed when no intact-bond path joins a particle at x < -b to one at x > +b, so a tear elsewhere (at a clamp)
+    is not a cut."""
+    b = blade_half_width_mm + p["particle_diameter_mm"] * (1 + p["size_spread"])
+    b = max(b, p["support_gap_mm"] / 2) if p["type"] == "supports" else b
+    free = sim_length_mm(p) / 2 - p["clamp_mm"]
+    if b >= free:
+        raise InputError(f"the blade's band |x| <= {b:.3g} mm reaches the clamps ({free:.3g} mm from the cut): "
+                         f"use a longer straw (length_mm / section_mm) or shorter clamps (clamp_mm)")
+    return b
+
+
+def deck_variables(p: Mapping[str, Any], packing: Packing, blade_half_width_mm: float) -> dict[str, Any]:
     """Every variable of templates/cut.in.j2 (pure)."""
     ts = physics.timestep(stiffest_bond_params(p))
     q, bond_options = effective_bond_params(p)
@@ -142,7 +157,8 @@ def deck_variables(p: Mapping[str, Any], packing: Packing) -> dict[str, Any]:
         "bond_options": " ".join(f"{k} {v:.12g}" for k, v in bond_options.items()), "effects": effects.active(p),
         "beta_s": p["beta_s"], "nsteps": nsteps, "every": every, "stop_frac": p["stop_frac"],
         "post_sever": post_sever, "local_damping": p["local_damping"], "pb_fa": p["pb_fa"],
-        "params_hash": params_hash(p),
+        "pb_duct": p["pb_duct"],
+        "params_hash": params_hash(p), "sever_band": sever_band_mm(p, blade_half_width_mm) * 1e-3,
         "timestep": ts,
     }
 
@@ -170,7 +186,7 @@ def build_job(spec: specmod.RunSpec, stage: str = "run", label: Mapping[str, Any
     packing = crop_packing(packing or make_packing(p), p)
     z_extent = packing.z_extent(p["diameter_mm"])
     blade_text, blade_info = blade_stl_text(spec, z_extent[1])
-    var = deck_variables(p, packing)
+    var = deck_variables(p, packing, blade_info["half_width_mm"])
     box = sim_box(p, blade_info, z_extent)
     inset = p["particle_diameter_mm"] * 1e-3
     var["box_walls"] = [(ax, box[2 * k] + inset, box[2 * k + 1] - inset) for k, ax in enumerate("xyz")]
@@ -195,7 +211,7 @@ def force_table(run_dir: Path, meta: Mapping[str, Any]) -> pd.DataFrame:
     travel_mm = s["time"] * p["speed_m_s"] * 1e3
     return pd.DataFrame({"time_s": s["time"], "displacement_mm": travel_mm - p["clearance_mm"],
                          "force_N": s["fz"], "bonds_intact": s["intact"], "bonds_intact_cut_plane": s["intact_cross"],
-                         "ends_connected": s["connected"], "particles": s["natoms"]})
+                         "bridged": s["connected"], "particles": s["natoms"]})
 
 
 def parse_run(run_dir: Path) -> dict[str, Any]:
@@ -230,9 +246,9 @@ def parse_run(run_dir: Path) -> dict[str, Any]:
     summary = {
         "f_max_N": float(ft["force_N"].iloc[i]),
         "displacement_at_f_max_mm": float(ft["displacement_mm"].iloc[i]),
-        "cut_complete": bool(reason == "severed" or int(ft["ends_connected"].iloc[-1]) == 0),
-        "severed_at_mm": (float(ft["displacement_mm"][ft["ends_connected"] == 0].iloc[0])
-                          if (ft["ends_connected"] == 0).any() else None),
+        "cut_complete": bool(reason == "severed" or int(ft["bridged"].iloc[-1]) == 0),
+        "severed_at_mm": (float(ft["displacement_mm"][ft["bridged"] == 0].iloc[0])
+                          if (ft["bridged"] == 0).any() else None),
         "stop_reason": reason,
         "bonds_total": total, "bonds_cut_plane": cross, "bonds_broken": int(len(breaks)),
         "bonds_per_particle": 2.0 * total / n0, "particles": n0, "lost_atoms": lost,

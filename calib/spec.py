@@ -59,6 +59,9 @@ SCHEMA: dict[str, dict[str, tuple[Any, str, str]]] = {
         "gap": (0.1, "nonneg", "bond formation gap tolerance, as a fraction of dp"),
         "pb_fa": (0.0, "nonneg", "bond friction angle (degrees, PFC 5's pb_fa): shear strength pb_coh - sigma "
                   "tan(pb_fa), sigma the bond's normal stress (tension > 0), so compression strengthens it; 0 = off"),
+        "pb_duct": (0.0, "nonneg", "bond ductility (0 = brittle): a bond at its strength yields and carries it "
+                    "(perfectly plastic) until its plastic displacement reaches pb_duct x its elastic limit "
+                    "(pb_ten/pb_kn in tension, pb_coh/pb_ks in shear), then breaks; fracture work x (1 + 2 pb_duct)"),
     },
     "blade": {
         "stl": ("blades/wedge_3mm_30deg.stl", "str", "blade STL (closed surface, edge along y at its lowest z)"),

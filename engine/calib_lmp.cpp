@@ -5,6 +5,7 @@
 //
 //   calib_bond create FIXID gap G rmul L kn KN ks KS ten T coh C [betan B] [betas B] [cut_x X]
 //                     [shell_r R shell_kmul K shell_smul S] [axial_kmul K axial_smul S] [local A] [fa DEG]
+//                     [duct D]
 //       Form bonds once between every pair whose surface gap is <= G (m) and install the bond force callback on the
 //       `fix FIXID all external pf/callback 1 1` defined earlier in the deck.  Bonds crossing the plane x = X are
 //       counted separately (the cut plane).
@@ -24,6 +25,12 @@
 // rotated with the contact plane each step.  Breaks when sigma = Fn/A + |Mb| Rb/I >= ten (tension/bending) or
 // tau = |Fs|/A + |Mt| Rb/J >= coh - sigma_n tan(fa) (shear/twist; sigma_n = Fn/A, tension > 0; `fa` PFC 5's pb_fa).  Optional viscous bond damping with critical ratios betan, betas:
 // c = 2 beta sqrt(m_eff k) on the relative normal/shear velocity (not counted in the strength check).
+// Ductile bond, `duct D` (D > 0; 0 = brittle): a bond that reaches a strength yields instead of breaking.  It keeps
+// carrying that strength (perfectly plastic return mapping: tension/bending scales Fn (if tensile) and Mb back onto
+// sigma A = ten A, the rest length growing by the plastic stretch; shear/twist scales Fs and Mt onto tau A =
+// (coh - sigma tan fa) A) and accumulates the excess it removes, as a multiple of the strength: p += excess/(ten A)
+// and excess/(coh A).  It breaks once p >= D, i.e. after a plastic displacement of D elastic-limit displacements
+// (ten/kn in pure tension, coh/ks in pure shear), so its fracture work is (1/2 + D) ten^2 A/kn in tension.
 // Per-bond multipliers (calib's effect library): bonds in an outer shell (midpoint further than shell_r from the x
 // axis: rind over pith) and axial anisotropy (1 + (mul - 1) cos^2 of the bond's angle to the straw axis).
 // Local damping (PFC 5, Cundall 1987), `local A`: after the bond forces, every force and moment component of every
@@ -89,13 +96,14 @@ struct Bonds {
   std::vector<double> fsx, fsy, fsz;  // shear force on atom 2
   std::vector<double> mbx, mby, mbz;  // bending moment on atom 2
   std::vector<double> mt;             // twisting moment on atom 2 about n
+  std::vector<double> ep;             // ductile bonds: accumulated plastic excess, in units of the strength
   std::vector<char> cross;            // crosses the cut plane
   size_t size() const { return t1.size(); }
   void remove(size_t k) {             // swap-remove bond k
     const size_t e = size() - 1;
     auto mv = [&](auto &v) { v[k] = v[e]; v.pop_back(); };
     mv(t1); mv(t2); mv(i); mv(j); mv(d0); mv(A); mv(knA); mv(ksA); mv(rb2); mv(rbm);
-    mv(cn); mv(cs); mv(tenA); mv(cohA); mv(dr); mv(mt); mv(cross);
+    mv(cn); mv(cs); mv(tenA); mv(cohA); mv(dr); mv(mt); mv(ep); mv(cross);
     mv(fsx); mv(fsy); mv(fsz); mv(mbx); mv(mby); mv(mbz);
   }
   void permute(const std::vector<unsigned> &p) {  // bond k becomes old bond p[k]
@@ -105,7 +113,7 @@ struct Bonds {
       v.swap(t);
     };
     ap(t1); ap(t2); ap(i); ap(j); ap(d0); ap(A); ap(knA); ap(ksA); ap(rb2); ap(rbm);
-    ap(cn); ap(cs); ap(tenA); ap(cohA); ap(dr); ap(mt); ap(cross);
+    ap(cn); ap(cs); ap(tenA); ap(cohA); ap(dr); ap(mt); ap(ep); ap(cross);
     ap(fsx); ap(fsy); ap(fsz); ap(mbx); ap(mby); ap(mbz);
   }
 };
@@ -125,6 +133,7 @@ struct Model {
   int dump_every = 0;
   double local_alpha = 0;  // local damping coefficient (0 = off)
   double tan_fa = 0;       // tan of the bond friction angle (0 = off)
+  double duct = 0;         // ductility D of the bonds (0 = brittle)
   double seconds = 0;     // wall time inside the bond callback
   double bond_steps = 0;  // number of bond updates done
 };
@@ -407,6 +416,47 @@ void local_damping(double *__restrict F, const double *__restrict V, double *__r
   }
 }
 
+// Ductile bonds: every bond of the block flagged in s.broken (a strength reached) is returned onto its strength
+// surface (see the header) and its rows recomputed from the corrected state; it stays flagged only if its
+// accumulated plastic excess reached the ductility.  Returns whether any bond of the block breaks.
+int yield_block(const Pass1Args &pa, Scratch &s, size_t k0, int m) {
+  Bonds &b = g.b;
+  Pass1Args again = pa;
+  again.adv = 0.0;  // re-apply the corrected state: rows only
+  int any = 0;
+  for (int q = 0; q < m; ++q) {
+    uint64_t &word = s.broken[q >> 6];
+    const uint64_t bit = (uint64_t)1 << (q & 63);
+    if (!(word & bit)) continue;
+    const size_t k = k0 + q;
+    const double ten = b.tenA[k], coh = b.cohA[k], q4 = b.rbm[k];
+    double fn = s.fn[q];
+    const double mb = norm({b.mbx[k], b.mby[k], b.mbz[k]});
+    const double sig = fn + mb * q4;
+    double excess = 0;
+    if (sig > ten) {
+      const double fn_new = fn > 0 ? fn * ten / sig : fn;
+      const double mscale = mb > 0 ? (fn > 0 ? ten / sig : (ten - fn) / (mb * q4)) : 1.0;
+      b.d0[k] += (fn - fn_new) / b.knA[k];
+      b.mbx[k] *= mscale; b.mby[k] *= mscale; b.mbz[k] *= mscale;
+      excess += (sig - ten) / ten;
+      fn = fn_new;
+    }
+    const double coh_eff = coh - g.tan_fa * fn;
+    const double tau = norm({b.fsx[k], b.fsy[k], b.fsz[k]}) + std::fabs(b.mt[k]) * q4 * 0.5;
+    if (coh_eff > 0 && tau > coh_eff) {
+      const double sc = coh_eff / tau;
+      b.fsx[k] *= sc; b.fsy[k] *= sc; b.fsz[k] *= sc; b.mt[k] *= sc;
+      excess += (tau - coh_eff) / coh;
+    }
+    b.ep[k] += excess;
+    if (coh_eff <= 0 || b.ep[k] >= g.duct) { any = 1; continue; }  // breaks: pass 2 records it
+    word &= ~bit;
+    pass1_block<Simd1>(again, s, k0, q, q + 1);  // this bond's rows (and fn) from the corrected state
+  }
+  return any;
+}
+
 // Force assembly and break check for every intact bond.  advance=false re-applies the state (setup call, same step).
 void bond_callback(void *, bigint step, int nlocal, int *, double **x, double **fext) {
   auto t0 = std::chrono::steady_clock::now();
@@ -457,6 +507,7 @@ void bond_callback(void *, bigint step, int nlocal, int *, double **x, double **
     // stored once per group.
     int any = 0;
     for (int w = 0; w < BLOCK / 64; ++w) any |= s.broken[w] != 0;
+    if (any && g.duct > 0) any = yield_block(pa, s, k0, m);  // yielding bonds carry their strength; some break
     if (any) {
       for (int q = 0; q < m; ++q) {
         if (!((s.broken[q >> 6] >> (q & 63)) & 1)) continue;
@@ -560,11 +611,13 @@ void bond_create(LAMMPS *lmp, const std::vector<std::string> &w) {
     else if (key == "axial_smul") axial_s = val;
     else if (key == "local") g.local_alpha = val;   // local damping coefficient
     else if (key == "fa") g.tan_fa = std::tan(val * M_PI / 180.0);  // friction angle (degrees)
+    else if (key == "duct") g.duct = val;           // ductility (plastic capacity in elastic-limit displacements)
     else die("calib_bond create: unknown keyword " + key);
   }
   if (kn <= 0 || ks <= 0 || ten <= 0 || coh <= 0 || rmul <= 0 || gap < 0 || shell_k <= 0 || shell_s <= 0 ||
-      axial_k <= 0 || axial_s <= 0 || !(g.local_alpha >= 0 && g.local_alpha < 1) || g.tan_fa < 0)
-    die("calib_bond create: kn, ks, ten, coh, rmul and multipliers must be > 0, gap >= 0 and 0 <= local < 1");
+      axial_k <= 0 || axial_s <= 0 || !(g.local_alpha >= 0 && g.local_alpha < 1) || g.tan_fa < 0 || !(g.duct >= 0))
+    die("calib_bond create: kn, ks, ten, coh, rmul and multipliers must be > 0, gap >= 0, duct >= 0 and "
+        "0 <= local < 1");
   g.lmp = lmp;
   Atom *atom = lmp->atom;
   const int nlocal = atom->nlocal;
@@ -610,6 +663,7 @@ void bond_create(LAMMPS *lmp, const std::vector<std::string> &w) {
       B.cohA.push_back((float)(smul * coh * A));
       for (auto *v : {&B.fsx, &B.fsy, &B.fsz, &B.mbx, &B.mby, &B.mbz}) v->push_back(0.0);
       B.mt.push_back(0.0);
+      B.ep.push_back(0.0);
       B.cross.push_back(!std::isnan(cut_x) && (x[i][0] - cut_x) * (x[j][0] - cut_x) < 0);
     }
   }

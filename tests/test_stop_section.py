@@ -70,7 +70,7 @@ def test_section_run_uses_the_crop_and_its_clamps():
     whole = make_packing(s.params)
     assert n == (np.abs(whole.x[:, 0]) <= 7e-3).sum()
     deck = job.files["cut.in"]
-    assert "ends -0.004 0.004" in deck  # clamps 3 mm inside the 14 mm section's ends
+    assert "ends -0.0025 0.0025" in deck  # the band the blade cuts in: 1.5 mm + one particle
     summ, ser, _ = _run(s)
     assert summ["particles"] == n and summ["cut_complete"]
 
@@ -87,7 +87,7 @@ def test_strength_multiplier_scales_both_strengths_in_the_deck():
     p1 = dict(s.params)
     p2 = dict(s.with_values({"pb_strength_mul": 2.5, "rind_thickness_mm": 0.5, "rind_strength_mul": 3.0}).params)
     pk = make_packing(p1)
-    v1, v2 = simulate.deck_variables(p1, pk), simulate.deck_variables(p2, pk)
+    v1, v2 = simulate.deck_variables(p1, pk, 1.5), simulate.deck_variables(p2, pk, 1.5)
     assert v2["pb_ten"] == pytest.approx(2.5 * v1["pb_ten"]) and v2["pb_coh"] == pytest.approx(2.5 * v1["pb_coh"])
     assert v2["pb_kn"] == v1["pb_kn"] and "shell_smul 3" in v2["bond_options"]  # the rind multiplies on top
     deck = simulate.build_job(s.with_values({"pb_strength_mul": 2.5})).files["cut.in"]
