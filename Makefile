@@ -3,7 +3,7 @@ VENV := .venv/bin
 CALIB := $(VENV)/calib
 OUT ?= out
 
-.PHONY: setup engine example test test-fast bench bench-engine bench-runner bench-calibrate bench-paper bench-pack bench-run workflow paper-ci paper paper-loop paper-tables section-check quasi-static clean
+.PHONY: setup engine example test test-fast bench bench-engine bench-runner bench-calibrate bench-paper bench-pack bench-run workflow paper-ci paper paper-loop paper-tables section-check quasi-static clean report-check
 
 setup:
 	@bash scripts/setup.sh
@@ -89,3 +89,16 @@ paper-tables: setup
 
 clean:
 	rm -rf $(OUT) engine/build .pytest_cache
+
+## The report on the paper's tables, rendered in headless Chromium (apt chromium); screenshot OUT/report-check/report.png.
+RC := $(OUT)/report-check
+REPORT_HEIGHT ?= 5000
+report-check: setup
+	rm -rf $(RC)
+	$(CALIB) steepest --results "$$($(VENV)/python -m calib.data table3_steepest.csv)" --target 199 --out $(RC)
+	$(CALIB) ccd --results "$$($(VENV)/python -m calib.data table5_ccd.csv)" --optimize --target 199 --out $(RC)
+	$(CALIB) report $(RC)
+	command -v chromium >/dev/null || (apt-get update -qq && apt-get install -y -qq chromium)
+	chromium --headless --no-sandbox --disable-gpu --hide-scrollbars --window-size=1200,$(REPORT_HEIGHT) \
+		--screenshot="$(abspath $(RC))/report.png" "file://$(abspath $(RC))/report.html" 2>/dev/null
+	@test -s $(RC)/report.png && echo "screenshot: $(RC)/report.png"

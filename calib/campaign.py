@@ -4,7 +4,8 @@
     [[factor]]  name (a run-spec key), low, high, scale = "log" | "linear", base (optional)
     [single_factor] levels = 5, alpha = 0.05
     [steepest]  n_steps = 5, step (coded units), start, factors, direction = {name = weight}
-    [ccd]       n_center = 5, scale ("auto" = each factor's own scale), elimination, verify_replicates
+    [ccd]       n_center = 5, scale ("auto" = each factor's own scale), elimination, alpha_out = 0.10 (elimination's
+                alpha), verify_replicates
     [verify]    measured (CSV path), condition (a run-spec key, e.g. diameter_mm), measured_column
 """
 from __future__ import annotations
@@ -26,7 +27,7 @@ STAGE_SCHEMA: dict[str, dict[str, tuple[Any, type | tuple]]] = {
     "steepest": {"n_steps": (5, int), "step": (0.25, (int, float)), "start": (-2, int), "factors": ([], list),
                  "direction": ({}, dict)},
     "ccd": {"n_center": (5, int), "scale": ("auto", str), "elimination": (False, bool),
-            "verify_replicates": (3, int), "factors": ([], list)},
+            "alpha_out": (0.10, (int, float)), "verify_replicates": (3, int), "factors": ([], list)},
     "verify": {"measured": ("", str), "condition": ("diameter_mm", str), "measured_column": ("f_max_N", str),
                "replicates": (3, int)},
 }
@@ -122,6 +123,9 @@ def load(path: Path) -> Campaign:
     if settings["single_factor"]["levels"] < 2:
         raise SpecError(f"{where}[single_factor].levels must be at least 2 (a factor with one level cannot be "
                         f"tested)")
+    if not 0 < settings["ccd"]["alpha_out"] < 1:
+        raise SpecError(f"{where}[ccd].alpha_out must be between 0 and 1, got {settings['ccd']['alpha_out']}; give "
+                        f"e.g. alpha_out = 0.10 (Design-Expert's default for backward elimination)")
     factors = []
     for i, ft in enumerate(data.get("factor", [])):
         if not isinstance(ft, Mapping):

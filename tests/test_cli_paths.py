@@ -29,12 +29,52 @@ def edit_csv(src: Path, dst: Path, line: int, col: str, text: str) -> Path:
 
 # ------------------------------------------------------------------ ccd --elimination printed a None pred R2
 def test_ccd_elimination_prints_missing_statistics_as_na(tmp_path):
-    res = calib(["ccd", "--results", TABLE5, "--elimination", "--out", tmp_path / "o"])
+    res = calib(["ccd", "--results", TABLE5, "--elimination", "--alpha-out", "0.05", "--out", tmp_path / "o"])
     assert res.code == 0, res.stderr
-    line = next(ln for ln in res.stdout.splitlines() if ln.startswith("R2 "))
-    assert "model F n/a p n/a" in line  # every term eliminated: no model F test
+    model = next(ln for ln in res.stdout.splitlines() if ln.startswith("Model "))
+    assert model.split()[-2:] == ["n/a", "n/a"]  # every term eliminated: no model F test
+    assert "removed AB (p 0.436), B^2 (p 0.209), B (p 0.763), A^2 (p 0.0984), A (p 0.385)" in res.stdout
     info = json.loads((tmp_path / "o" / "ccd" / "ccd_model.json").read_text())
     assert info["model_F"] is None and info["terms"][0]["term"] == "Intercept" and len(info["terms"]) == 1
+    assert any("no F test" in ln for ln in res.lines)
+
+
+# ------------------------------------------------------------------ Design-Expert's view of the CCD on the console
+def test_ccd_console_anova_fit_statistics_and_intervals(tmp_path):
+    res = calib(["ccd", "--results", TABLE5, "--optimize", "--target", "199", "--out", tmp_path])
+    assert res.code == 0, res.stderr
+    out = res.stdout.splitlines()
+    head = out.index(next(ln for ln in out if ln.startswith("source")))
+    assert out[head].split() == ["source", "sum_sq", "df", "mean_sq", "F", "p"]
+    assert [ln.split("  ")[0].strip() for ln in out[head + 1:head + 11]] == [
+        "Model", "A", "B", "AB", "A^2", "B^2", "Residual", "Lack of Fit", "Pure Error", "Cor Total"]
+    assert out[head + 1].split() == ["Model", "8256", "5", "1651", "1.342", "0.3483"]
+    assert out[head + 10].split() == ["Cor", "Total", "16867", "12"]
+    stats = "\n".join(out)
+    for cell in ("Std. Dev.  35.07", "C.V. %     18.33", "Predicted R²    -1.250", "Adeq Precision   4.226"):
+        assert cell in stats, cell
+    assert "predicted f_max_N 199.0  95% CI [162.6, 235.4]  95% PI [108.4, 289.6]" in stats
+    assert "adequate: no" in stats
+    warn = [ln for ln in res.lines if "not adequate" in ln]
+    assert len(warn) == 2 and all(ln.startswith("warning: model not adequate: ") for ln in warn)
+    assert "p = 0.348 > 0.05" in warn[0] and "predicted R² = -1.25 < 0" in warn[1]
+
+
+def test_ccd_region_default_sphere_and_the_factorial_range_warning(tmp_path):
+    out = tmp_path / "o"
+    check_clean_error(calib(["ccd", "--results", TABLE5, "--optimize", "--target", "245", "--out", out]), out,
+                      "rotatable sphere (radius 1.414)", "max 240.9", "--region axial")
+    res = calib(["ccd", "--results", TABLE5, "--optimize", "--target", "245", "--region", "axial", "--out", out])
+    assert res.code == 0, res.stderr
+    warn = [ln for ln in res.lines if "factorial range" in ln]
+    assert len(warn) == 1 and "B_coded = -1.414" in warn[0] and "radius 1.484" in warn[0]
+    man = json.loads((out / "ccd" / "manifest.json").read_text())
+    assert man["model"]["optimum"]["outside_factorial_range"] is True
+    assert man["model"]["optimum"]["region"]["name"] == "axial"
+    assert any("factorial range" in w for w in man["warnings"])
+    res = calib(["ccd", "--results", TABLE5, "--optimize", "--target", "199", "--region", "cube", "--out", out])
+    assert res.code == 0 and not any("factorial range" in ln for ln in res.lines)
+    assert "factorial cube" in res.stdout
 
 
 # ------------------------------------------------------------------ bad cells in --results were dropped silently

@@ -39,6 +39,46 @@ def test_ccd_on_the_papers_table(tmp_path):
     row = np.array([1, x[0], x[1], x[0] * x[1], x[0] ** 2, x[1] ** 2])
     assert row @ beta == pytest.approx(199, abs=1e-6)
     assert (tmp_path / "ccd" / "ccd_contour.png").exists()
+    # Design-Expert's ANOVA table and fit statistics, under the names the report reads
+    anova = pd.read_csv(tmp_path / "ccd" / "ccd_anova.csv")
+    assert list(anova.columns) == ["source", "sum_sq", "df", "mean_sq", "F", "p"]
+    assert list(anova["source"]) == ["Model", "A", "B", "AB", "A^2", "B^2", "Residual", "Lack of Fit", "Pure Error",
+                                     "Cor Total"]
+    a = anova.set_index("source")
+    assert a.loc["Model", "sum_sq"] + a.loc["Residual", "sum_sq"] == pytest.approx(a.loc["Cor Total", "sum_sq"])
+    assert a.loc["Residual", "sum_sq"] == pytest.approx(((y - X @ beta) ** 2).sum(), rel=1e-9)
+    assert a.loc["Model", "p"] == pytest.approx(info["model_p"], rel=1e-12)
+    assert a.loc["Lack of Fit", "p"] == pytest.approx(info["lack_of_fit_p"], rel=1e-12)
+    fs = info["fit_statistics"]
+    assert set(fs) == {"std_dev", "mean", "cv_pct", "press", "r2", "adj_r2", "pred_r2", "adeq_precision"}
+    assert fs["std_dev"] == pytest.approx(np.sqrt(a.loc["Residual", "mean_sq"]), rel=1e-12)
+    assert fs["mean"] == pytest.approx(y.mean()) and fs["r2"] == pytest.approx(r2, rel=1e-9)
+    lo, hi = opt["ci95"]
+    plo, phi = opt["pi95"]
+    assert plo < lo < 199 < hi < phi
+    # the adequacy gate: model p 0.35 and predicted R² -1.25, next to `calibrated`
+    man = json.loads((tmp_path / "ccd" / "manifest.json").read_text())
+    assert man["calibrated"] and man["adequate"] is False and info["adequate"] is False
+    assert len(man["adequacy_warnings"]) == 2 and man["adequacy_warnings"] == info["adequacy_warnings"]
+    assert all(any(w in m for m in man["warnings"]) for w in man["adequacy_warnings"])
+
+
+def test_ccd_alpha_out_from_the_campaign(tmp_path):
+    """[ccd].alpha_out sets elimination's alpha when --alpha-out is not given; --alpha-out wins."""
+    from calib.campaign import load
+    from calib.stages import workflow
+
+    spec = tmp_path / "c.toml"
+    spec.write_text(TINY.read_text().replace("[ccd]\n", "[ccd]\nalpha_out = 0.05\n"))
+    camp = load(spec)
+    assert camp.stage("ccd")["alpha_out"] == 0.05
+    assert load(TINY).stage("ccd")["alpha_out"] == 0.10
+    t5 = PAPER / "table5_ccd.csv"
+    model, _, info = workflow.ccd(camp, tmp_path / "a", results=t5, optimize=False, elimination=True)
+    assert model.terms == () and info["elimination"] == {"on": True, "alpha_out": 0.05}
+    model, _, info = workflow.ccd(camp, tmp_path / "b", results=t5, optimize=False, elimination=True,
+                                  alpha_out=0.10)
+    assert model.term_labels == ["A", "A^2"] and info["elimination"]["alpha_out"] == 0.10
 
 
 def test_steepest_on_the_papers_table(tmp_path):

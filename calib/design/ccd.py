@@ -4,6 +4,9 @@
 ``α = (2^k)^(1/4)`` so the prediction variance depends only on the distance from the centre (rotatable):
 α = 1.41421 for k=2, 1.68179 for k=3.  Standard order: factorial points in Yates order (first factor changes
 fastest), then axial points (-α, +α for each factor in turn), then the centre points.
+
+Regions a fitted surface is searched in (coded units): the factorial cube ``|x_j| <= 1``, the rotatable sphere
+``||x|| <= α`` (where a rotatable design supports its predictions) and the axial box ``|x_j| <= α``.
 """
 
 from __future__ import annotations
@@ -17,6 +20,20 @@ import pandas as pd
 
 from calib.design.factors import Factor, to_actual
 from calib.errors import SpecError
+
+REGIONS = {"cube": "factorial cube (|coded| <= 1)", "sphere": "rotatable sphere (radius α)",
+           "axial": "axial box (|coded| <= α)"}
+
+
+def design_alpha(coded) -> float:
+    """Axial distance of a design: the largest |coded| value of any run (1 for a factorial or face-centred CCD)."""
+    a = float(np.max(np.abs(np.asarray(coded, dtype=float)))) if np.size(coded) else 0.0
+    return a if a > 0 else 1.0
+
+
+def design_region(coded) -> str:
+    """The design's own region: ``"sphere"`` for a circumscribed CCD (α > 1), else ``"cube"``."""
+    return "sphere" if design_alpha(coded) > 1 + 1e-6 else "cube"
 
 
 def rotatable_alpha(k: int) -> float:

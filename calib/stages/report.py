@@ -1,92 +1,677 @@
-"""`calib report DIR`: every stage's manifest, tables and figures in one Markdown file and its HTML rendering."""
+"""`calib report DIR`: every stage's manifest, tables and figures as one document, report.html and report.md.
+
+The stages' files are read into a plain document (sections of a decision sentence, facts, tables of formatted
+cells, figures and warnings); report.html is rendered from a Jinja2 template (calib/templates/report.html.j2),
+report.md from the same document (for diffs). Numbers have 4 significant digits, p-values 4 decimals; figures are
+relative links into the stage folders, so the report stays whole when OUT is moved.
+"""
 from __future__ import annotations
 
-import html
+import hashlib
 import json
+import math
+from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any, Mapping, Sequence
 
 import pandas as pd
 
 from ..errors import InputError
 from ..io import atomic_write_text
+from .figures import FIGURES, unit_of
 
-STAGES = [("single_factor", "Single-factor screening (one-way ANOVA)", ["single_factor.csv"], ["main_effects.png"]),
-          ("steepest", "Steepest ascent", ["steepest.csv"], []),
-          ("ccd", "Central composite design and response surface", ["ccd_terms.csv", "ccd_design.csv"],
-           ["ccd_contour.png"]),
-          ("verify", "Verification against measurements", ["verify.csv"], ["parity.png"])]
+TEMPLATE_DIR = Path(__file__).resolve().parents[1] / "templates"
+TEMPLATE = "report.html.j2"
+
+STAGES = [("single_factor", "Single-factor screening (one-way ANOVA)"),
+          ("steepest", "Steepest ascent"),
+          ("ccd", "Central composite design and response surface"),
+          ("verify", "Verification against measurements")]
+
+NA = "n/a"
 
 
-def _table(path: Path) -> str:
-    df = pd.read_csv(path, keep_default_na=False, na_values=[""])
-    df = df.astype({c: object for c in df.columns if df[c].isna().any()}).fillna("")  # blank, not "nan"
-    return df.to_markdown(index=False, floatfmt=".4g") if hasattr(df, "to_markdown") else df.to_string(index=False)
+# ------------------------------------------------------------------ formatting
+def _finite(v) -> bool:
+    try:
+        return v is not None and not isinstance(v, bool) and math.isfinite(float(v))
+    except (TypeError, ValueError):
+        return False
 
 
-def write_report(out: Path) -> Path:
+def num(v, digits: int = 4, whole: bool = True) -> str:
+    """``digits`` significant digits, whole numbers from 10^digits up to 10^6, an exponent beyond; n/a if undefined.
+
+    ``whole``: a whole number below 10^6 is written without decimals (a count, a step, a level)."""
+    if isinstance(v, bool):
+        return "yes" if v else "no"
+    if not _finite(v):
+        return NA
+    v = float(v)
+    if v == 0:
+        return "0"
+    if whole and v.is_integer() and abs(v) < 1e6:
+        return str(int(v))
+    mag = math.floor(math.log10(abs(v)))
+    if not -3 <= mag < 6:
+        m, e = f"{v:.{digits - 1}e}".split("e")
+        return f"{m.rstrip('0').rstrip('.')}e{int(e)}"
+    return f"{v:.{max(0, digits - 1 - mag)}f}"
+
+
+def plain(v) -> str:
+    """:func:`num` without trailing zeros, for a sentence: 6.5, 20869, 0.41."""
+    s = num(v)
+    return s.rstrip("0").rstrip(".") if "." in s and "e" not in s else s
+
+
+def pval(p) -> str:
+    """A p-value as Design-Expert prints it: 4 decimals, ``< 0.0001`` below that."""
+    if not _finite(p):
+        return NA
+    return "< 0.0001" if float(p) < 1e-4 else f"{float(p):.4f}"
+
+
+def pct(v) -> str:
+    """A fraction as a percentage with 3-4 significant digits."""
+    return num(100 * float(v)) if _finite(v) else NA
+
+
+def _name_unit(name: str) -> str:
+    u = unit_of(name)
+    return f"{name} = {{}} {u}" if u else f"{name} = {{}}"
+
+
+def _setting(values: Mapping[str, Any]) -> str:
+    """``ball_facet_kn = 20000 N/m, ball_facet_ks = 1e5 N/m``"""
+    return ", ".join(_name_unit(k).format(plain(v) if _finite(v) else v) for k, v in values.items())
+
+
+def _names(items: Sequence[str]) -> str:
+    items = list(items)
+    return items[0] if len(items) == 1 else ", ".join(items[:-1]) + " and " + items[-1]
+
+
+def _interval(v) -> tuple[float, float] | None:
+    """(low, high) from ``[lo, hi]``, ``{"low"/"lo"/"lower", "high"/"hi"/"upper"}``; None otherwise."""
+    if isinstance(v, Mapping):
+        lo = next((v[k] for k in ("low", "lo", "lower") if k in v), None)
+        hi = next((v[k] for k in ("high", "hi", "upper") if k in v), None)
+        v = [lo, hi]
+    if isinstance(v, (list, tuple)) and len(v) == 2 and all(_finite(x) for x in v):
+        return float(v[0]), float(v[1])
+    return None
+
+
+def _response(name: str) -> str:
+    return "F_max" if name == "f_max_N" else name
+
+
+# ------------------------------------------------------------------ the document
+@dataclass
+class Table:
+    caption: str
+    columns: list[tuple[str, str]]          # (label, unit)
+    rows: list[list[str]]
+    numeric: list[bool]
+    highlight: list[bool] = field(default_factory=list)
+    note: str = ""
+
+
+@dataclass
+class Figure:
+    src: str
+    caption: str
+    number: int = 0
+
+
+@dataclass
+class Section:
+    key: str
+    title: str
+    decision: str
+    facts: list[tuple[str, str]] = field(default_factory=list)
+    tables: list[Table] = field(default_factory=list)
+    figures: list[Figure] = field(default_factory=list)
+    warnings: list[str] = field(default_factory=list)
+
+
+@dataclass
+class Document:
+    title: str
+    sections: list[Section]
+    identity: Table
+    template: str
+
+
+def table(caption: str, columns: Sequence[tuple[str, str]], rows: Sequence[Sequence[Any]],
+          numeric: Sequence[bool] | None = None, highlight: Sequence[bool] = (), note: str = "") -> Table:
+    """A table of already formatted cells (``str``); other cells are formatted with :func:`num`, a column's whole
+    numbers without decimals only when all its numbers are whole."""
+    rows = [list(r) for r in rows]
+    whole = [all(float(r[j]).is_integer() for r in rows if j < len(r) and _finite(r[j]))
+             for j in range(max((len(r) for r in rows), default=0))]
+    cells = [[c if isinstance(c, str) else num(c, whole=whole[j]) for j, c in enumerate(r)] for r in rows]
+    if numeric is None:
+        numeric = [i > 0 for i in range(len(columns))]
+    return Table(caption, [tuple(c) for c in columns], cells, list(numeric), list(highlight), note)
+
+
+def _read_json(path: Path) -> dict:
+    try:
+        return json.loads(path.read_text())
+    except (OSError, ValueError) as exc:
+        raise InputError(f"{path}: not a readable manifest ({exc}); rerun that stage") from None
+
+
+def _csv(path: Path) -> pd.DataFrame | None:
+    return pd.read_csv(path) if path.is_file() else None
+
+
+def _figures(out: Path, stage: str, fallback: Sequence[tuple[str, str]] = ()) -> list[Figure]:
+    figs = [Figure(f"{stage}/{f}", cap) for f, cap in FIGURES.get(stage, []) if (out / stage / f).is_file()]
+    if not figs:
+        figs = [Figure(f"{stage}/{f}", cap) for f, cap in fallback if (out / stage / f).is_file()]
+    return figs
+
+
+def _warnings(*lists) -> list[str]:
+    """The warnings once each; one that only prefixes another (``model not adequate: <w>``) is left out."""
+    seen: list[str] = []
+    for ws in lists:
+        for w in ws or ():
+            if w and str(w) not in seen:
+                seen.append(str(w))
+    return [w for w in seen if not any(v != w and w.endswith(": " + v) for v in seen)]
+
+
+def _term(label: str) -> str:
+    return str(label).replace("^2", "²").replace("^3", "³")
+
+
+def _significance(p, alpha: float) -> str:
+    if not _finite(p):
+        return NA
+    if p < min(alpha, 0.01):
+        return "significant (p < 0.01)"
+    return f"significant (p < {alpha:g})" if p < alpha else "not significant"
+
+
+# ------------------------------------------------------------------ stages
+def _single_factor(out: Path, man: dict) -> Section:
+    alpha = float(man.get("alpha", 0.05))
+    resp = man.get("response", "f_max_N")
+    sig = list(man.get("significant", []))
+    fixed = man.get("fixed", {}) or {}
+    rows, levels = man.get("table", []), []
+    one = len(sig) == 1
+    if sig:
+        decision = (f"At α = {alpha:g}, {_names(sig)} {'is' if one else 'are'} significant for {_response(resp)} "
+                    f"(one-way ANOVA) and {'goes' if one else 'go'} on to the steepest ascent")
+    else:
+        decision = f"No factor is significant for {_response(resp)} at α = {alpha:g} (one-way ANOVA)"
+    if not sig:
+        decision += "; name the factors to climb in [steepest].factors."
+    elif fixed:
+        held = "stays at its base value" if len(fixed) == 1 else "stay at their base values"
+        decision += f"; {_names(list(fixed))} {held}."
+    else:
+        decision += "."
+    anova = table("One-way ANOVA of each factor's sweep",
+                  [("Factor", ""), ("Unit", ""), ("df between", ""), ("df within", ""), ("F-value", ""),
+                   ("p-value", ""), ("Significance", "")],
+                  [[r["factor"], unit_of(r["factor"]) or "–", r["df_between"], r["df_within"], r["F"], pval(r["p"]),
+                    _significance(r["p"], alpha)] for r in rows],
+                  numeric=[False, False, True, True, True, True, False],
+                  highlight=[r["factor"] in sig for r in rows])
+    for r in rows:
+        for lv in r.get("levels", []):
+            n = lv.get("n") or 0
+            se = lv["sd"] / math.sqrt(n) if _finite(lv.get("sd")) and n > 1 else None
+            levels.append([r["factor"], lv["value"], unit_of(r["factor"]) or "–", lv["mean"], lv["sd"], se, n,
+                           pct(lv["frac_cut"]) if _finite(lv.get("frac_cut")) else "–"])
+    runit = unit_of(resp)
+    cols = [("Factor", ""), ("Level", ""), ("Unit", ""), ("Mean", runit), ("SD", runit), ("SE", runit), ("n", ""),
+            ("Cut through", "%")]
+    if all(r[-1] == "–" for r in levels):  # no cut column in the results
+        cols, levels = cols[:-1], [r[:-1] for r in levels]
+    level_t = table(f"Mean {_response(resp)} per level", cols, levels,
+                    numeric=[False, True, False, True, True, True, True, True][:len(cols)])
+    sec = Section("single_factor", "", decision, tables=[anova, level_t])
+    if man.get("factors"):
+        sec.tables.insert(0, table("Factors screened", [("Factor", ""), ("Unit", ""), ("Scale", ""), ("Low", ""),
+                                                        ("High", ""), ("Base", "")],
+                                   [[f["name"], unit_of(f["name"]) or "–", f.get("scale", "–"), f.get("low"),
+                                     f.get("high"), f.get("base") if _finite(f.get("base")) else "–"]
+                                    for f in man["factors"]],
+                                   numeric=[False, False, False, True, True, True]))
+    if fixed:
+        sec.tables.append(table("Base values held by the factors that are not significant",
+                                [("Parameter", ""), ("Value", ""), ("Unit", "")],
+                                [[k, v, unit_of(k) or "–"] for k, v in fixed.items()], numeric=[False, True, False]))
+    sec.figures = _figures(out, "single_factor", [("main_effects.png", "Main effects: mean ± SD per level.")])
+    return sec
+
+
+def _steepest(out: Path, man: dict) -> Section:
+    resp, target = man.get("response", "f_max_N"), man.get("target")
+    runit = unit_of(resp)
+    levels = man.get("ccd_levels", {}) or {}
+    names = list(levels)
+    rows = man.get("table", [])
+    best = man.get("best_step")
+    steps = man.get("ccd_steps", [])
+    brow = next((r for r in rows if r.get("step") == best), {})
+    decision = (f"Step {best} ({_setting({n: brow.get(n) for n in names})}) comes closest to the target "
+                f"{num(target)} {runit} (mean {num(brow.get('mean'))} {runit}, relative error "
+                f"{num(brow.get('rel_error_pct'))} %)")
+    if len(steps) == 3:
+        decision += f"; steps {steps[0]} and {steps[2]} set the CCD's −1 and +1 levels."
+    else:
+        decision += "."
+    path = table("Steepest-ascent path",
+                 [("Step", ""), *[(n, unit_of(n)) for n in names], (f"Mean {_response(resp)}", runit),
+                  ("SD", runit), ("n", ""), ("Relative error", "%")],
+                 [[r.get("step"), *[r.get(n) for n in names], r.get("mean"),
+                   r.get("sd") if _finite(r.get("sd")) else "–", r.get("n"), r.get("rel_error_pct")] for r in rows],
+                 highlight=[r.get("step") == best for r in rows],
+                 note=f"Relative error = |mean − target| / target, target {num(target)} {runit}.")
+    lv = table("Levels of the central composite design",
+               [("Factor", ""), ("Unit", ""), ("−1 (low)", ""), ("0 (centre)", ""), ("+1 (high)", "")],
+               [[n, unit_of(n) or "–", v["low"], v["center"], v["high"]] for n, v in levels.items()],
+               numeric=[False, False, True, True, True])
+    sec = Section("steepest", "", decision, tables=[path, lv])
+    d = man.get("direction")
+    if d:
+        sec.tables.append(table(f"Direction ({d.get('source', 'spec')}), coded units per step",
+                                [("Factor", ""), ("Unit vector", ""), ("Increment per step", "coded")],
+                                [[k, v, (d.get("increments") or {}).get(k)] for k, v in d.get("unit", {}).items()],
+                                numeric=[False, True, True]))
+    if man.get("fixed"):
+        sec.tables.append(table("Held fixed", [("Parameter", ""), ("Value", ""), ("Unit", "")],
+                                [[k, v, unit_of(k) or "–"] for k, v in man["fixed"].items()],
+                                numeric=[False, True, False]))
+    sec.figures = _figures(out, "steepest")
+    return sec
+
+
+_BLANK = {"Residual": ("F", "p"), "Pure Error": ("F", "p"), "Cor Total": ("mean_sq", "F", "p")}
+
+
+def _anova_rows(out: Path, model: dict) -> tuple[list[dict], str]:
+    """Design-Expert's ANOVA rows: ccd_anova.csv, else the model's ``anova``, else Type II + lack of fit."""
+    a = _csv(out / "ccd" / "ccd_anova.csv")
+    if a is not None:
+        return a.to_dict(orient="records"), "Type III (partial) sums of squares"
+    if model.get("anova"):
+        return [{**r, "p": r.get("p", r.get("PR(>F)"))} for r in model["anova"]], "Type III (partial) sums of squares"
+    rows = [{"source": "Model", "sum_sq": None, "df": model.get("df_model"), "mean_sq": None,
+             "F": model.get("model_F"), "p": model.get("model_p")}]
+    resid = None
+    for r in model.get("anova_type2", []):
+        ms = r["sum_sq"] / r["df"] if _finite(r.get("sum_sq")) and r.get("df") else None
+        row = {"source": r["source"], "sum_sq": r.get("sum_sq"), "df": r.get("df"), "mean_sq": ms,
+               "F": r.get("F"), "p": r.get("PR(>F)")}
+        if r["source"] == "Residual":
+            resid = row
+        else:
+            rows.append(row)
+    lof = model.get("lack_of_fit") or {}
+    if resid is not None:
+        rows.append(resid)
+        if _finite(model.get("model_F")) and _finite(resid["mean_sq"]):
+            rows[0]["mean_sq"] = model["model_F"] * resid["mean_sq"]
+            rows[0]["sum_sq"] = rows[0]["mean_sq"] * (model.get("df_model") or 0)
+    if lof:
+        rows.append({"source": "Lack of Fit", "sum_sq": lof.get("ss_lof"), "df": lof.get("df_lof"),
+                     "mean_sq": lof["ss_lof"] / lof["df_lof"] if lof.get("df_lof") else None,
+                     "F": lof.get("F"), "p": lof.get("p")})
+        rows.append({"source": "Pure Error", "sum_sq": lof.get("ss_pe"), "df": lof.get("df_pe"),
+                     "mean_sq": lof["ss_pe"] / lof["df_pe"] if lof.get("df_pe") else None, "F": None, "p": None})
+    if resid is not None and _finite(rows[0]["sum_sq"]):
+        rows.append({"source": "Cor Total", "sum_sq": rows[0]["sum_sq"] + resid["sum_sq"],
+                     "df": model.get("n_runs", 0) - 1, "mean_sq": None, "F": None, "p": None})
+    return rows, "Type II sums of squares"
+
+
+def _coding(design: pd.DataFrame | None, model: dict) -> list:
+    """Factors of the coded columns (inferred from the design's actual-value columns), or None."""
+    if design is None:
+        return None
+    from ..stats import infer_factors
+
+    try:
+        return infer_factors(design, list(model.get("factor_cols", [])), model.get("response", "f_max_N"))
+    except (KeyError, ValueError, TypeError):
+        return None
+
+
+def _ccd(out: Path, man: dict) -> Section:
+    d = out / "ccd"
+    model = _read_json(d / "ccd_model.json") if (d / "ccd_model.json").is_file() else dict(man.get("model") or {})
+    resp = model.get("response", "f_max_N")
+    runit = unit_of(resp)
+    sq = f"{runit}²" if runit else ""
+    letters = model.get("letters", {})              # {"A": "A_coded", ...}
+    design = _csv(d / "ccd_design.csv")
+    facs = _coding(design, model)
+    opt = model.get("optimum") or man.get("model", {}).get("optimum")
+    adequacy = _warnings(man.get("adequacy_warnings"), model.get("adequacy_warnings"))
+
+    # decision
+    mp, lp = model.get("model_p"), model.get("lack_of_fit_p")
+    dec = [f"The quadratic model of {_response(resp)} is "
+           + (("significant" if mp < 0.05 else "not significant") + f" (F = {num(model.get('model_F'))}, "
+              f"p = {pval(mp)})" if _finite(mp) else "without an F test")]
+    dec.append("lack of fit is " + (("significant" if lp < 0.05 else "not significant") + f" (p = {pval(lp)})"
+                                    if _finite(lp) else "not tested"))
+    if opt and opt.get("actual"):
+        dec.append(f"{_response(resp)} = {num(opt['target'])} {runit} is met nearest the design centre at "
+                   f"{_setting(opt['actual'])}")
+    elif opt:
+        dec.append(f"{_response(resp)} = {num(opt['target'])} {runit} is met nearest the centre at coded "
+                   + ", ".join(f"{k} = {num(v)}" for k, v in opt.get("coded", {}).items()))
+    decision = "; ".join(dec)
+    if adequacy:
+        decision += " — but the model fails the adequacy check (warnings below)" + (
+            ", so test this point before trusting it." if opt else ".")
+    else:
+        decision += "."
+    sec = Section("ccd", "", decision)
+
+    # facts
+    sec.facts.append(("Model", f"{_response(resp)} ({runit}) = " + _equation(model) if model.get("terms") else NA))
+    sec.facts.append(("Runs", f"{model.get('n_runs', NA)} ({model.get('df_model', NA)} model df, "
+                              f"{model.get('df_resid', NA)} residual df)"))
+    el = model.get("elimination") or {}
+    if el:
+        sec.facts.append(("Backward elimination", f"on, α out {num(el.get('alpha_out'))}" if el.get("on") else "off"))
+    if model.get("eliminated"):
+        sec.facts.append(("Eliminated (backward, hierarchical)",
+                          ", ".join(f"{e['term']} (p = {pval(e.get('p'))})" for e in model["eliminated"])))
+
+    # coding
+    if facs:
+        alpha = max(float(design[c].abs().max()) for c in model.get("factor_cols", []))
+        from ..design.factors import coded_to_actual
+
+        sec.tables.append(table(
+            "Factors and their coding",
+            [("Factor", ""), ("Name", ""), ("Unit", ""), ("Scale", ""), (f"−α ({num(alpha)})", ""), ("−1", ""),
+             ("0", ""), ("+1", ""), (f"+α ({num(alpha)})", "")],
+            [[L, f.name, unit_of(f.name) or "–", f.scale, *[coded_to_actual(c, f) for c in (-alpha, -1, 0, 1, alpha)]]
+             for L, f in zip(letters, facs)],
+            numeric=[False, False, False, False, True, True, True, True, True]))
+
+    # ANOVA
+    rows, kind = _anova_rows(out, model)
+    cells, hl = [], []
+    for r in rows:
+        src = str(r.get("source"))
+        blank = _BLANK.get(src, ())
+        note = ""
+        if src in ("Model", "Lack of Fit") and _finite(r.get("p")):
+            note = "significant" if r["p"] < 0.05 else "not significant"
+        cells.append([_term(src), r.get("sum_sq"), num(r.get("df")) if _finite(r.get("df")) else "",
+                      "" if "mean_sq" in blank else r.get("mean_sq"), "" if "F" in blank else r.get("F"),
+                      "" if "p" in blank else pval(r.get("p")), note])
+        hl.append(src == "Model")
+    sec.tables.append(table(f"ANOVA for the quadratic model of {_response(resp)} ({kind})",
+                            [("Source", ""), ("Sum of squares", sq), ("df", ""), ("Mean square", sq),
+                             ("F-value", ""), ("p-value", ""), ("", "")], cells,
+                            numeric=[False, True, True, True, True, True, False], highlight=hl))
+
+    # fit statistics
+    fs = dict(model.get("fit_statistics") or {})
+    for k in ("r2", "adj_r2", "pred_r2", "press"):
+        fs.setdefault(k, model.get(k))
+    labels = [("std_dev", "Std. Dev.", runit), ("mean", "Mean", runit), ("cv_pct", "C.V.", "%"),
+              ("press", "PRESS", sq), ("r2", "R²", ""), ("adj_r2", "Adjusted R²", ""),
+              ("pred_r2", "Predicted R²", ""), ("adeq_precision", "Adeq Precision", "")]
+    sec.tables.append(table("Fit statistics", [("Statistic", ""), ("Value", ""), ("Unit", "")],
+                            [[lab, fs.get(k), u or "–"] for k, lab, u in labels if k in fs],
+                            numeric=[False, True, False]))
+
+    # coefficients
+    from scipy import stats
+
+    df_r = model.get("df_resid") or 0
+    t975 = float(stats.t.ppf(0.975, df_r)) if df_r > 0 else float("nan")
+    crow = []
+    for t in model.get("terms", []):
+        se = t.get("std_err")
+        lo = t["coef"] - t975 * se if _finite(se) and _finite(t975) else None
+        hi = t["coef"] + t975 * se if _finite(se) and _finite(t975) else None
+        crow.append([_term(t["term"]), t["coef"], se, lo, hi, t.get("t"), pval(t.get("p"))])
+    sec.tables.append(table("Coefficients in terms of coded factors",
+                            [("Term", ""), ("Estimate", runit), ("Std. error", runit), ("95 % CI low", runit),
+                             ("95 % CI high", runit), ("t-value", ""), ("p-value", "")], crow))
+
+    # optimum
+    if opt:
+        coded, actual = opt.get("coded") or {}, opt.get("actual") or {}
+        letter = {col: L for L, col in letters.items()}
+        names = list(actual) or list(coded)
+        orow = [[letter.get(col, col), name, unit_of(name) or "–", c, actual.get(name, NA)]
+                for (col, c), name in zip(coded.items(), names)]
+        sec.tables.append(table(f"Chosen point ({str(opt.get('rule', '')).replace('_', ' ')})",
+                                [("Factor", ""), ("Name", ""), ("Unit", ""), ("Coded", ""), ("Actual", "")], orow,
+                                numeric=[False, False, False, True, True]))
+        q = [["Target", opt.get("target"), runit], ["Predicted", opt.get("predicted"), runit]]
+        for key, lab in (("ci95", "95 % confidence interval"), ("pi95", "95 % prediction interval")):
+            iv = _interval(opt.get(key))
+            if iv:
+                q.append([lab, f"{num(iv[0])} – {num(iv[1])}", runit])
+        q.append(["Distance from the centre", opt.get("distance_coded"), "coded"])
+        region = opt.get("region") or {}
+        if region.get("label") or region.get("name"):
+            q.append(["Search region", str(region.get("label") or region.get("name")), "coded"])
+        if "outside_factorial_range" in opt:
+            q.append(["Outside the factorial range (±1)", "yes" if opt["outside_factorial_range"] else "no", "–"])
+        q.append(["Optimiser converged", "yes" if opt.get("success") else "no", "–"])
+        v = model.get("verification")
+        if v:
+            q.append([f"Verification runs (n = {v.get('n')}), mean", v.get("mean"), runit])
+            q.append(["Verification relative error", pct(v.get("relative_error")), "%"])
+        sec.tables.append(table("Prediction at the chosen point", [("Quantity", ""), ("Value", ""), ("Unit", "")],
+                                q, numeric=[False, True, False]))
+
+    # runs with diagnostics
+    diag = _csv(d / "ccd_diagnostics.csv")
+    if diag is not None:
+        fcols = list(model.get("factor_cols", []))
+        acols = [c for c in diag.columns if c not in fcols and c not in (
+            "run", "actual", "predicted", "residual", "leverage", "studentized_internal", "studentized_external",
+            "cooks_distance")]
+        cols = [("Run", ""), *[(f"{L} (coded)", "") for L in letters], *[(c, unit_of(c)) for c in acols],
+                ("Actual", runit), ("Predicted", runit), ("Residual", runit), ("Leverage", ""),
+                ("Ext. studentized residual", ""), ("Cook's distance", "")]
+        rows_ = [[r["run"], *[r[c] for c in fcols], *[r[c] for c in acols], r["actual"], r["predicted"],
+                  r["residual"], r["leverage"], r["studentized_external"], r["cooks_distance"]]
+                 for r in diag.to_dict(orient="records")]
+        sec.tables.append(table("Design runs and diagnostics", cols, rows_))
+    elif design is not None:
+        sec.tables.append(table("Design runs", [(c, unit_of(c)) for c in design.columns],
+                                design.astype(object).where(design.notna(), "–").values.tolist(),
+                                numeric=[pd.api.types.is_numeric_dtype(design[c]) for c in design.columns]))
+    sec.figures = _figures(out, "ccd", [("ccd_contour.png", "Target contour (coded units).")])
+    if not opt:  # no target: the contour shows the surface and the design points only
+        for f in sec.figures:
+            if f.src.endswith("ccd_contour_actual.png"):
+                f.caption = ("Contours of the predicted response over the two factors in actual units (labelled "
+                             "levels); dots: the design points (numbers: replicates).")
+    sec.warnings = _warnings(adequacy, man.get("warnings"), model.get("warnings"), (opt or {}).get("warnings"))
+    return sec
+
+
+def _equation(model: dict) -> str:
+    terms = model.get("terms", [])
+    s = ""
+    for t in terms:
+        c = t.get("coef")
+        name = "" if t["term"] == "Intercept" else " " + _term(t["term"])
+        if not s:
+            s = f"{num(c)}{name}"
+        else:
+            s += f" {'−' if _finite(c) and c < 0 else '+'} {num(abs(c)) if _finite(c) else NA}{name}"
+    letters = model.get("letters", {})
+    return s + (" (coded: " + ", ".join(f"{k} = {v}" for k, v in letters.items()) + ")" if letters else "")
+
+
+def _verify(out: Path, man: dict) -> Section:
+    t = _csv(out / "verify" / "verify.csv")
+    rows = t.to_dict(orient="records") if t is not None else man.get("table", [])
+    cond = next((k for k in (rows[0] if rows else {}) if k not in (
+        "measured_N", "simulated_N", "simulated_sd", "n", "relative_error")), "condition")
+    worst = max((r for r in rows if _finite(r.get("relative_error"))), key=lambda r: r["relative_error"],
+                default=None)
+    decision = f"With the calibrated parameters the simulation gives an RMSE of {num(man.get('rmse_N'))} N"
+    if worst is not None:
+        decision += (f"; the largest relative error is {pct(worst['relative_error'])} % at {cond} = "
+                     f"{plain(worst[cond])}{(' ' + unit_of(cond)) if unit_of(cond) else ''}.")
+    else:
+        decision += "."
+    sec = Section("verify", "", decision)
+    sec.tables.append(table("Measured vs simulated peak cutting force",
+                            [(cond, unit_of(cond)), ("Measured F_max", "N"), ("Simulated F_max", "N"), ("SD", "N"),
+                             ("n", ""), ("Relative error", "%")],
+                            [[r.get(cond), r.get("measured_N"), r.get("simulated_N"),
+                              r.get("simulated_sd") if _finite(r.get("simulated_sd")) else "–",
+                              r.get("n") if _finite(r.get("n")) else "–", pct(r.get("relative_error"))]
+                             for r in rows], numeric=[True] * 6))
+    cal = man.get("calibrated") or {}
+    if cal:
+        sec.tables.append(table("Calibrated parameters", [("Parameter", ""), ("Value", ""), ("Unit", "")],
+                                [[k, v, unit_of(k) or "–"] for k, v in cal.items()], numeric=[False, True, False]))
+    sec.facts.append(("Measurements", str(man.get("measured", NA))))
+    sec.figures = _figures(out, "verify", [("parity.png", "Simulated vs measured F_max (error bars: ± one SD of "
+                                                          "the seeds); the dashed line is simulated = measured.")])
+    return sec
+
+
+def _extra(d: Path, man: dict) -> Section:
+    """A stage that describes itself (calibrate, loop): title, summary lines, its figures."""
+    sec = Section(d.name, str(man.get("title", d.name)), "; ".join(map(str, man["summary_lines"][:1])) or "–")
+    sec.facts = [("", str(ln)) for ln in man["summary_lines"][1:]]
+    sec.figures = [Figure(f"{d.name}/{f.name}", f.stem.replace("_", " ")) for f in sorted(d.glob("*.png"))]
+    sec.warnings = _warnings(man.get("warnings"))
+    return sec
+
+
+def _identity(rows: list[tuple[str, dict]], template_id: str) -> Table:
+    from .. import __version__
+
+    out = []
+    for title, man in rows:
+        eng = man.get("engine")
+        if not eng:
+            engine = "none: stored results analysed"
+        elif "error" in eng:
+            engine = f"not available ({eng['error']})"
+        else:
+            engine = ", ".join(f"{k} {v}" for k, v in eng.items())
+        out.append([title, engine, str(man.get("template_hash") or "–"), str(man.get("results") or "–")])
+    return table(f"Engine and templates (calib {__version__}; report template {template_id})",
+                 [("Stage", ""), ("Engine", ""), ("Deck templates (hash)", ""), ("Results analysed", "")], out,
+                 numeric=[False] * 4)
+
+
+def _template_id() -> str:
+    data = (TEMPLATE_DIR / TEMPLATE).read_bytes()
+    return f"{TEMPLATE} sha256:{hashlib.sha256(data).hexdigest()[:16]}"
+
+
+def build_document(out: Path) -> Document:
+    """Read every stage found in OUT into a :class:`Document`; InputError when OUT has none."""
     out = Path(out)
-    found = [s for s in STAGES if (out / s[0] / "manifest.json").exists()]
-    known = {s[0] for s in STAGES}
-    extra = sorted(d for d in out.iterdir() if d.is_dir() and d.name not in known and (d / "manifest.json").exists()
-                   and "summary_lines" in json.loads((d / "manifest.json").read_text())) if out.is_dir() else []
+    known = {s for s, _ in STAGES}
+    found = [(s, t) for s, t in STAGES if (out / s / "manifest.json").is_file()]
+    extra = []
+    if out.is_dir():
+        for d in sorted(p for p in out.iterdir() if p.is_dir() and p.name not in known):
+            if (d / "manifest.json").is_file():
+                man = _read_json(d / "manifest.json")
+                if "summary_lines" in man:
+                    extra.append((d, man))
     if not found and not extra:
         raise InputError(f"{out}: no stage manifests found (run calib single-factor/steepest/ccd/verify with "
                          f"--out {out} first)")
-    lines = [f"# calib report: {out.name}", ""]
-    for stage, title, tables, figs in found:
-        man = json.loads((out / stage / "manifest.json").read_text())
-        lines += [f"## {title}", ""]
-        eng = man.get("engine", {})
-        lines.append(f"- seeds: {man.get('seeds')}; target F_max: {man.get('target_f_max_N')} N; engine: "
-                     f"{eng.get('calib_lmp', eng)}; templates: {man.get('template_hash')}")
-        if stage == "single_factor":
-            lines.append(f"- decision: significant factors **{', '.join(man['significant']) or 'none'}**; fixed "
-                         f"values of the others: {man['fixed']}")
-        if stage == "steepest":
-            lines.append(f"- decision: best step **{man['best_step']}**; CCD levels {man['ccd_levels']}")
-        if stage == "ccd":
-            m = man["model"]
-            lines.append(f"- quadratic model: R² {m['r2']:.4f}, adjusted R² {m['adj_r2']:.4f}, predicted R² "
-                         f"{m['pred_r2']:.4f}, model F {m['model_F']:.4g} (p {m['model_p']:.3g}), lack-of-fit "
-                         f"F {m.get('lack_of_fit_F')} (p {m.get('lack_of_fit_p')})")
-            if m.get("optimum"):
-                o = m["optimum"]
-                lines.append(f"- decision ({o['rule']}): coded {o['coded']}, actual {o['actual']}, predicted "
-                             f"{o['predicted']:.4g} N")
-            if m.get("verification"):
-                v = m["verification"]
-                lines.append(f"- verification at the chosen point: {v['mean']:.4g} N (sd {v['sd']}, n {v['n']}), "
-                             f"relative error {100 * v['relative_error']:.2f}%")
-        if stage == "verify":
-            lines.append(f"- calibrated parameters: {man['calibrated']}; RMSE {man['rmse_N']:.4g} N")
-        for w in man.get("warnings", []) or []:
-            lines.append(f"- warning: {w}")
-        lines.append("")
-        for t in tables:
-            if (out / stage / t).exists():
-                lines += [f"### {t}", "", _table(out / stage / t), ""]
-        for f in figs:
-            if (out / stage / f).exists():
-                lines += [f"![{f}]({stage}/{f})", ""]
-    for d in extra:  # stages that describe themselves (calibrate, loop): a title, summary lines, figures
-        man = json.loads((d / "manifest.json").read_text())
-        lines += [f"## {man.get('title', d.name)}", ""] + [f"- {ln}" for ln in man["summary_lines"]] + [""]
-        for f in sorted(d.glob("*.png")):
-            lines += [f"![{f.name}]({d.name}/{f.name})", ""]
-    md = "\n".join(lines) + "\n"
-    path = atomic_write_text(out / "report.md", md)
-    body = []
-    for ln in md.splitlines():
-        if ln.startswith("!["):
-            src = ln[ln.index("(") + 1:-1]
-            body.append(f'<img src="{html.escape(src)}" style="max-width:700px">')
-        elif ln.startswith("#"):
-            n = len(ln) - len(ln.lstrip("#"))
-            body.append(f"<h{n}>{html.escape(ln.lstrip('#').strip())}</h{n}>")
-        elif ln.startswith("|"):
-            body.append(f"<pre>{html.escape(ln)}</pre>")
-        elif ln.strip():
-            body.append(f"<p>{html.escape(ln)}</p>")
-    atomic_write_text(out / "report.html", "<html><head><meta charset='utf-8'><title>calib report</title></head>"
-                      "<body>" + "\n".join(body) + "</body></html>\n")
+    builders = {"single_factor": _single_factor, "steepest": _steepest, "ccd": _ccd, "verify": _verify}
+    sections, ident = [], []
+    for stage, title in found:
+        man = _read_json(out / stage / "manifest.json")
+        sec = builders[stage](out, man)
+        sec.title = title
+        if stage != "ccd":
+            sec.warnings = _warnings(sec.warnings, man.get("warnings"), man.get("adequacy_warnings"))
+        src = man.get("results")
+        if src and stage != "verify":
+            sec.facts.insert(0, ("Results analysed", str(src)))
+        if man.get("campaign"):
+            seeds = ", ".join(map(str, man.get("seeds") or [])) or "–"
+            sec.facts[:0] = [("Campaign", str(man["campaign"])), ("Seeds (packings)", seeds)]
+        sections.append(sec)
+        ident.append((title, man))
+    for d, man in extra:
+        sections.append(_extra(d, man))
+        ident.append((sections[-1].title, man))
+    n = 0
+    for sec in sections:
+        for f in sec.figures:
+            n += 1
+            f.number = n
+    tid = _template_id()
+    return Document(f"calib report: {out.resolve().name}", sections, _identity(ident, tid), tid)
+
+
+# ------------------------------------------------------------------ rendering
+def render_html(doc: Document) -> str:
+    """report.html from the Jinja2 template."""
+    import jinja2
+
+    env = jinja2.Environment(loader=jinja2.FileSystemLoader(str(TEMPLATE_DIR)), autoescape=True,
+                             undefined=jinja2.StrictUndefined, trim_blocks=True, lstrip_blocks=True)
+    return env.get_template(TEMPLATE).render(doc=doc)
+
+
+def _md_cell(s: str) -> str:
+    return str(s).replace("|", "\\|").replace("\n", " ")
+
+
+def _md_table(t: Table) -> list[str]:
+    head = [f"{lab} ({u})" if u else lab for lab, u in t.columns]
+    lines = [f"*{t.caption}*", "",
+             "| " + " | ".join(map(_md_cell, head)) + " |",
+             "|" + "|".join("---:" if n else ":---" for n in t.numeric) + "|"]
+    lines += ["| " + " | ".join(map(_md_cell, r)) + " |" for r in t.rows]
+    if t.note:
+        lines += ["", t.note]
+    return lines + [""]
+
+
+def render_markdown(doc: Document) -> str:
+    """report.md: the same document as plain Markdown (for diffs)."""
+    lines = [f"# {doc.title}", "", "## Summary", ""]
+    lines += [f"- {s.title}: {s.decision}" for s in doc.sections] + [""]
+    for s in doc.sections:
+        lines += [f"## {s.title}", "", f"Decision: {s.decision}", ""]
+        if s.warnings:
+            lines += ["> Warnings:"] + [f"> - {w}" for w in s.warnings] + [""]
+        lines += [f"- {k}: {v}" if k else f"- {v}" for k, v in s.facts]
+        lines += [""] if s.facts else []
+        for t in s.tables:
+            lines += _md_table(t)
+        for f in s.figures:
+            lines += [f"![Figure {f.number}]({f.src})", "", f"Figure {f.number}. {f.caption}", ""]
+    lines += ["## Engine and templates", ""] + _md_table(doc.identity)
+    return "\n".join(lines).rstrip() + "\n"
+
+
+def write_report(out: Path) -> Path:
+    """Write OUT/report.md and OUT/report.html (atomically); returns the Markdown path."""
+    out = Path(out)
+    doc = build_document(out)
+    html_text = render_html(doc)
+    path = atomic_write_text(out / "report.md", render_markdown(doc))
+    atomic_write_text(out / "report.html", html_text)
     return path

@@ -36,12 +36,6 @@ def _warn(warnings) -> None:
         typer.echo(f"warning: {w}", err=True)
 
 
-def _num(info: dict, key: str, fmt: str) -> str:
-    """A statistic for the console; "n/a" when the model cannot give it (None: e.g. no terms left)."""
-    v = info.get(key)
-    return "n/a" if v is None else format(v, fmt)
-
-
 def register(app: typer.Typer) -> None:
     from . import calibrate_cli, loop_cli, workflow
 
@@ -81,22 +75,42 @@ def register(app: typer.Typer) -> None:
                                                             help="coded factor columns of --results"),
             elimination: Optional[bool] = typer.Option(None, "--elimination/--no-elimination",
                                                        help="hierarchical backward elimination"),
+            alpha_out: Optional[float] = typer.Option(
+                None, "--alpha-out", help="elimination drops terms with p > this (default [ccd].alpha_out or 0.10, "
+                                          "as Design-Expert)"),
+            region: Optional[str] = typer.Option(
+                None, "--region", help="optimisation region: cube (factorial ±1), sphere (rotatable, radius α) or "
+                                       "axial (±α box); default the design's own (sphere for a rotatable CCD)"),
             jobs: int = JOBS, store: Optional[Path] = STORE, quiet: bool = QUIET,
             scheduler: Optional[str] = SCHED, drop_bad_rows: bool = DROP) -> None:
         """Rotatable central composite design, quadratic response surface, ANOVA, optimisation."""
+        from ..stats.rsm import fmt_num
+
         camp = _camp(spec)
         model, opt, info = workflow.ccd(camp, out, results=results, optimize=optimize, target=target,
                                         factor_cols=tuple(factor_cols or ("A_coded", "B_coded")),
                                         n_jobs=_jobs(camp, jobs), store=store, quiet=quiet,
-                                        elimination=elimination, scheduler=scheduler, drop_bad_rows=drop_bad_rows)
-        _warn([*info.get("warnings", []), *(opt.warnings if opt is not None else ())])
-        typer.echo(model.to_frame().to_string())
-        typer.echo(f"R2 {_num(info, 'r2', '.4f')}  adj R2 {_num(info, 'adj_r2', '.4f')}  pred R2 "
-                   f"{_num(info, 'pred_r2', '.4f')}  model F {_num(info, 'model_F', '.3g')} p "
-                   f"{_num(info, 'model_p', '.3g')}  lack-of-fit p {_num(info, 'lack_of_fit_p', '.3g')}")
+                                        elimination=elimination, scheduler=scheduler, drop_bad_rows=drop_bad_rows,
+                                        alpha_out=alpha_out, region=region)
+        _warn([*info.get("warnings", []), *(opt.warnings if opt is not None else ()),
+               *(f"model not adequate: {w}" for w in info.get("adequacy_warnings", []))])
+        if info.get("eliminated"):
+            el = info["elimination"]
+            typer.echo(f"backward elimination (alpha out {el['alpha_out']:g}) removed "
+                       + ", ".join(f"{e['term']} (p {e['p']:.3g})" for e in info["eliminated"]))
+        for line in model.summary_lines():
+            typer.echo(line)
+        typer.echo("")
+        typer.echo("adequate: " + ("yes" if info.get("adequate") else
+                                   f"no ({len(info.get('adequacy_warnings', []))} reason(s), see the warnings)"))
         if opt is not None:
-            typer.echo(f"chosen point ({opt.rule}): coded {opt.coded} actual {opt.actual} predicted "
-                       f"{opt.predicted:.4g}")
+            typer.echo(f"chosen point ({opt.rule}, {opt.region.label if opt.region else 'region'}): coded "
+                       + ", ".join(f"{k} {v:.4g}" for k, v in opt.coded.items())
+                       + (("; actual " + ", ".join(f"{k} {fmt_num(v)}" for k, v in opt.actual.items()))
+                          if opt.actual else ""))
+            iv = "".join(f"  {name} [{fmt_num(b[0])}, {fmt_num(b[1])}]"
+                         for name, b in (("95% CI", opt.ci95), ("95% PI", opt.pi95)) if b is not None)
+            typer.echo(f"predicted {model.response} {fmt_num(opt.predicted)}{iv}")
         if info.get("verification"):
             v = info["verification"]
             typer.echo(f"verification: mean {v['mean']:.4g} N (n={v['n']}), relative error "

@@ -27,6 +27,7 @@ from ..pack import make_packings
 from ..run import run_jobs, write_results
 from ..run.results import RESULT_COLUMNS
 from ..stats import analyse_ccd_table
+from . import figures
 
 RESPONSE = "f_max_N"
 
@@ -134,6 +135,7 @@ def single_factor(camp: Campaign | None, out: Path, results: Path | None = None,
     fig = plt.figure(figsize=(4 * min(len(factors), 4), 3.2 * math.ceil(len(factors) / 4)))
     res.plot(fig)
     _save(fig, d / "main_effects.png")
+    figures.write_single_factor(d, res)
     man = _base_manifest(camp, "single_factor")
     man.update(res.to_manifest())
     man["warnings"] = list(res.warnings) + list(table.attrs.get("warnings", []))
@@ -200,6 +202,7 @@ def steepest(camp: Campaign | None, out: Path, results: Path | None = None, targ
         res = analyse_steepest(table, target, response=RESPONSE, factors=names)
     d.mkdir(parents=True, exist_ok=True)
     write_csv_atomic(res.to_frame(), d / "steepest.csv")
+    figures.write_steepest(d, res)
     man = _base_manifest(camp, "steepest")
     man.update(res.to_dict())
     man.update({"fixed": fixed, "direction": direction.to_dict() if direction else None,
@@ -212,15 +215,27 @@ def steepest(camp: Campaign | None, out: Path, results: Path | None = None, targ
 def ccd(camp: Campaign | None, out: Path, results: Path | None = None, optimize: bool = True,
         target: float | None = None, factor_cols: Sequence[str] = ("A_coded", "B_coded"), n_jobs: int = 0,
         store: Path | None = None, quiet: bool = False, elimination: bool | None = None,
-        scheduler: str | None = None, drop_bad_rows: bool = False):
-    """Rotatable CCD, full quadratic (statsmodels formula), ANOVA, lack of fit, target contour, chosen point.
+        scheduler: str | None = None, drop_bad_rows: bool = False, alpha_out: float | None = None,
+        region: str | None = None):
+    """Rotatable CCD, full quadratic (statsmodels formula), Design-Expert's ANOVA and fit statistics, lack of fit,
+    target contour, chosen point (with its 95 % confidence and prediction intervals) and the adequacy check.
 
-    With ``results``, a bad number in the factor or response columns (or text in another numeric column, the
-    actual values) is an InputError unless ``drop_bad_rows``; ``info["warnings"]`` lists the rows left out."""
+    ``alpha_out``: elimination's alpha (default [ccd].alpha_out, 0.10); ``region``: ``"cube"``, ``"sphere"`` or
+    ``"axial"`` (default the design's own).  With ``results``, a bad number in the factor or response columns (or
+    text in another numeric column, the actual values) is an InputError unless ``drop_bad_rows``;
+    ``info["warnings"]`` lists the rows left out."""
     out = Path(out)
     d = out / "ccd"
     target = target if target is not None else (camp.target if camp else None)
     elim = elimination if elimination is not None else (camp.stage("ccd")["elimination"] if camp else False)
+    alpha = alpha_out if alpha_out is not None else (camp.stage("ccd")["alpha_out"] if camp else 0.10)
+    if not (math.isfinite(float(alpha)) and 0 < float(alpha) < 1):
+        raise SpecError(f"ccd: --alpha-out must be between 0 and 1, got {float(alpha):g}; give e.g. --alpha-out "
+                        "0.10 (Design-Expert's default for backward elimination)")
+    if region is not None and region not in ccdmod.REGIONS:
+        raise SpecError(f"ccd: --region {region!r} is unknown; use "
+                        + ", ".join(f"{k} ({v})" for k, v in ccdmod.REGIONS.items())
+                        + ", or leave it out for the design's own region")
     fixed: dict[str, Any] = {}
     facs: list[Factor] | None = None
     notes: list[str] = []
@@ -234,7 +249,8 @@ def ccd(camp: Campaign | None, out: Path, results: Path | None = None, optimize:
         table, notes = _read_results(results, [*factor_cols, RESPONSE], numeric=[*factor_cols, RESPONSE],
                                      numeric_like="text", drop_bad_rows=drop_bad_rows)
         model, opt = analyse_ccd_table(table, factor_cols=tuple(factor_cols), response=RESPONSE,
-                                       target=target if optimize else None, elimination=elim)
+                                       target=target if optimize else None, elimination=elim, alpha=alpha,
+                                       region=region)
         design = table
     else:
         if camp is None:
@@ -256,14 +272,19 @@ def ccd(camp: Campaign | None, out: Path, results: Path | None = None, optimize:
         table = simulate_rows(camp, design, "ccd", out, fixed, n_jobs, store, quiet, scheduler)
         factor_cols = [f"{f.name}_coded" for f in facs]
         model, opt = analyse_ccd_table(table, factor_cols=tuple(factor_cols), response=RESPONSE,
-                                       target=target if optimize else None, elimination=elim, factors=facs)
+                                       target=target if optimize else None, elimination=elim, factors=facs,
+                                       alpha=alpha, region=region)
     d.mkdir(parents=True, exist_ok=True)
     write_csv_atomic(table, d / "ccd_design.csv")
     write_csv_atomic(model.to_frame().reset_index(), d / "ccd_terms.csv")
+    write_csv_atomic(model.anova().reset_index(), d / "ccd_anova.csv")
     info = model.to_dict()
     info["warnings"] = [*notes, *info["warnings"]]
+    info["elimination"] = {"on": bool(elim), "alpha_out": float(alpha)}
     info["optimum"] = opt.to_dict() if opt is not None else None
     info["fixed"] = fixed
+    info["adequacy_warnings"] = model.adequacy()
+    info["adequate"] = not info["adequacy_warnings"]
     if opt is not None and opt.contour is not None:
         plt = _fig()
         fig, ax = plt.subplots(figsize=(5.5, 4.5))
@@ -276,9 +297,13 @@ def ccd(camp: Campaign | None, out: Path, results: Path | None = None, optimize:
         ok = ver[ver["status"] != "failed"][RESPONSE]
         info["verification"] = {"mean": float(ok.mean()), "sd": float(ok.std(ddof=1)) if len(ok) > 1 else None,
                                 "n": int(len(ok)), "relative_error": float(abs(ok.mean() - target) / target)}
+    figures.write_ccd(d, model, opt, table, facs)
     man = _base_manifest(camp, "ccd")
     man.update({"model": info, "results": str(results) if results else str(d / "results.csv"),
-                "calibrated": {**fixed, **(opt.actual or {})} if opt is not None else None})
+                "calibrated": {**fixed, **(opt.actual or {})} if opt is not None else None,
+                "adequate": info["adequate"], "adequacy_warnings": info["adequacy_warnings"],
+                "warnings": [*info["warnings"], *(opt.warnings if opt is not None else ()),
+                             *(f"model not adequate: {w}" for w in info["adequacy_warnings"])]})
     write_json(d / "ccd_model.json", info)
     write_json(d / "manifest.json", man)
     return model, opt, info

@@ -8,12 +8,15 @@ import numpy as np
 import pandas as pd
 
 from calib.stats.anova import OneWayAnova, one_way_anova
-from calib.stats.rsm import RSMResult, fit_quadratic, parse_term, quadratic_terms, term_label
-from calib.stats.optimize import Optimum, TargetContour, choose_point, target_contour
+from calib.stats.optimize import Optimum, Region, TargetContour, choose_point, resolve_region, target_contour
+from calib.stats.rsm import (RSMResult, adequacy, anova_table, fit_quadratic, fit_statistics, parse_term,
+                             prediction_intervals, quadratic_terms, term_label)
 
 __all__ = [
     "OneWayAnova", "one_way_anova", "RSMResult", "fit_quadratic", "parse_term", "quadratic_terms", "term_label",
-    "Optimum", "TargetContour", "choose_point", "target_contour", "analyse_ccd_table", "infer_factors",
+    "anova_table", "fit_statistics", "prediction_intervals", "adequacy",
+    "Optimum", "Region", "TargetContour", "choose_point", "resolve_region", "target_contour", "analyse_ccd_table",
+    "infer_factors",
 ]
 
 _SKIP = {"run", "std_order", "run_order", "seed"}
@@ -71,9 +74,11 @@ def infer_factors(df: pd.DataFrame, factor_cols: Sequence[str], response: str) -
 
 def analyse_ccd_table(df: pd.DataFrame, factor_cols: Sequence[str] = ("A_coded", "B_coded"),
                       response: str = "f_max_N", target: float | None = None, elimination: bool = False,
-                      alpha: float = 0.05, factors: Sequence | None = None, bounds_coded=None,
-                      terms: Sequence[str] | None = None) -> tuple[RSMResult, Optimum | None]:
-    """Fit the quadratic model to a CCD table and, with ``target``, choose the point nearest the centre.
+                      alpha: float = 0.10, factors: Sequence | None = None, bounds_coded=None,
+                      terms: Sequence[str] | None = None,
+                      region: str | None = None) -> tuple[RSMResult, Optimum | None]:
+    """Fit the quadratic model to a CCD table and, with ``target``, choose the point nearest the centre inside
+    ``region`` (``"cube"``, ``"sphere"``, ``"axial"``; default the design's own).  ``alpha``: elimination's alpha out.
 
     ``factors`` (aligned with ``factor_cols``) give actual values of the optimum; if omitted they are inferred
     from the table's actual-value columns (e.g. ball_facet_kn next to A_coded in the paper's Table 5).
@@ -83,4 +88,4 @@ def analyse_ccd_table(df: pd.DataFrame, factor_cols: Sequence[str] = ("A_coded",
         return model, None
     if factors is None:
         factors = infer_factors(df, list(factor_cols), response)
-    return model, choose_point(model, float(target), bounds_coded=bounds_coded, factors=factors)
+    return model, choose_point(model, float(target), bounds_coded=bounds_coded, factors=factors, region=region)
