@@ -39,6 +39,13 @@ SCHEMA: dict[str, dict[str, tuple[Any, str, str]]] = {
         "ball_ball_ks": (5e3, "pos", "ball-ball shear stiffness (N/m)"),
         "ball_facet_kn": (17662.0, "pos", "ball-facet (blade, supports) normal stiffness (N/m)"),
         "ball_facet_ks": (52499.0, "pos", "ball-facet shear stiffness (N/m)"),
+        "emod": (0.0, "nonneg", "ball-ball effective modulus E* (Pa, PFC 5's deformability method; 0 = off): "
+                 "ball_ball_kn = pi R^2 E*/(2R), ball_ball_ks = kn/kratio, R the mean radius, so the straw's "
+                 "modulus does not change with the particle size; replaces ball_ball_kn/ks"),
+        "kratio": (1.0, "pos", "ball-ball normal-to-shear stiffness ratio kn/ks (with emod)"),
+        "facet_emod": (0.0, "nonneg", "ball-facet effective modulus E* (Pa; 0 = off): ball_facet_kn = pi R^2 E*/R, "
+                       "ball_facet_ks = kn/facet_kratio; replaces ball_facet_kn/ks"),
+        "facet_kratio": (1.0, "pos", "ball-facet kn/ks (with facet_emod)"),
         "mu": (0.35, "nonneg", "friction coefficient straw-wall (blade, supports)"),
         "mu_ball_ball": (0.35, "nonneg", "friction coefficient ball-ball (not in the paper; default = mu)"),
         "beta_n": (0.5, "ratio", "normal critical damping ratio (contacts and bonds)"),
@@ -51,6 +58,9 @@ SCHEMA: dict[str, dict[str, tuple[Any, str, str]]] = {
     "bond": {
         "pb_kn": (2e7, "pos", "bond normal stiffness (Pa/m)"),
         "pb_ks": (2e7, "pos", "bond shear stiffness (Pa/m)"),
+        "pb_emod": (0.0, "nonneg", "bond effective modulus E* (Pa; 0 = off): pb_kn = E*/(2R) (Pa/m), pb_ks = "
+                    "pb_kn/pb_kratio, R the mean radius; replaces pb_kn/pb_ks"),
+        "pb_kratio": (1.0, "pos", "bond pb_kn/pb_ks (with pb_emod)"),
         "pb_ten": (5e4, "pos", "bond tensile strength (Pa)"),
         "pb_coh": (1e5, "pos", "bond cohesion (shear) strength (Pa)"),
         "pb_strength_mul": (1.0, "pos", "scales pb_ten and pb_coh together (their ratio fixed): one factor for the "
@@ -167,7 +177,7 @@ class RunSpec:
             if key not in FLAT:
                 raise SpecError(f"{where}unknown parameter {key!r}; known: {', '.join(sorted(FLAT))}")
             new[key] = _check(FLAT[key], key, val, where)
-        return validate_consistency(RunSpec(new, self.base_dir), where)
+        return validate_consistency(RunSpec(new, self.base_dir), where, set(values))
 
     def blade_path(self) -> Path:
         """The blade STL: absolute, or relative to the spec's folder, the working folder, or calib's own
@@ -188,7 +198,36 @@ def defaults() -> dict[str, Any]:
     return {key: SCHEMA[sec][key][0] for key, sec in FLAT.items()}
 
 
-def validate_consistency(spec: RunSpec, where: str = "") -> RunSpec:
+# modulus key -> (its stiffness-ratio key, the stiffnesses it sets, spring length L in radii): PFC 5's deformability
+# method, k_n = A E*/L with A = pi R^2 for contacts (L = 2R ball-ball, R ball-facet) and k_n = E*/L per unit bond
+# area for the parallel bond (Potyondy 2015, PFC 5 linear and linear parallel bond models).
+MODULI = {"emod": ("kratio", ("ball_ball_kn", "ball_ball_ks"), 2.0),
+          "facet_emod": ("facet_kratio", ("ball_facet_kn", "ball_facet_ks"), 1.0),
+          "pb_emod": ("pb_kratio", ("pb_kn", "pb_ks"), 2.0)}
+
+
+def derive_stiffnesses(params: Mapping[str, Any], explicit: set[str], where: str = "") -> dict[str, Any]:
+    """The stiffnesses each nonzero modulus sets (for the mean particle radius); a stiffness set explicitly
+    alongside its modulus is refused, as it would be overwritten."""
+    p = dict(params)
+    R = p["particle_diameter_mm"] * 1e-3 / 2
+    for mod, (ratio, (kn, ks), length) in MODULI.items():
+        if not p[mod]:
+            continue
+        clash = explicit & {kn, ks}
+        if clash:
+            sec = FLAT[mod]
+            raise SpecError(f"{where}[{sec}].{mod} sets {kn} and {ks} from the particle size: give either "
+                            f"{mod} or {' and '.join(sorted(clash))}, not both")
+        area = math.pi * R**2 if mod != "pb_emod" else 1.0
+        p[kn] = area * p[mod] / (length * R)
+        p[ks] = p[kn] / p[ratio]
+    return p
+
+
+def validate_consistency(spec: RunSpec, where: str = "", explicit: set[str] | None = None) -> RunSpec:
+    if any(spec.params[m] for m in MODULI):
+        spec = RunSpec(derive_stiffnesses(spec.params, explicit or set(), where), spec.base_dir)
     p = spec.params
     if p["particle_diameter_mm"] >= p["diameter_mm"]:
         raise SpecError(f"{where}[straw].particle_diameter_mm ({p['particle_diameter_mm']}) must be smaller than "
@@ -222,6 +261,7 @@ def from_mapping(data: Mapping[str, Any], where: str = "", base_dir: Path = Path
                  base: Mapping[str, Any] | None = None) -> RunSpec:
     """Validate a TOML-like mapping {section: {key: value}} on top of `base` (defaults if None)."""
     params = dict(base) if base is not None else defaults()
+    explicit: set[str] = set()
     for sec, table in data.items():
         if sec not in SCHEMA:
             raise SpecError(f"{where}unknown section [{sec}]; known sections: {', '.join(SCHEMA)}")
@@ -232,7 +272,8 @@ def from_mapping(data: Mapping[str, Any], where: str = "", base_dir: Path = Path
                 raise SpecError(f"{where}unknown key [{sec}].{key}; known keys in [{sec}]: "
                                 f"{', '.join(SCHEMA[sec])}")
             params[key] = _check(sec, key, val, where)
-    return validate_consistency(RunSpec(params, base_dir), where)
+            explicit.add(key)
+    return validate_consistency(RunSpec(params, base_dir), where, explicit)
 
 
 def read_toml(path: Path) -> dict[str, Any]:
@@ -274,10 +315,14 @@ def parse_set(items: list[str] | None) -> dict[str, Any]:
 def to_toml(params: Mapping[str, Any]) -> str:
     """Render flat params back into sectioned TOML (echoed into every run folder)."""
     lines = []
+    derived = {k: m for m, (_, ks, _) in MODULI.items() if params[m] for k in ks}
     for sec, keys in SCHEMA.items():
         lines.append(f"[{sec}]")
         for key in keys:
             val = params[key]
+            if key in derived:  # set by its modulus: a comment, so that the file loads back
+                lines.append(f"# {key} = {float(val)!r}  (from {derived[key]})")
+                continue
             if isinstance(val, bool):
                 txt = "true" if val else "false"
             elif isinstance(val, str):
