@@ -37,10 +37,12 @@ _NUM = r"([-+\d.eE]+)"
 
 
 def load_spec(path: Path | None) -> tuple[specmod.RunSpec, str]:
+    from calib.stages.run import load_model  # a run spec or a campaign's model
+
     if path is not None:
-        return specmod.load(path), str(path)
+        return load_model(Path(path)), str(path)
     if DEFAULT_SPEC.exists():
-        return specmod.load(DEFAULT_SPEC), str(DEFAULT_SPEC.relative_to(REPO))
+        return load_model(DEFAULT_SPEC), str(DEFAULT_SPEC.relative_to(REPO))
     return specmod.from_mapping({}), "calib.spec defaults (the paper's model)"
 
 

@@ -211,7 +211,19 @@ def force_table(run_dir: Path, meta: Mapping[str, Any]) -> pd.DataFrame:
     travel_mm = s["time"] * p["speed_m_s"] * 1e3
     return pd.DataFrame({"time_s": s["time"], "displacement_mm": travel_mm - p["clearance_mm"],
                          "force_N": s["fz"], "bonds_intact": s["intact"], "bonds_intact_cut_plane": s["intact_cross"],
-                         "bridged": s["connected"], "particles": s["natoms"]})
+                         "bridged": s["connected"], "particles": s["natoms"],
+                         "kinetic_energy_J": s["ke"] if "ke" in s else np.nan})
+
+
+def ke_over_work(ft: pd.DataFrame, i_peak: int) -> float | None:
+    """Quasi-static indicator: the largest kinetic energy of the straw up to the peak over the work the blade has
+    done by then, max KE / integral F dz (a quasi-static cut turns the work into strain energy and fracture, not
+    motion; KE grows like the blade speed squared)."""
+    head = ft.iloc[: i_peak + 1]
+    z = np.clip(head["displacement_mm"].to_numpy() * 1e-3, 0, None)
+    work = float(np.sum(0.5 * (head["force_N"].to_numpy()[1:] + head["force_N"].to_numpy()[:-1]) * np.diff(z)))
+    ke = head["kinetic_energy_J"].to_numpy()
+    return float(np.nanmax(ke) / work) if work > 0 and np.isfinite(ke).any() else None
 
 
 def parse_run(run_dir: Path) -> dict[str, Any]:
@@ -250,6 +262,7 @@ def parse_run(run_dir: Path) -> dict[str, Any]:
         "severed_at_mm": (float(ft["displacement_mm"][ft["bridged"] == 0].iloc[0])
                           if (ft["bridged"] == 0).any() else None),
         "stop_reason": reason,
+        "ke_over_work_to_peak": ke_over_work(ft, i),
         "bonds_total": total, "bonds_cut_plane": cross, "bonds_broken": int(len(breaks)),
         "bonds_per_particle": 2.0 * total / n0, "particles": n0, "lost_atoms": lost,
         "solid_fraction": meta["packing"]["solid_fraction"],

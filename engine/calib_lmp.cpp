@@ -14,7 +14,8 @@
 //   calib_bond list FILE            the bonds as formed: id1,id2,d0,area,cross
 //   calib_bond timer reset          zero the bond-time account printed at exit (CALIB_BOND_TIME)
 //   calib_run NSTEPS every N series FILE [force FIXID] [stop_frac F] [post_sever S] [ends XL XR]
-//       run NSTEPS in chunks of N, writing step,time,natoms,intact,intact_cross,connected,fx,fy,fz per chunk; stop
+//       run NSTEPS in chunks of N, writing step,time,natoms,intact,intact_cross,connected,fx,fy,fz,ke per chunk
+//       (ke: the atoms' translational + rotational kinetic energy at the chunk's end); stop
 //       early when the straw is severed and |fz| fell below F x peak, or S steps after it was first severed.  Severed: no path of intact bonds joins a
 //       particle with x < XL to one with x > XR (with `ends`), else every bond crossing the cut plane is broken.
 //
@@ -712,6 +713,17 @@ bool connected_ends(LAMMPS *lmp, double xl, double xr) {
   return false;
 }
 
+// Translational + rotational kinetic energy of every atom (solid spheres, I = 2/5 m r^2), J.
+double kinetic_energy(Atom *atom) {
+  double ke = 0;
+  for (int i = 0; i < atom->nlocal; ++i) {
+    const double m = atom->rmass[i], r = atom->radius[i];
+    const double *v = atom->v[i], *w = atom->omega[i];
+    ke += 0.5 * m * (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]) + 0.2 * m * r * r * (w[0] * w[0] + w[1] * w[1] + w[2] * w[2]);
+  }
+  return ke;
+}
+
 void calib_run(LAMMPS *lmp, const std::vector<std::string> &w) {
   const bigint nsteps = (bigint)num(w, 1, "calib_run NSTEPS");
   bigint every = 1000;
@@ -739,7 +751,7 @@ void calib_run(LAMMPS *lmp, const std::vector<std::string> &w) {
     if (ifix < 0) die("calib_run: no fix with ID " + force_fix);
     ff = lmp->modify->fix[ifix];
   }
-  FILE *out = series.empty() ? nullptr : open_out(series, "step,time,natoms,intact,intact_cross,connected,fx,fy,fz");
+  FILE *out = series.empty() ? nullptr : open_out(series, "step,time,natoms,intact,intact_cross,connected,fx,fy,fz,ke");
   double peak = 0;
   bigint done = 0, severed_at = -1;
   bool first = true;
@@ -757,8 +769,9 @@ void calib_run(LAMMPS *lmp, const std::vector<std::string> &w) {
     const bool have_ends = !std::isnan(xl);
     const int connected = have_ends ? (int)connected_ends(lmp, xl, xr) : -1;
     if (out) {
-      std::fprintf(out, "%ld,%.9g,%ld,%ld,%ld,%d,%.9g,%.9g,%.9g\n", (long)lmp->update->ntimestep, time,
-                   (long)lmp->atom->natoms, (long)g.b.size(), g.intact_cross, connected, f[0], f[1], f[2]);
+      std::fprintf(out, "%ld,%.9g,%ld,%ld,%ld,%d,%.9g,%.9g,%.9g,%.9g\n", (long)lmp->update->ntimestep, time,
+                   (long)lmp->atom->natoms, (long)g.b.size(), g.intact_cross, connected, f[0], f[1], f[2],
+                   kinetic_energy(lmp->atom));
       std::fflush(out);
     }
     if (g.breaks) std::fflush(g.breaks);
