@@ -3,7 +3,7 @@ VENV := .venv/bin
 CALIB := $(VENV)/calib
 OUT ?= out
 
-.PHONY: setup engine example test test-fast bench bench-engine bench-runner bench-calibrate bench-paper bench-pack bench-run workflow paper-ci paper paper-loop paper-tables section-check quasi-static clean report-check
+.PHONY: setup engine example test test-fast bench bench-engine bench-runner bench-calibrate bench-paper bench-pack bench-run bench-convergence bench-diameter workflow paper-ci paper paper-loop paper-tables section-check quasi-static clean report-check
 
 setup:
 	@bash scripts/setup.sh
@@ -39,6 +39,17 @@ NEW ?= --new neighbor_skin=0.1
 bench-run: setup
 	$(VENV)/python bench/bench_run.py --spec campaigns/bench_paper.toml --seeds 1,2,3,4,5 $(NEW) \
 		--diameters 13,15,17 --out $(OUT)/bench-run
+
+## F_max against particle size at fixed moduli, 5 packings each (docs/physics.md "Convergence"; ~15 min).
+bench-convergence: setup
+	$(VENV)/python bench/convergence.py --spec campaigns/tiny.toml --dp 1.0,0.75,0.6 --seeds 5 \
+		--out $(OUT)/bench-convergence
+
+## F_max ~ d^b, brittle vs ductile bonds, on the paper-size straw at 13 and 17 mm (docs/physics.md; ~1.5 h).
+bench-diameter: setup
+	$(VENV)/python bench/diameter_scaling.py --spec campaigns/bench_paper.toml --diameters 13,17 --seeds 1,2,3 \
+		--variant "brittle:pb_ten=7.1e6,pb_coh=1.42e7" --variant "ductile:pb_duct=3,pb_ten=3.2e6,pb_coh=6.4e6" \
+		--out $(OUT)/bench-diameter
 
 bench-runner: setup
 	$(VENV)/python bench/bench_runner.py --jobs 2 --n 8 --factory calib.stages.tiny_jobs:make

@@ -20,7 +20,7 @@ correlation between factors within it and a plain statement ("unidentifiable alo
 Outputs in OUT/calibrate/: calibrate.json, calibrate.csv (every run), calibrate.png, manifest.json and the runner's
 results.csv (every run's full record). ``simulate`` maps a DataFrame of actual parameter values plus ``seed`` to
 F_max (an array, or a DataFrame with ``f_max_N`` and ``status``); by default it runs the engine through
-``calib.stages.workflow.simulate_rows``.
+``calib.run.rows.simulate_rows``.
 """
 from __future__ import annotations
 
@@ -39,7 +39,7 @@ from scipy.stats import qmc
 
 from .design.factors import Factor, actual_to_coded, coded_to_actual
 from .errors import CalibError, SpecError
-from .seeds import rng as seeded_rng
+from .seeds import replicate_seed, rng as seeded_rng
 
 RESPONSE = "f_max_N"
 STAGE = "calibrate"
@@ -323,7 +323,7 @@ def parse_factor(text: str, camp=None) -> Factor | str:
 
 
 class EngineSimulator:
-    """The default ``simulate``: one engine run per row via ``workflow.simulate_rows`` (stage "calibrate").
+    """The default ``simulate``: one engine run per row via ``calib.run.rows.simulate_rows`` (stage "calibrate").
 
     Keeps the runner's full record of every run and rewrites OUT/calibrate/results.csv with all of them after each
     batch (``simulate_rows`` alone would leave only the last batch there).
@@ -338,10 +338,10 @@ class EngineSimulator:
 
     def __call__(self, rows: pd.DataFrame) -> pd.DataFrame:
         from .run import write_results
-        from .stages import workflow
+        from .run.rows import simulate_rows
 
-        table = workflow.simulate_rows(self.camp, rows, STAGE, self.out, self.fixed, self.n_jobs, self.store,
-                                       self.quiet, self.scheduler)
+        table = simulate_rows(self.camp, rows, STAGE, self.out, self.fixed, self.n_jobs, self.store,
+                              self.quiet, self.scheduler)
         d = self.out / STAGE
         try:
             self.records.append(pd.read_csv(d / "results.csv"))
@@ -467,7 +467,7 @@ def calibrate(camp, out: Path | str | None, factors=None, target: float | None =
         if fresh_seeds:
             j = seed_counter[0]
             seed_counter[0] += 1
-            return seeds[j % len(seeds)] + 1000 * (j // len(seeds))
+            return replicate_seed(seeds, j)
         used = {r["seed"] for r in runs if point_key(_coded_row(r, facs)) == point_key(x)}
         used |= {s for k, s in planned if k == point_key(x)}
         if not used:
@@ -476,7 +476,7 @@ def calibrate(camp, out: Path | str | None, factors=None, target: float | None =
             return s
         j = 0
         while True:
-            s = seeds[j % len(seeds)] + 1000 * (j // len(seeds))
+            s = replicate_seed(seeds, j)
             if s not in used:
                 return s
             j += 1
@@ -842,18 +842,19 @@ def _plot(res: CalibrationResult, ax) -> None:
 def write_outputs(res: CalibrationResult, camp, out: Path | str) -> Path:
     """OUT/calibrate/: calibrate.json, calibrate.csv, calibrate.png, manifest.json."""
     from .io import write_csv_atomic, write_json
-    from .stages import workflow
+    from .manifest import base_manifest
+    from .plots import pyplot, save
 
     d = Path(out) / STAGE
     d.mkdir(parents=True, exist_ok=True)
     write_csv_atomic(res.runs, d / "calibrate.csv")
     write_json(d / "calibrate.json", res.to_dict())
-    plt = workflow._fig()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(6.2, 5.0))
     res.plot(ax)
-    workflow._save(fig, d / "calibrate.png")
+    save(fig, d / "calibrate.png")
     try:
-        man = workflow._base_manifest(camp, STAGE)
+        man = base_manifest(camp, STAGE)
     except Exception as exc:  # no campaign / no templates: keep what is known
         man = {"stage": STAGE, "error": str(exc)}
     man.update({"calibrated": res.chosen_actual, "stopped_because": res.stopped_because,

@@ -8,6 +8,7 @@ from typing import List, Optional
 import typer
 
 from .errors import CalibError
+from .stages.options import QUIET, STORE
 
 app = typer.Typer(add_completion=False, rich_markup_mode=None, no_args_is_help=True,
                   pretty_exceptions_enable=False,
@@ -15,8 +16,6 @@ app = typer.Typer(add_completion=False, rich_markup_mode=None, no_args_is_help=T
 
 SPEC = typer.Argument(..., help="run-spec TOML, or a campaign TOML (its model sections are run)", exists=False)
 SET = typer.Option(None, "--set", help="override a parameter: KEY=VALUE (repeatable)")
-STORE = typer.Option(None, "--store", help="run store folder (default $CALIB_STORE or ~/.cache/calib/store)")
-QUIET = typer.Option(False, "--quiet", help="no progress bar: one log line per finished run")
 
 
 def _echo(msg: str) -> None:

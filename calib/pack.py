@@ -159,7 +159,7 @@ def measure(xyz: np.ndarray, radius: np.ndarray, vel: np.ndarray, p: Mapping[str
     }
 
 
-def _read_dump(path: Path) -> np.ndarray:
+def read_dump(path: Path) -> np.ndarray:
     lines = path.read_text().splitlines()
     try:
         start = next(i for i, ln in enumerate(lines) if ln.startswith("ITEM: ATOMS")) + 1
@@ -275,7 +275,7 @@ def grow_settle_packing(p: Mapping[str, Any], cache: Path | None = None) -> Pack
         err = next((ln for ln in log_text.splitlines() if ln.startswith("ERROR")), None)
         if res.returncode != 0 or err or not (tmp / "packing.dump").exists():
             raise EngineError(f"packing failed in {tmp}: {err or f'exit code {res.returncode}'}")
-        a = _read_dump(tmp / "packing.dump")
+        a = read_dump(tmp / "packing.dump")
         z_mid = (params["z_lo"] + params["z_hi"]) / 2
         # pack axis z -> straw axis x (cyclic permutation, a proper rotation), centred
         xyz = np.column_stack([a[:, 4] - z_mid, a[:, 2], a[:, 3]])

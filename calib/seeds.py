@@ -1,11 +1,14 @@
 """The one seed helper: every random thing in calib draws its seed here, so a user seed reproduces a replicate.
 
-LIGGGHTS wants seeds that are primes > 10000 (engine-facts); `engine_seed` maps (user seed, stream name) to such a
-prime deterministically, and `rng` gives a numpy Generator for Python-side randomness.
+LIGGGHTS refuses other seeds for its random streams (particletemplate/sphere, particledistribution/discrete,
+insert/pack in templates/pack.in.j2): "It is required that the random seed value is > 10000 and a prime number".
+`engine_seed` maps (user seed, stream name) to such a prime deterministically, `rng` gives a numpy Generator for
+Python-side randomness, and `replicate_seed` is the rule for the seed of the i-th replicate.
 """
 from __future__ import annotations
 
 import hashlib
+from typing import Sequence
 
 import numpy as np
 
@@ -38,3 +41,10 @@ def engine_seed(seed: int, stream: str) -> int:
 def rng(seed: int, stream: str) -> np.random.Generator:
     """A numpy Generator determined by (seed, stream)."""
     return np.random.default_rng(_digest(seed, stream))
+
+
+def replicate_seed(seeds: Sequence[int], i: int) -> int:
+    """The i-th seed of the endless cycle ``seeds``, then ``seeds + 1000``, ``seeds + 2000``, ...: replicate i
+    gets a packing of its own once the campaign's seeds are used up."""
+    n = len(seeds)
+    return seeds[i % n] + 1000 * (i // n)

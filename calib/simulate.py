@@ -23,7 +23,7 @@ from typing import Any, Mapping
 import numpy as np
 import pandas as pd
 
-from . import deck, effects, engine, geometry, physics, spec as specmod
+from . import deck, effects, engine, geometry, physics, plots, spec as specmod
 from .errors import EngineError, InputError
 from .pack import Packing, make_packing
 from .run.job import Job
@@ -295,23 +295,12 @@ def write_products(run_dir: Path, out: Path, summary: Mapping[str, Any]) -> None
     br = pd.read_csv(run_dir / "breaks_raw.csv")
     br.insert(1, "time_s", br.pop("time"))
     write_csv_atomic(br, out / "breaks.csv")
-    fig = plot_force(ft, summary)
-    tmp = out / ".force.png.tmp.png"
-    fig.savefig(tmp, dpi=120)
-    tmp.replace(out / "force.png")
-    import matplotlib.pyplot as plt
-
-    plt.close(fig)
+    plots.save(plot_force(ft, summary), out / "force.png", dpi=120)
     atomic_write_text(out / "summary.json", json.dumps(summary, indent=2, default=str))
 
 
 def plot_force(ft: pd.DataFrame, summary: Mapping[str, Any]):
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(6, 4))
+    fig, ax = plots.pyplot().subplots(figsize=(6, 4))
     ax.plot(ft["displacement_mm"], ft["force_N"], lw=1.2, label="blade force")
     ax.axhline(summary["f_max_N"], ls=":", c="gray")
     ax.set_xlabel("blade displacement from straw top (mm)")

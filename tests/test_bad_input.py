@@ -1,4 +1,4 @@
-"""Bad input, table-driven (issue 15): spec, campaign, STL, measured CSV, results CSV and CLI options.
+"""Bad input, table-driven: spec, campaign, STL, measured CSV, results CSV and CLI options.
 
 Every case: a non-zero exit code, exactly one line on stderr (no traceback) that names the file/field and the fix,
 and nothing (half-)written into OUT. In-process (typer's CliRunner on calib.cli.app); every error comes before any

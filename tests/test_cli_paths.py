@@ -1,5 +1,5 @@
-"""Silent or broken paths of the command line (issue 15): each used to end in a traceback, or to drop data or do
-nothing with exit 0. In-process (typer's CliRunner on calib.cli.app), no engine."""
+"""Paths of the command line that could fail silently: each must give one clean error line (no traceback), keep
+every row of data, and never do nothing with exit 0. In-process (typer's CliRunner on calib.cli.app), no engine."""
 import json
 from pathlib import Path
 

@@ -90,7 +90,9 @@ def test_undeclared_moisture_effect_is_found(loops):
     moist = next(t for t in j["covariate_tests"] if t["feature"] == "f_max_N" and t["covariate"] == "moisture_pct")
     assert moist["p_holm"] < 0.05 and moist["slope"] < 0  # wetter straw measured weaker than simulated
     names = [c["name"] for c in j["candidates"]]
-    assert names[0] == "moisture" and set(names) == {"rind", "rate", "moisture", "anisotropy"}
+    assert names[0] == "moisture" and set(names) == {"rind", "rate", "moisture", "anisotropy", "size"}
+    idle = {c["name"] for c in j["candidates"] if "no effect at these conditions" in (c["note"] or "")}
+    assert idle == {"rate", "size"}  # every condition at the model's loading rate and diameter: not simulated
     top = j["candidates"][0]
     assert top["explained_fraction"] > 0.9 and top["p_holm"] < 0.05 and top["selectable"]
     assert all(not c["selectable"] for c in j["candidates"][1:])
@@ -127,6 +129,6 @@ def test_outputs_and_statements(loops):
     assert man["stage"] == "loop" and man["chosen"] == "moisture" and man["summary_lines"]
     st = " ".join(j["statements"])
     assert "diameter_mm: one value (6.0): not tested" in st and "variety: one value (tiny): not tested" in st
-    assert "blade_speed_mm_min = 60.0 mm/min (test) is not mapped" in st  # recorded, not mapped: stated
+    assert "blade_speed_mm_min (60 mm/min, the test) is the loading rate loading_rate_mm_min" in st  # not speed_m_s
     feats = {t["feature"] for t in j["covariate_tests"]}
     assert {"f_max_N", "stiffness_N_mm", "energy_mJ", "displacement_at_f_max_mm"} <= feats

@@ -3,6 +3,7 @@
 candidate explains, ambiguous, bad inputs; and the `loop` command in-process."""
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import shutil
@@ -202,10 +203,19 @@ def _plans(model):
 def test_candidate_plans_and_moderate_values(tiny):
     _, _, model = tiny
     p = _plans(model)
-    assert set(p) == {"rind", "rate", "moisture", "anisotropy"}
+    assert set(p) == {"rind", "rate", "moisture", "anisotropy", "size"}  # the empirical effect is no candidate
     assert p["moisture"].moderate == pytest.approx(-0.05) and p["moisture"].domain == (-0.2, 0.0)
     assert p["rind"].strength == "rind_strength_mul" and p["rind"].on_values == {"rind_thickness_mm": 1.125}
     assert p["rate"].moderate == pytest.approx(0.075) and p["anisotropy"].moderate == pytest.approx(3.25)
+    # reference parameters sit at the model's condition, so the calibrated condition is unchanged
+    assert p["moisture"].on_values == {"moisture_ref_pct": 17.2} and p["rate"].on_values == {"rate_ref_mm_min": 60.0}
+    assert p["size"].on_values == {"size_ref_mm": 6.0} and p["size"].moderate == pytest.approx(0.5)
+    assert p["size"].two_sided and not p["moisture"].two_sided and p["size"].domain == (-2.0, 2.0)
+    # the fractional rind instead of the thickness: the thickness is not switched on as well
+    fr = att.candidates(model, ["rind"], {"rind": {"on": {"rind_fraction": 0.1}}})[0]
+    assert fr.on_values == {"rind_fraction": 0.1}
+    with pytest.raises(SpecError, match="'empirical' is not a candidate"):
+        att.candidates(model, names=["empirical"])
     assert "moisture" not in {c.name for c in att.candidates({**model, "moisture_strength_slope": -0.01})}
     with pytest.raises(SpecError, match="not a parameter"):
         att.candidates(model, overrides={"rind": {"strength": "pb_ten"}})
@@ -279,8 +289,11 @@ def test_loop_finds_moisture_and_the_error_falls(tmp_path, tiny):
     assert j["error_after"]["simulated"]["rmse"] < 0.1 * j["error_before"]["rmse"]
     assert list(dict.fromkeys(s.split("/")[0] for s, _ in calls)) == ["baseline", "sensitivity", "signature",
                                                                        "strength", "confirm"]
+    # every condition at the model's diameter and loading rate: size and rate change no bond, and are not run
     assert {s for s, _ in calls if s.startswith("signature")} == {f"signature/{n}" for n in
-                                                                  ("rind", "rate", "moisture", "anisotropy")}
+                                                                  ("rind", "moisture", "anisotropy")}
+    idle = {c["name"]: c for c in j["candidates"] if c["name"] in ("rate", "size")}
+    assert all(c["explained_fraction"] == 0 and "no effect at these conditions" in c["note"] for c in idle.values())
     for key in ("covariate_tests", "candidates", "chosen", "parameters", "error_before", "error_after"):
         assert key in j
     man = json.loads((tmp_path / "out" / "loop" / "manifest.json").read_text())
@@ -330,20 +343,32 @@ def test_structure_no_candidate_explains(tmp_path, tiny):
 def test_ambiguous_candidates_select_none(tmp_path, tiny):
     camp, cfg, model = tiny
     cfg = loop.LoopConfig.from_mapping({"seeds": [1, 2, 3], "recalibrate": ["pb_ten"],
-                                        "covariates": {"blade_speed_mm_min": "speed_m_s"},
                                         "effect": {"rate": {"moderate": 0.3}}})
-    conds = [{"moisture_pct": m, "blade_speed_mm_min": v} for m, v in ((10.0, 48000.0), (17.0, 30000.0),
-                                                                        (30.0, 12000.0))]
+    conds = [{"moisture_pct": m, "blade_speed_mm_min": v} for m, v in ((10.0, 480.0), (17.0, 60.0), (30.0, 6.0))]
     def truth(c):
-        return fake_f_max({**model, "moisture_pct": c["moisture_pct"], "speed_m_s": c["blade_speed_mm_min"] / 6e4,
+        return fake_f_max({**model, "moisture_pct": c["moisture_pct"], "loading_rate_mm_min": c["blade_speed_mm_min"],
                            "moisture_strength_slope": -0.03, "rate_exponent": 0.1}, 7, noise=0)
 
     res, j = _run(tmp_path, tiny, conds, truth, cfg=cfg)
     sel = [c["name"] for c in j["candidates"] if c["selectable"]]
     assert set(sel) >= {"moisture", "rate"}
     assert j["chosen"] is None and any("ambiguous" in s for s in j["statements"])
-    assert any("DEM runs at the test speed" in s for s in j["statements"])
+    assert [c["loading_rate_mm_min"] for c in j["simulated_conditions"]] == [480.0, 60.0, 6.0]
+    assert all("speed_m_s" not in c for c in j["simulated_conditions"])
+    assert any("is the loading rate loading_rate_mm_min" in s for s in j["statements"])
+
+
+def test_blade_speed_mapped_to_the_dem_speed_does_not_change_the_material(tmp_path, tiny):
+    """Mapped on request to the DEM blade speed, the test speed moves the blade; the rate effect follows the
+    loading rate only, so it has no signature there."""
+    cfg = loop.LoopConfig.from_mapping({"seeds": [1, 2, 3], "recalibrate": ["pb_ten"], "attribute_always": True,
+                                        "covariates": {"blade_speed_mm_min": "speed_m_s"}})
+    conds = [{"moisture_pct": 17.2, "blade_speed_mm_min": v} for v in (48000.0, 30000.0, 12000.0)]
+    res, j = _run(tmp_path, tiny, conds, lambda c: 0.3, cfg=cfg)
     assert j["simulated_conditions"][0]["speed_m_s"] == pytest.approx(0.8)
+    assert any("DEM runs at the test speed" in s for s in j["statements"])
+    rate = next(c for c in j["candidates"] if c["name"] == "rate")
+    assert rate["explained_fraction"] == 0 and "no effect at these conditions" in rate["note"]
 
 
 def test_bad_inputs_to_the_loop(tmp_path, tiny):
@@ -453,3 +478,107 @@ def test_calibrated_values_come_from_the_newer_stage_manifest(tmp_path):
     assert cal == {"pb_ten": 2e4} and "calibrate" in src
     os.utime(tmp_path / "ccd" / "manifest.json", (3000, 3000))
     assert loop.calibrated_parameters(camp, tmp_path, cfg)[0] == {"pb_ten": 1e4}
+
+
+# ------------------------------------------------------------------ what varies, and what was tested
+def _jittered(tmp_path, resolution=None):
+    """Three moisture conditions, four specimens each, every specimen's caliper diameter 6 mm +- a few 0.01 mm."""
+    jitter = [0.012, -0.008, 0.004, -0.01, 0.006, 0.0, -0.004, 0.011, -0.012, 0.007, 0.002, -0.006]
+    rows, curves = [], {}
+    for ci, m in enumerate((10.0, 17.0, 30.0)):
+        for j in range(4):
+            sid = f"c{ci}s{j}"
+            rows.append({"specimen": sid, "diameter_mm": 6.0 + jitter[4 * ci + j], "moisture_pct": m,
+                         "blade_speed_mm_min": 60.0})
+            curves[sid] = triangle(0.3 * math.exp(-0.05 * (m - 17.2)) * (1 + 0.03 * (j - 1.5)))
+    folder = ms.write_specimens(tmp_path / "jit", pd.DataFrame(rows), curves)
+    cfg = ms.MeasuredConfig() if resolution is None else ms.MeasuredConfig(resolution=resolution)
+    return ms.read_specimens(folder, cfg), pd.DataFrame(rows)
+
+
+def test_a_covariate_below_its_resolution_does_not_split_conditions(tmp_path):
+    m, rows = _jittered(tmp_path)
+    assert len(m.conditions) == 3  # grouped by moisture only
+    means = rows.groupby("moisture_pct")["diameter_mm"].mean()
+    spread = float(means.max() - means.min())
+    assert spread < 0.1
+    u = m.unresolved["diameter_mm"]
+    assert u["spread"] == pytest.approx(spread) and u["resolution"] == 0.1
+    assert u["mean"] == pytest.approx(float(means.mean()))
+    assert set(m.unresolved) == {"diameter_mm"}  # moisture resolved, blade speed single-valued
+    assert f"not tested: diameter_mm varies by {spread:.2g} mm < resolution 0.1 mm" in " ".join(m.statements)
+    fine, _ = _jittered(tmp_path / "fine", resolution={"diameter_mm": 0.001})
+    assert len(fine.conditions) == 12 and not fine.unresolved  # every caliper reading its own condition
+    p = tmp_path / "t.csv"
+    p.write_text("diameter_mm,moisture_pct,f_max_N\n15.02,10,150\n14.99,20,160\n15.0,30,170\n")
+    s = ms.read_summary(p)
+    assert s.unresolved["diameter_mm"]["spread"] == pytest.approx(0.03) and "moisture_pct" not in s.unresolved
+
+
+def test_unresolved_covariate_is_not_tested_nor_simulated_apart_and_not_drawn(tmp_path, tiny):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    camp, cfg, model = tiny
+    m, rows = _jittered(tmp_path)
+    res = loop.run_loop(camp, m, tmp_path / "out", cfg, simulate=fake_simulator(model))
+    j = json.loads((tmp_path / "out" / "loop" / "loop.json").read_text())
+    tests = {t["covariate"]: t for t in j["covariate_tests"] if t["feature"] == "f_max_N"}
+    assert tests["diameter_mm"]["p_value"] is None and tests["diameter_mm"]["note"].startswith("not tested")
+    assert tests["moisture_pct"]["p_holm"] == pytest.approx(tests["moisture_pct"]["p_value"])  # one Holm slot
+    d_mean = float(rows.groupby("moisture_pct")["diameter_mm"].mean().mean())
+    assert [c["diameter_mm"] for c in j["simulated_conditions"]] == pytest.approx([d_mean] * 3)
+    untested = {u["covariate"]: u for u in j["untested_covariates"]}
+    assert set(untested) == {"diameter_mm", "blade_speed_mm_min"}
+    assert untested["diameter_mm"]["resolution"] == 0.1 and "spread" not in untested["blade_speed_mm_min"]
+    man = json.loads((tmp_path / "out" / "loop" / "manifest.json").read_text())
+    assert man["untested_covariates"] == j["untested_covariates"]
+    assert any(s.startswith("- not tested (varies below its resolution): diameter_mm") for s in man["summary_lines"])
+    fig = plt.figure()
+    res.plot_residuals(fig)
+    assert [ax.get_xlabel() for ax in fig.axes] == ["moisture_pct"]  # only the tested covariate has a panel
+    plt.close(fig)
+    with pytest.raises(SpecError, match="resolution must be a table"):
+        loop.LoopConfig.from_mapping({"resolution": {"diameter_mm": -1}})
+    assert loop.LoopConfig.from_mapping({"resolution": {"diameter_mm": 0.01}}).measured.resolution == \
+        {"diameter_mm": 0.01, "moisture_pct": 1.0}
+
+
+# ------------------------------------------------------------------ size and empirical effects in the loop
+def test_loop_finds_a_size_effect(tmp_path, tiny):
+    _, _, model = tiny
+    def truth(c):
+        return fake_f_max({**model, **c, "size_strength_exp": 1.0, "size_ref_mm": 6.0}, 7, noise=0)
+
+    _, j = _run(tmp_path, tiny, [{"diameter_mm": d} for d in (5.0, 6.0, 7.0, 8.0)], truth)
+    assert j["structured"] and j["chosen"] == "size" and j["chosen_kind"] == "physical"
+    assert j["parameters"]["after"]["size_strength_exp"] == pytest.approx(1.0, abs=0.1)
+    assert j["parameters"]["after"]["size_ref_mm"] == 6.0
+    assert j["error_after"]["rmse"] < 0.2 * j["error_before"]["rmse"]
+
+
+def test_structure_no_library_effect_explains_is_fitted_empirically(tmp_path, tiny):
+    _, cfg, model = tiny
+    conds = [{"moisture_pct": 17.2, "internode": float(i)} for i in (1, 2, 3, 4)]
+    trend = {"empirical_ref": 2.5, "empirical_scale": 3.0, "empirical_strength_slope": -0.45}
+
+    def truth(c):
+        return 1.1 * fake_f_max({**model, **trend, "empirical_x": c["internode"]}, 7, noise=0)
+
+    calls = []
+    res, j = _run(tmp_path, tiny, conds, truth, calls=calls)
+    assert j["structured"] and j["chosen"] == "empirical" and j["chosen_kind"] == "empirical"
+    assert not any(c["selectable"] for c in j["candidates"] if c["name"] != "empirical")
+    assert j["parameters"]["effect"]["on_values"] == {"empirical_ref": 2.5, "empirical_scale": 3.0}
+    assert j["parameters"]["after"]["empirical_strength_slope"] == pytest.approx(-0.45, abs=0.03)  # beta < 0
+    assert [c["empirical_x"] for c in j["simulated_conditions"]] == [1.0, 2.0, 3.0, 4.0]
+    st = " ".join(j["statements"])
+    assert "structured along internode and no library effect explains it" in st and "EMPIRICAL" in st
+    assert any("EMPIRICAL" in s for s in res.summary_lines())
+    assert "empirical" in {s for s, _ in calls} and j["error_after"]["rmse"] < 0.2 * j["error_before"]["rmse"]
+    off = dataclasses.replace(cfg, empirical=False)
+    calls.clear()
+    _, j2 = _run(tmp_path / "off", tiny, conds, truth, cfg=off, calls=calls)
+    assert j2["chosen"] is None and "empirical" not in {s for s, _ in calls}

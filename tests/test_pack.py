@@ -64,7 +64,7 @@ def test_seeds_share_no_particle_and_are_reproducible(tiny_spec, tmp_path):
 
 
 def test_carved_packing_facts(tiny_spec, tmp_path):
-    """The issue's bars: solid fraction >= 0.58, largest overlap <= 0.5 % dp, fabric anisotropy <= 0.05; and the block
+    """The carved packing's requirements: solid fraction >= 0.58, largest overlap <= 0.5 % dp, fabric anisotropy <= 0.05; and the block
     itself is at BLOCK_FRACTION with no overlap above its tolerance (checked here, not read from its json)."""
     pk = make_packing(tiny_spec | {"seed": 1}, cache=tmp_path)
     assert pk.info["solid_fraction"] >= 0.58

@@ -16,4 +16,5 @@ def apply(p):
 EFFECT = Effect("moisture", __doc__, {"moisture_strength_slope": (0.0, -0.2, 0.0),
                                       "moisture_stiffness_slope": (0.0, -0.2, 0.0),
                                       "moisture_ref_pct": (17.2, 5.0, 80.0)}, apply,
-                switches=("moisture_strength_slope", "moisture_stiffness_slope"))
+                switches=("moisture_strength_slope", "moisture_stiffness_slope"),
+                anchors={"moisture_ref_pct": "moisture_pct"})

@@ -13,7 +13,9 @@ Steps (each a pure function of plain data in the submodules):
    measurement standard error as the yardstick.
 3. ``attribution``: each candidate effect of calib.effects simulated at a moderate strength; its signature and
    the residual projected off the sensitivity of the calibrated parameters; ranked by explained fraction with an
-   F-test; none chosen when the residual is not structured or nothing explains it.
+   F-test; none chosen when the residual is not structured or nothing explains it. When no physical effect
+   explains a structured residual, the empirical effect along the most significant numeric covariate is tried
+   and, if chosen, reported as empirical.
 4. ``recalibrate``: the chosen effect's strength (1-D, PCHIP interpolant of a few simulated strengths) and the
    calibrated parameters re-fitted; errors per condition, RMSE, and leave-one-condition-out.
 
@@ -37,8 +39,9 @@ import numpy as np
 import pandas as pd
 
 from ..errors import SpecError, StatsError
-from .attribution import Attribution, Candidate, attribute, candidates, paired_difference
-from .measured import FEATURES, LABELS, Measured, MeasuredConfig, curve_features, load_measured
+from .attribution import Attribution, Candidate, attribute, candidate, candidates, inert, paired_difference
+from .measured import (DEFAULT_RESOLUTION, FEATURES, LABELS, Measured, MeasuredConfig, curve_features, load_measured,
+                       unit_of)
 from . import recalibrate as _recalibrate, residuals as _residuals
 from .recalibrate import Recalibration, StrengthResponse, errors, fit, grid_strengths, loco
 from .residuals import CovariateMap, CovariateTests, Residuals, condition_values, covariate_tests, yardstick
@@ -65,6 +68,7 @@ class LoopConfig:
     confirm: bool = True
     ambiguity_margin: float = 0.1
     attribute_always: bool = False
+    empirical: bool = True
     calibrated: Mapping[str, Any] = field(default_factory=dict)
     covariates: CovariateMap = field(default_factory=CovariateMap)
     measured: MeasuredConfig = field(default_factory=MeasuredConfig)
@@ -88,6 +92,13 @@ class LoopConfig:
         else:
             raise SpecError(f"{where}.measured must be a path or a table")
         kw["measured"] = MeasuredConfig.from_mapping(meas, where=f"{where}.measured")
+        res = data.pop("resolution", {})
+        if not isinstance(res, Mapping) or not all(
+                isinstance(v, (int, float)) and not isinstance(v, bool) and v >= 0 for v in res.values()):
+            raise SpecError(f"{where}.resolution must be a table of covariate = resolution >= 0 (e.g. "
+                            f"{{ diameter_mm = 0.1 }}; 0 = any change is resolved)")
+        kw["measured"] = dataclasses.replace(kw["measured"], resolution={**DEFAULT_RESOLUTION,
+                                                                          **{k: float(v) for k, v in res.items()}})
         kw["covariates"] = CovariateMap.from_mapping(data.pop("covariates", {}), where=f"{where}.covariates")
         eff = data.pop("effect", {})
         if not isinstance(eff, Mapping):
@@ -109,10 +120,10 @@ class LoopConfig:
         kw["calibrated"] = dict(cal)
         types = {"feature": str, "seeds": "ints", "signature_seeds": "ints", "confirm_seeds": "ints",
                  "recalibrate": "strs", "fd_step": float, "alpha": float, "effects": "strs", "grid_points": int,
-                 "confirm": bool, "ambiguity_margin": float, "attribute_always": bool}
+                 "confirm": bool, "ambiguity_margin": float, "attribute_always": bool, "empirical": bool}
         for key, val in data.items():
             if key not in types:
-                known = [*types, "measured", "covariates", "effect", "calibrated"]
+                known = [*types, "measured", "covariates", "effect", "calibrated", "resolution"]
                 raise SpecError(f"{where}: unknown key {key!r}; known: {', '.join(known)}")
             t = types[key]
             if t == "ints":
@@ -191,7 +202,7 @@ def engine_simulator(camp, out: Path, n_jobs: int = 0, store: Path | None = None
     """simulate(rows, stage) on the engine: calib.stages.workflow.simulate_rows, plus the curve features of each
     run's force series (calib.simulate.force_table)."""
     from ..simulate import force_table
-    from ..stages.workflow import simulate_rows
+    from ..run.rows import simulate_rows
 
     def simulate(rows: pd.DataFrame, stage: str) -> pd.DataFrame:
         table = simulate_rows(camp, rows, stage, Path(out), {}, n_jobs, store, quiet, scheduler)
@@ -235,6 +246,7 @@ class LoopResult:
     runs: Mapping[str, int]
     covariate_map: CovariateMap
     condition_values: tuple[Mapping[str, float], ...]
+    resolution: Mapping[str, float] = field(default_factory=dict)
 
     @property
     def chosen(self) -> str | None:
@@ -243,6 +255,18 @@ class LoopResult:
     @property
     def structured(self) -> bool:
         return self.tests[self.feature].structured
+
+    def untested(self) -> list[dict[str, Any]]:
+        """The covariates of the primary feature that were not tested, each with why (and, for those below their
+        resolution, the spread and the resolution)."""
+        out = []
+        for t in self.tests[self.feature].tests:
+            if math.isfinite(t.p_value):
+                continue
+            row: dict[str, Any] = {"covariate": t.covariate, "reason": t.note}
+            row.update(self.measured.unresolved.get(t.covariate, {}))
+            out.append(row)
+        return out
 
     def to_frame(self) -> pd.DataFrame:
         """Residuals of every feature, one row per condition and feature."""
@@ -258,6 +282,8 @@ class LoopResult:
                          "covariates": {k: self.measured.kinds[k] for k in self.measured.covariates},
                          "conditions": self.measured.conditions.to_dict(orient="records")},
             "covariate_map": self.covariate_map.to_dict(),
+            "resolution": dict(self.resolution),
+            "untested_covariates": self.untested(),
             "simulated_conditions": [{"condition": c, **v} for c, v in
                                      zip(self.measured.conditions["condition"], self.condition_values)],
             "residuals": self.residuals[self.feature].to_frame().to_dict(orient="records"),
@@ -269,6 +295,7 @@ class LoopResult:
                 "dimension": self.attribution.dimension, "F": self.attribution.beyond_F,
                 "p_value": self.attribution.beyond_p},
             "chosen": self.chosen,
+            "chosen_kind": self.plans[self.chosen].kind if self.chosen else None,
             "parameters": {"calibrated": dict(self.calibrated), "calibrated_source": self.calibrated_source,
                            "recalibrated_parameters": list(self.nuisance),
                            "effect": self.plans[self.chosen].to_dict() if self.chosen else None,
@@ -294,11 +321,19 @@ class LoopResult:
                 + f" -> {'**structured**' if self.structured else 'not structured'}")
         else:
             lines.append("- residual structure: no covariate could be tested")
+        below = [u for u in self.untested() if "spread" in u]
+        if below:
+            lines.append("- not tested (varies below its resolution): " + "; ".join(
+                f"{u['covariate']} varies by {u['spread']:.2g}{unit_of(u['covariate'])} < resolution "
+                f"{u['resolution']:g}{unit_of(u['covariate'])}" for u in below))
         if self.attribution and self.attribution.candidates:
             lines.append("- candidates: " + "; ".join(
-                f"{c.name} EF {c.explained_fraction:.3f}" + (f" (p_Holm {c.p_holm:.3g})" if math.isfinite(c.p_holm)
-                                                            else "") for c in self.attribution.candidates))
-        lines.append(f"- chosen effect: **{self.chosen or 'none'}**")
+                f"{c.name}{' (empirical)' if c.kind == 'empirical' else ''} EF {c.explained_fraction:.3f}"
+                + (f" (p_Holm {c.p_holm:.3g})" if math.isfinite(c.p_holm) else "")
+                for c in self.attribution.candidates))
+        kind = " (EMPIRICAL: describes the trend, explains nothing)" \
+            if self.chosen and self.plans[self.chosen].kind == "empirical" else ""
+        lines.append(f"- chosen effect: **{self.chosen or 'none'}**{kind}")
         eb = self.error_before
         if self.recalibration is not None:
             ea = self.recalibration.error_after()
@@ -313,9 +348,9 @@ class LoopResult:
         return lines
 
     def plot_residuals(self, fig):
-        """Residual vs each covariate (primary feature)."""
+        """Residual vs each tested covariate (primary feature)."""
         tests = self.tests[self.feature]
-        axes = fig.subplots(1, max(1, len(tests.tests)), squeeze=False)[0]
+        axes = fig.subplots(1, max(1, len(tests.tested)), squeeze=False)[0]
         tests.plot(axes, self.residuals[self.feature])
         return fig
 
@@ -393,6 +428,25 @@ def _check_table(table: pd.DataFrame, rows: pd.DataFrame, stage: str, feature: s
     return table
 
 
+def _empirical(tests: CovariateTests, meas: Measured, base: Mapping[str, Any],
+               cfg: LoopConfig) -> tuple[str, Candidate] | str:
+    """(covariate, plan) of the empirical effect along the most significant numeric covariate (empirical_ref its
+    mean, empirical_scale its spread over the conditions), or a statement why there is none."""
+    from .. import effects
+
+    sig = sorted((t for t in tests.tests if t.significant), key=lambda t: t.p_holm)
+    num = [t for t in sig if t.kind == "numeric"]
+    if not num:
+        names = ", ".join(t.covariate for t in sig)
+        return (f"the residual is structured along {names} (categorical) and no library effect explains it; the "
+                f"empirical effect follows numeric covariates only")
+    cov = num[0].covariate
+    x = meas.conditions[cov].astype(float)
+    o = dict(cfg.effect_overrides.get("empirical", {}))
+    on = {"empirical_ref": float(x.mean()), "empirical_scale": float(x.max() - x.min()), **(o.get("on") or {})}
+    return cov, candidate(effects.registry()["empirical"], base, o.get("strength"), o.get("moderate"), on)
+
+
 def run_loop(camp, measured: Path | str | Measured | None, out: Path, config: LoopConfig | None = None,
              simulate: Simulate | None = None, n_jobs: int = 0, store: Path | None = None, quiet: bool = True,
              scheduler: str | None = None, write: bool = True) -> LoopResult:
@@ -459,9 +513,10 @@ def run_loop(camp, measured: Path | str | Measured | None, out: Path, config: Lo
         bad = [c for c, s in zip(labels, primary.simulated) if not math.isfinite(s)]
         raise StatsError(f"loop: every simulation of condition(s) {', '.join(bad)} failed; see "
                          f"{out / 'loop' / 'runs' / 'baseline' / 'results.csv'}")
-    tests = {f: covariate_tests(res[f], meas.kinds, cfg.alpha) for f in feats}
+    untested = {k: meas.untested_note(k) for k in meas.unresolved}
+    tests = {f: covariate_tests(res[f], meas.kinds, cfg.alpha, untested) for f in feats}
     for t in tests[cfg.feature].tests:
-        if t.note:
+        if t.note and t.covariate not in untested:  # those are in the measured data's statements
             statements.append(f"{t.covariate}: {t.note}")
     if not tests[cfg.feature].testable:
         statements.append("no covariate could be tested (every covariate has one value, or there is no noise "
@@ -490,18 +545,52 @@ def run_loop(camp, measured: Path | str | Measured | None, out: Path, config: Lo
                                  for k in nuis])
             jrel = J / sbar[:, None]
         plans = {c.name: c for c in candidates(base, cfg.effects or None, cfg.effect_overrides)}
-        if plans:
-            sig = run("signature", [({"candidate": n}, p.values(p.moderate)) for n, p in plans.items()], sig_seeds)
-            signatures = {n: paired_difference(sig[sig["candidate"] == n], baseline, cfg.feature, labels)
-                          for n in plans}
-        else:
-            signatures = {}
+        conds = [{**base, **fixed, **cv} for cv in cond_vals]
+        idle = {n: "no effect at these conditions: switched on, it changes no bond at any condition (e.g. every "
+                   "condition at its reference); not simulated" for n, p in plans.items() if inert(p, conds)}
+        live = {n: p for n, p in plans.items() if n not in idle}
+        signatures = {n: np.zeros(L) for n in idle}
+        if live:
+            sig = run("signature", [({"candidate": n}, p.values(p.moderate)) for n, p in live.items()], sig_seeds)
+            signatures.update({n: paired_difference(sig[sig["candidate"] == n], baseline, cfg.feature, labels)
+                               for n in live})
+        elif not plans:
             statements.append("no candidate effects (all already on in the model, or none listed)")
+        signatures = {n: signatures[n] for n in plans}
         cv_s = primary.noise.cv_s if math.isfinite(primary.noise.cv_s) else 0.0
         sig_var = 2 * cv_s ** 2 * sbar ** 2 / len(sig_seeds)
         attribution = attribute(primary.r, v, primary.noise.df, J, signatures, plans, sig_var, structured,
-                                cfg.alpha, cfg.ambiguity_margin)
+                                cfg.alpha, cfg.ambiguity_margin, idle)
         statements += list(attribution.statements)
+        if structured and cfg.empirical and not any(c.selectable for c in attribution.candidates):
+            emp = _empirical(tests[cfg.feature], meas, base, cfg)
+            if isinstance(emp, str):
+                statements.append(emp)
+            else:
+                cov, plan = emp
+                xs = meas.conditions[cov].astype(float).to_numpy()
+                cond_vals = [{**cv, "empirical_x": float(x)} for cv, x in zip(cond_vals, xs)]
+                et = run("empirical", [({"candidate": plan.name}, plan.values(plan.moderate))], sig_seeds)
+                g = paired_difference(et, baseline, cfg.feature, labels)
+                ea = attribute(primary.r, v, primary.noise.df, J, {plan.name: g}, {plan.name: plan}, sig_var,
+                               structured, cfg.alpha, cfg.ambiguity_margin)
+                plans = {**plans, plan.name: plan}
+                score = ea.candidates[0]
+                if ea.chosen:
+                    what = (f"the residual is structured along {cov} and no library effect explains it; the "
+                            f"EMPIRICAL effect (bond {plan.strength.split('_')[1]} x exp({plan.strength} ({cov} - "
+                            f"{plan.on_values['empirical_ref']:.4g}) / {plan.on_values['empirical_scale']:.4g})) "
+                            f"explains {100 * score.explained_fraction:.1f} % of it (p {score.p_value:.3g}): it "
+                            f"describes the trend, it is not a physical explanation")
+                else:
+                    what = (f"the residual is structured along {cov} and no library effect explains it; an "
+                            f"empirical trend along {cov} does not explain it either"
+                            + (f" ({score.note})" if score.note else f" (p {score.p_value:.3g})"))
+                statements.append(what)
+                attribution = dataclasses.replace(
+                    attribution, candidates=(*attribution.candidates, score), chosen=ea.chosen,
+                    statements=(*attribution.statements, what),
+                    signatures={**attribution.signatures, plan.name: np.asarray(g)})
     else:
         statements.append("the residual is not significantly structured: no candidate was simulated and no effect "
                           "is added" if tests[cfg.feature].testable else
@@ -571,7 +660,7 @@ def run_loop(camp, measured: Path | str | Measured | None, out: Path, config: Lo
         eb["cv"]["note"] = "nothing is re-fitted: the cross-validated error is the error itself"
     result = LoopResult(cfg.feature, meas, res, tests, yard, attribution, rec, plans, dict(calibrated), cal_src,
                         tuple(nuis_vals), eb, tuple(dict.fromkeys(statements)), runs, cfg.covariates,
-                        tuple(cond_vals))
+                        tuple(cond_vals), dict(cfg.measured.resolution))
     if write:
         write_outputs(result, camp, out)
     return result
@@ -580,7 +669,8 @@ def run_loop(camp, measured: Path | str | Measured | None, out: Path, config: Lo
 def write_outputs(result: LoopResult, camp, out: Path) -> Path:
     """OUT/loop/: loop.json, manifest.json (with summary_lines), CSV tables and PNG figures."""
     from ..io import write_csv_atomic, write_json
-    from ..stages.workflow import _base_manifest, _fig, _save
+    from ..manifest import base_manifest as _base_manifest
+    from ..plots import pyplot as _fig, save as _save
 
     d = Path(out) / "loop"
     d.mkdir(parents=True, exist_ok=True)
@@ -596,7 +686,7 @@ def write_outputs(result: LoopResult, camp, out: Path) -> Path:
         write_csv_atomic(df, d / name)
     plt = _fig()
     figs = []
-    fig = plt.figure(figsize=(4.2 * max(1, len(result.tests[result.feature].tests)), 3.6))
+    fig = plt.figure(figsize=(4.2 * max(1, len(result.tests[result.feature].tested)), 3.6))
     result.plot_residuals(fig)
     fig.tight_layout()
     _save(fig, d / "residuals.png")
@@ -617,6 +707,7 @@ def write_outputs(result: LoopResult, camp, out: Path) -> Path:
     man.update({"loop": "loop.json", "chosen": result.chosen, "structured": result.structured,
                 "measured": result.measured.source, "tables": list(tables), "figures": figs,
                 "summary_lines": result.summary_lines(), "warnings": list(result.statements),
+                "untested_covariates": result.untested(),
                 "runs": dict(result.runs)})
     write_json(d / "manifest.json", man)
     return d

@@ -17,7 +17,12 @@ testable when its projected signature stands out of the replicate noise (|g_p|^2
 chi-square on d) and selectable when, in addition, beta > 0 (the residual asks for the effect, not its reverse)
 and its Holm-adjusted p (over the testable candidates) is below alpha. None is chosen when the residual is not
 structured, when no candidate is selectable, or when two selectable candidates explain alike (EF within
-``ambiguity_margin``): the data do not discriminate.
+``ambiguity_margin``): the data do not discriminate. For an effect whose off value lies inside its declared range
+(size: exponent -2..2) both signs are physical, so beta < 0 is selectable too.
+
+A candidate that changes no bond at any condition (``inert``: e.g. rate when every condition is at the reference
+loading rate) is not simulated: its signature is exactly zero. The empirical effect (calib.effects.empirical) is not
+a candidate; the loop tries it along the structured covariate only when no candidate explains the residual.
 """
 from __future__ import annotations
 
@@ -33,7 +38,8 @@ from .residuals import holm
 
 # The strength parameter calibrated for each effect of calib.effects (a fifth effect defaults to its first switch).
 DEFAULT_STRENGTH = {"rind": "rind_strength_mul", "moisture": "moisture_strength_slope", "rate": "rate_exponent",
-                    "anisotropy": "axial_strength_mul"}
+                    "anisotropy": "axial_strength_mul", "size": "size_strength_exp",
+                    "empirical": "empirical_strength_slope"}
 MODERATE_FRACTION = 0.25
 
 
@@ -57,6 +63,7 @@ class Candidate:
     high: float
     moderate: float
     on_values: Mapping[str, float] = field(default_factory=dict)
+    kind: str = "physical"
 
     def values(self, s: float) -> dict[str, float]:
         """Spec values of the effect at strength s (s = off reproduces the model without the effect)."""
@@ -65,6 +72,12 @@ class Candidate:
     def strength_at(self, beta: float) -> float:
         """The strength the linear signature model asks for: off + beta (moderate - off)."""
         return self.off + beta * (self.moderate - self.off)
+
+    @property
+    def two_sided(self) -> bool:
+        """Off strictly inside the declared range: the effect may act either way."""
+        return self.low < self.off < self.high and not (math.isclose(self.off, self.low)
+                                                         or math.isclose(self.off, self.high))
 
     @property
     def domain(self) -> tuple[float, float]:
@@ -76,28 +89,32 @@ class Candidate:
         return (self.low, self.high)
 
     def to_dict(self) -> dict[str, Any]:
-        return {"name": self.name, "strength": self.strength, "off": self.off, "range": [self.low, self.high],
-                "moderate": self.moderate, "on_values": dict(self.on_values)}
+        return {"name": self.name, "kind": self.kind, "strength": self.strength, "off": self.off,
+                "range": [self.low, self.high], "moderate": self.moderate, "on_values": dict(self.on_values)}
 
 
 def candidate(effect, model: Mapping[str, Any], strength: str | None = None, moderate: float | None = None,
               on: Mapping[str, float] | None = None) -> Candidate:
-    """The candidate plan of one calib.effects Effect; every other parameter keeps the model's value."""
+    """The candidate plan of one calib.effects Effect: its anchors (reference parameters) at the model's value of
+    their spec key, so the calibrated condition is unchanged; every other parameter keeps the model's value."""
     strength = strength or DEFAULT_STRENGTH.get(effect.name, effect.switches[0])
     if strength not in effect.parameters:
         raise SpecError(f"[loop.effect.{effect.name}].strength {strength!r} is not a parameter of the effect "
                         f"({', '.join(effect.parameters)})")
     off, lo, hi = effect.parameters[strength]
     mod = moderate_value(off, lo, hi) if moderate is None else float(moderate)
-    on_values: dict[str, float] = {}
-    if strength not in effect.switches:  # e.g. rind: the multiplier acts only inside a shell of some thickness
-        sw = effect.switches[0]
+    on = dict(on or {})
+    on_values: dict[str, float] = {ref: float(model[key]) for ref, key in effect.anchors.items()
+                                   if ref != strength and key in model}
+    if strength not in effect.switches and not any(sw in on for sw in effect.switches):
+        sw = effect.switches[0]  # e.g. rind: the multiplier acts only inside a shell of some thickness
         on_values[sw] = moderate_value(*effect.parameters[sw])
-    for key, val in (on or {}).items():
+    for key, val in on.items():
         if key not in effect.parameters:
             raise SpecError(f"[loop.effect.{effect.name}].on: {key!r} is not a parameter of the effect")
         on_values[key] = float(val)
-    c = Candidate(effect.name, strength, float(off), float(lo), float(hi), float(mod), on_values)
+    c = Candidate(effect.name, strength, float(off), float(lo), float(hi), float(mod), on_values,
+                  "empirical" if effect.empirical else "physical")
     dlo, dhi = c.domain
     if not (min(dlo, dhi) <= mod <= max(dlo, dhi)) or math.isclose(mod, off):
         raise SpecError(f"[loop.effect.{effect.name}].moderate = {mod:g} must differ from the off value {off:g} and "
@@ -107,14 +124,19 @@ def candidate(effect, model: Mapping[str, Any], strength: str | None = None, mod
 
 def candidates(model: Mapping[str, Any], names: Sequence[str] | None = None,
                overrides: Mapping[str, Mapping[str, Any]] | None = None) -> list[Candidate]:
-    """Candidate plans for the effects of calib.effects.registry() (all of them unless ``names``)."""
+    """Candidate plans for the physical effects of calib.effects.registry() (all of them unless ``names``)."""
     from .. import effects
 
     reg = effects.registry()
-    names = list(names) if names else list(reg)
+    names = list(names) if names else effects.physical()
     unknown = [n for n in names if n not in reg]
     if unknown:
-        raise SpecError(f"[loop].effects: unknown effect {unknown[0]!r}; known: {', '.join(reg)}")
+        raise SpecError(f"[loop].effects: unknown effect {unknown[0]!r}; known: {', '.join(effects.physical())}")
+    emp = [n for n in names if reg[n].empirical]
+    if emp:
+        raise SpecError(f"[loop].effects: {emp[0]!r} is not a candidate (it describes, it does not explain): the "
+                        f"loop tries it when no candidate explains the residual; [loop].empirical = false turns "
+                        f"that off")
     active = effects.active(model)
     out = []
     for n in names:
@@ -123,6 +145,14 @@ def candidates(model: Mapping[str, Any], names: Sequence[str] | None = None,
         o = dict((overrides or {}).get(n, {}))
         out.append(candidate(reg[n], model, o.get("strength"), o.get("moderate"), o.get("on")))
     return out
+
+
+def inert(plan: Candidate, conditions: Sequence[Mapping[str, Any]]) -> bool:
+    """True when switching the candidate on at its moderate strength changes no bond at any condition (the
+    effects' combined multipliers and bond options are the same as without it): its signature is exactly 0."""
+    from .. import effects
+
+    return all(effects.combine({**c, **plan.values(plan.moderate)}) == effects.combine(c) for c in conditions)
 
 
 def paired_difference(on: pd.DataFrame, off: pd.DataFrame, feature: str,
@@ -168,6 +198,7 @@ class CandidateScore:
     testable: bool = False
     selectable: bool = False
     note: str = ""
+    kind: str = "physical"
 
     def to_dict(self) -> dict[str, Any]:
         return {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in self.__dict__.items()}
@@ -209,8 +240,10 @@ class Attribution:
 
 def attribute(r: np.ndarray, v: np.ndarray, df: float, J: np.ndarray | None, signatures: Mapping[str, np.ndarray],
               plans: Mapping[str, Candidate], signature_var: np.ndarray, structured: bool = True,
-              alpha: float = 0.05, ambiguity_margin: float = 0.1) -> Attribution:
-    """Rank the candidates by the fraction of the projected residual their projected signature explains."""
+              alpha: float = 0.05, ambiguity_margin: float = 0.1,
+              notes: Mapping[str, str] | None = None) -> Attribution:
+    """Rank the candidates by the fraction of the projected residual their projected signature explains;
+    ``notes`` give the candidates that were not simulated (inert) a score of 0 and the reason."""
     from scipy import stats
 
     keep = np.isfinite(r) & (v > 0)
@@ -242,10 +275,14 @@ def attribute(r: np.ndarray, v: np.ndarray, df: float, J: np.ndarray | None, sig
         gp = M @ (W * g[keep])
         gg = float(gp @ gp)
         scale = float(np.sqrt((W * g[keep]) @ (W * g[keep])))
+        if (notes or {}).get(name):
+            scores.append(CandidateScore(name, plan.strength, 0.0, 0.0, plan.off, note=notes[name], kind=plan.kind))
+            continue
         if d <= 0 or gg <= (1e-6 * scale) ** 2 or gg == 0:
             scores.append(CandidateScore(name, plan.strength, 0.0, 0.0, plan.off, signature_norm=math.sqrt(gg),
                                          note="its signature is absorbed by re-calibrating the calibrated "
-                                              "parameters (no pattern of its own across these conditions)"))
+                                              "parameters (no pattern of its own across these conditions)",
+                                         kind=plan.kind))
             continue
         sig_p = float(stats.chi2.sf(gg / sig_noise, d)) if sig_noise > 0 else 0.0
         rg = float(gp @ rp)
@@ -258,18 +295,19 @@ def attribute(r: np.ndarray, v: np.ndarray, df: float, J: np.ndarray | None, sig
         note = ""
         if not testable:
             note = f"signature not distinct from replicate noise (p {sig_p:.2g})"
-        elif beta <= 0:
+        elif beta <= 0 and not plan.two_sided:
             note = "the residual asks for the reverse of this effect (strength on the wrong side of off)"
         else:
             lo, hi = plan.domain
             if not min(lo, hi) <= est <= max(lo, hi):
                 note = f"linear estimate {plan.strength} = {est:.4g} is beyond the declared range {lo:g}..{hi:g}"
         scores.append(CandidateScore(name, plan.strength, ef, beta, est, F, 1.0, df, p, math.nan, sig_p,
-                                     math.sqrt(gg), testable, False, note))
+                                     math.sqrt(gg), testable, False, note, plan.kind))
     adj = holm([s.p_value if s.testable else math.nan for s in scores])
     final = []
     for s, a in zip(scores, adj):
-        sel = bool(s.testable and s.beta > 0 and math.isfinite(a) and a < alpha)
+        sign_ok = s.beta > 0 or (s.beta < 0 and plans[s.name].two_sided)
+        sel = bool(s.testable and sign_ok and math.isfinite(a) and a < alpha)
         final.append(CandidateScore(**{**s.__dict__, "p_holm": float(a), "selectable": sel}))
     final.sort(key=lambda s: (-s.explained_fraction if math.isfinite(s.explained_fraction) else 0.0, s.name))
     chosen = None
@@ -295,5 +333,5 @@ def attribute(r: np.ndarray, v: np.ndarray, df: float, J: np.ndarray | None, sig
                        {k: np.asarray(g) for k, g in signatures.items()}, rp)
 
 
-__all__ = ["DEFAULT_STRENGTH", "Candidate", "candidate", "candidates", "moderate_value", "paired_difference",
+__all__ = ["DEFAULT_STRENGTH", "Candidate", "candidate", "candidates", "moderate_value", "inert", "paired_difference",
            "projector", "CandidateScore", "Attribution", "attribute"]

@@ -14,13 +14,19 @@ A curve has a peak when its maximum is positive and the force falls by at least 
 otherwise (still rising at the end of the record: not cut) it is an error, or excluded with a statement.
 Per condition: mean, sd, n and the t-based confidence interval mean +- t_{(1+c)/2, n-1} sd / sqrt(n).
 
+Each numeric covariate has a resolution (``DEFAULT_RESOLUTION``: diameter 0.1 mm, moisture 1 %; any other
+covariate: any change; [loop.resolution] overrides): a covariate whose spread max - min is above 0 but below it
+(e.g. caliper jitter about a nominal diameter) does not vary. It does not split specimens into conditions, is not
+tested for structure and is simulated at its mean over the conditions (``Measured.unresolved``).
+
 A summary table (one row per condition: covariates, mean F_max, optional sd and n, like the paper's Table 8) is
 accepted too; it carries F_max only.
 """
 from __future__ import annotations
 
+import dataclasses
 import math
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
@@ -33,6 +39,7 @@ FEATURES = ("f_max_N", "displacement_at_f_max_mm", "stiffness_N_mm", "energy_mJ"
 LABELS = {"f_max_N": "F_max (N)", "displacement_at_f_max_mm": "displacement at F_max (mm)",
           "stiffness_N_mm": "initial stiffness (N/mm)", "energy_mJ": "cutting energy (mJ)"}
 SPECIMENS = "specimens.csv"
+DEFAULT_RESOLUTION = {"diameter_mm": 0.1, "moisture_pct": 1.0}
 
 
 class NoPeakError(InputError):
@@ -59,12 +66,13 @@ class MeasuredConfig:
     covariates: tuple[str, ...] = ()
     assumed_cv: float | None = None
     confidence: float = 0.95
+    resolution: Mapping[str, float] = field(default_factory=lambda: dict(DEFAULT_RESOLUTION))
 
     @classmethod
     def from_mapping(cls, data: Mapping[str, Any] | None, where: str = "[loop.measured]") -> "MeasuredConfig":
         data = dict(data or {})
         data.pop("path", None)
-        known = {f.name: f for f in fields(cls)}
+        known = {f.name: f for f in fields(cls) if f.name != "resolution"}  # resolution: [loop.resolution]
         unknown = sorted(set(data) - set(known))
         if unknown:
             raise SpecError(f"{where}: unknown key {unknown[0]!r}; known: {', '.join(['path', *known])}")
@@ -219,6 +227,16 @@ class Measured:
     specimens: pd.DataFrame | None = None
     statements: tuple[str, ...] = ()
     confidence: float = 0.95
+    unresolved: Mapping[str, Mapping[str, float]] = field(default_factory=dict)
+
+    def untested_note(self, covariate: str) -> str:
+        """'' or why a covariate that varies below its resolution is not tested."""
+        u = self.unresolved.get(covariate)
+        if not u:
+            return ""
+        unit = unit_of(covariate)
+        return (f"not tested: {covariate} varies by {u['spread']:.2g}{unit} < resolution {u['resolution']:g}{unit}; "
+                f"simulated at its mean {u['mean']:.4g}{unit} at every condition")
 
     def to_frame(self) -> pd.DataFrame:
         return self.conditions.copy()
@@ -233,7 +251,7 @@ class Measured:
         """Condition means with their confidence intervals (specimens as dots) against a covariate."""
         c = self.conditions
         cov = covariate or next((k for k in self.covariates if self.kinds[k] == "numeric"
-                                 and c[k].nunique() > 1), None)
+                                 and c[k].nunique() > 1 and k not in self.unresolved), None)
         xs = c[cov].to_numpy(float) if cov else np.arange(len(c))
         m = c[f"{feature}_mean"].to_numpy(float)
         lo, hi = c[f"{feature}_ci_low"].to_numpy(float), c[f"{feature}_ci_high"].to_numpy(float)
@@ -246,6 +264,30 @@ class Measured:
             ax.set_xticks(xs, c["condition"])
         ax.set_ylabel(LABELS.get(feature, feature))
         return ax
+
+
+def unit_of(covariate: str) -> str:
+    """' mm', ' %', ' mm/min' from a covariate's name suffix ('' when unknown)."""
+    for suffix, unit in (("_mm_min", " mm/min"), ("_mm", " mm"), ("_pct", " %")):
+        if covariate.endswith(suffix):
+            return unit
+    return ""
+
+
+def spread_below_resolution(values: pd.DataFrame, covariates: Sequence[str], kinds: Mapping[str, str],
+                            resolution: Mapping[str, float]) -> dict[str, dict[str, float]]:
+    """Numeric covariates whose spread max - min over the rows is above 0 but below their resolution:
+    covariate -> {spread, resolution, mean}. A covariate without a resolution resolves any change."""
+    out = {}
+    for k in covariates:
+        res = float(resolution.get(k, 0.0))
+        if kinds[k] != "numeric" or res <= 0:
+            continue
+        x = values[k].astype(float)
+        spread = float(x.max() - x.min())
+        if 0 < spread < res:
+            out[k] = {"spread": spread, "resolution": res, "mean": float(x.mean())}
+    return out
 
 
 def _condition_labels(df: pd.DataFrame, by: Sequence[str]) -> list[str]:
@@ -336,12 +378,15 @@ def read_specimens(folder: Path, cfg: MeasuredConfig = MeasuredConfig()) -> Meas
     if not rows:
         raise InputError(f"{spath}: every specimen was excluded (no peak); nothing to compare")
     sp = pd.DataFrame(rows)
-    labels = pd.Series(_condition_labels(sp, covariates) if covariates else ["all"] * len(sp), index=sp.index)
+    jitter = spread_below_resolution(sp, covariates, kinds, cfg.resolution)
+    by = [c for c in covariates if c not in jitter]  # a covariate below its resolution does not split conditions
+    labels = pd.Series(_condition_labels(sp, by) if by else ["all"] * len(sp), index=sp.index)
     sp["condition"] = sp["condition"].where(sp["condition"].notna(), labels) if "condition" in sp else labels
-    for c in covariates:
-        if kinds[c] == "numeric" and sp.groupby("condition")[c].nunique().max() > 1:
-            statements.append(f"{c} varies within conditions: each condition is simulated at its mean {c}")
     cond = aggregate(sp, covariates, kinds, FEATURES, cfg.confidence, str(spath))
+    unresolved = spread_below_resolution(cond, covariates, kinds, cfg.resolution)
+    for c in covariates:
+        if kinds[c] == "numeric" and c not in unresolved and sp.groupby("condition")[c].nunique().max() > 1:
+            statements.append(f"{c} varies within conditions: each condition is simulated at its mean {c}")
     if (cond["n"] < 2).all():
         statements.append("every condition has a single specimen: no specimen-to-specimen scatter, so the "
                           "measurement standard error is unknown (give a condition column to group specimens)")
@@ -353,8 +398,9 @@ def read_specimens(folder: Path, cfg: MeasuredConfig = MeasuredConfig()) -> Meas
         if sp[feat].isna().any():
             statements.append(f"{int(sp[feat].isna().sum())} specimen(s) without {feat} (too few points on the "
                               f"initial rise)")
-    return Measured("specimens", str(folder), cond, tuple(covariates), kinds, FEATURES, sp, tuple(statements),
-                    cfg.confidence)
+    m = Measured("specimens", str(folder), cond, tuple(covariates), kinds, FEATURES, sp, tuple(statements),
+                 cfg.confidence, unresolved)
+    return dataclasses.replace(m, statements=(*m.statements, *(m.untested_note(c) for c in unresolved)))
 
 
 def read_summary(path: Path, cfg: MeasuredConfig = MeasuredConfig()) -> Measured:
@@ -422,8 +468,9 @@ def read_summary(path: Path, cfg: MeasuredConfig = MeasuredConfig()) -> Measured
     ci = [ci_t(m, s, k, cfg.confidence) for m, s, k in zip(mean, sd, n)]
     cond["f_max_N_ci_low"] = [c[0] for c in ci]
     cond["f_max_N_ci_high"] = [c[1] for c in ci]
-    return Measured("summary", str(path), cond, tuple(covariates), kinds, ("f_max_N",), None, tuple(statements),
-                    cfg.confidence)
+    m = Measured("summary", str(path), cond, tuple(covariates), kinds, ("f_max_N",), None, tuple(statements),
+                 cfg.confidence, spread_below_resolution(cond, covariates, kinds, cfg.resolution))
+    return dataclasses.replace(m, statements=(*m.statements, *(m.untested_note(c) for c in m.unresolved)))
 
 
 def load_measured(path: Path, cfg: MeasuredConfig = MeasuredConfig()) -> Measured:
@@ -452,5 +499,6 @@ def write_specimens(folder: Path, specimens: pd.DataFrame, curves: Mapping[str, 
     return folder
 
 
-__all__ = ["FEATURES", "LABELS", "MeasuredConfig", "CurveFeatures", "curve_features", "read_curve", "read_specimens",
+__all__ = ["FEATURES", "LABELS", "DEFAULT_RESOLUTION", "spread_below_resolution", "unit_of", "MeasuredConfig",
+           "CurveFeatures", "curve_features", "read_curve", "read_specimens",
            "read_summary", "load_measured", "Measured", "aggregate", "ci_t", "NoPeakError", "write_specimens"]

@@ -1,8 +1,10 @@
 """Residuals of the calibrated model at every measured condition, and tests of their structure.
 
-Covariates map to spec keys (``CovariateMap``): diameter_mm -> diameter_mm and moisture_pct -> moisture_pct by
-default; blade_speed_mm_min -> speed_m_s (x 1/60000) only when the user asks, because the DEM blade speed is not
-the test speed (it is raised to keep runs short, within the quasi-static range).
+Covariates map to spec keys (``CovariateMap``): diameter_mm -> diameter_mm, moisture_pct -> moisture_pct and
+blade_speed_mm_min -> loading_rate_mm_min (the measured loading rate, which the rate effect uses) by default;
+blade_speed_mm_min -> speed_m_s (x 1/60000) only when the user asks, because the DEM blade speed is not the test
+speed (it is raised to keep runs short, within the quasi-static range). A covariate that varies below its resolution
+(calib.loop.measured) is simulated at its mean over the conditions and is not tested.
 
 Per condition i and feature: residual r_i = ybar_i - sbar_i (measured mean minus the mean of the simulation
 replicates, one per seed). The yardstick is its noise variance
@@ -32,7 +34,8 @@ import pandas as pd
 from ..errors import InputError, SpecError
 from .measured import LABELS, Measured
 
-DEFAULT_MAP = {"diameter_mm": ("diameter_mm", 1.0), "moisture_pct": ("moisture_pct", 1.0)}
+DEFAULT_MAP = {"diameter_mm": ("diameter_mm", 1.0), "moisture_pct": ("moisture_pct", 1.0),
+               "blade_speed_mm_min": ("loading_rate_mm_min", 1.0)}
 KNOWN_FACTORS = {("blade_speed_mm_min", "speed_m_s"): 1.0 / 60000.0}
 
 
@@ -88,6 +91,8 @@ def condition_values(measured: Measured, cmap: CovariateMap,
             if measured.kinds[k] != "numeric":
                 raise InputError(f"{measured.source}: covariate {k!r} maps to spec key {cmap.mapping[k][0]!r} but "
                                  f"has non-numeric values ({', '.join(map(str, c[k].unique()[:3]))})")
+        elif k in measured.unresolved:
+            continue
         elif levels > 1:
             statements.append(f"covariate {k!r} varies between conditions ({levels} values) but has no spec mapping: "
                               f"the model simulates those conditions alike, so a structure along {k!r} can be "
@@ -95,12 +100,19 @@ def condition_values(measured: Measured, cmap: CovariateMap,
         elif k == "blade_speed_mm_min" and model is not None:
             statements.append(f"blade_speed_mm_min = {c[k].iloc[0]} mm/min (test) is not mapped: the DEM blade "
                               f"speed stays speed_m_s = {model.get('speed_m_s')} m/s (DEM speed is not test speed)")
+    if cmap.mapping.get("blade_speed_mm_min", ("",))[0] == "loading_rate_mm_min" and "blade_speed_mm_min" in mapped \
+            and model is not None:
+        speeds = ", ".join(f"{v:g}" for v in sorted(set(c["blade_speed_mm_min"].astype(float))))
+        statements.append(f"blade_speed_mm_min ({speeds} mm/min, the test) is the loading rate loading_rate_mm_min "
+                          f"of the rate effect; the DEM blade speed stays speed_m_s = {model.get('speed_m_s')} m/s "
+                          f"(DEM speed is not test speed)")
     keys = [cmap.mapping[k][0] for k in mapped]
     if len(set(keys)) != len(keys):
         raise SpecError(f"[loop.covariates]: two covariates map to the same spec key ({', '.join(keys)})")
+    common = {k: measured.unresolved[k]["mean"] for k in mapped if k in measured.unresolved}
     out = []
     for _, row in c.iterrows():
-        vals = {cmap.mapping[k][0]: float(row[k]) * cmap.mapping[k][1] for k in mapped}
+        vals = {cmap.mapping[k][0]: float(common.get(k, row[k])) * cmap.mapping[k][1] for k in mapped}
         if validate is not None:
             try:
                 validate(vals)
@@ -108,7 +120,7 @@ def condition_values(measured: Measured, cmap: CovariateMap,
                 raise InputError(f"{measured.source}: condition {row['condition']!r} cannot be simulated: {exc}") \
                     from None
         out.append(vals)
-    if "blade_speed_mm_min" in mapped:
+    if "blade_speed_mm_min" in mapped and cmap.mapping["blade_speed_mm_min"][0] == "speed_m_s":
         statements.append("blade_speed_mm_min is mapped to the DEM blade speed speed_m_s: the DEM runs at the test "
                           "speed (slow and costly; DEM speed is normally raised within the quasi-static range)")
     return out, statements
@@ -202,16 +214,16 @@ class Residuals:
                        se_simulated=np.sqrt(self.noise.vs), se=np.sqrt(self.noise.v))
         return df
 
-    def plot(self, ax, covariate: str):
-        """Residual +- 2 se against one covariate (categorical covariates as categories)."""
-        x = self.covariates[covariate]
+    def plot(self, ax, covariate: str | None = None):
+        """Residual +- 2 se against one covariate (categorical covariates as categories), or per condition."""
+        x = self.covariates[covariate] if covariate else pd.Series(list(self.conditions))
         numeric = pd.to_numeric(x, errors="coerce").notna().all()
         xs = x.astype(float).to_numpy() if numeric else np.arange(len(x))
         ax.errorbar(xs, self.r, yerr=2 * np.sqrt(self.noise.v), fmt="o", capsize=3)
         ax.axhline(0, c="k", lw=0.8, ls="--")
         if not numeric:
             ax.set_xticks(xs, list(x))
-        ax.set_xlabel(covariate)
+        ax.set_xlabel(covariate or "condition")
         ax.set_ylabel(f"residual {LABELS.get(self.feature, self.feature)}")
         return ax
 
@@ -321,6 +333,11 @@ class CovariateTests:
     def testable(self) -> bool:
         return any(math.isfinite(t.p_value) for t in self.tests)
 
+    @property
+    def tested(self) -> tuple[CovariateTest, ...]:
+        """The tests that gave a p-value (not the single-valued, unresolved or untestable covariates)."""
+        return tuple(t for t in self.tests if math.isfinite(t.p_value))
+
     def to_frame(self) -> pd.DataFrame:
         return pd.DataFrame([t.to_dict() for t in self.tests])
 
@@ -328,11 +345,16 @@ class CovariateTests:
         return [t.to_dict() for t in self.tests]
 
     def plot(self, axes, res: Residuals):
-        """Residual against every covariate, one axis each, titled with the Holm-adjusted p."""
-        for ax, t in zip(np.atleast_1d(axes), self.tests):
+        """Residual against every tested covariate, one axis each, titled with the Holm-adjusted p (per condition
+        on one axis when no covariate was tested)."""
+        axes = np.atleast_1d(axes)
+        if not self.tested:
+            res.plot(axes[0])
+            axes[0].set_title("no covariate tested", fontsize=9)
+            return axes
+        for ax, t in zip(axes, self.tested):
             res.plot(ax, t.covariate)
-            p = "n/a" if not math.isfinite(t.p_holm) else f"{t.p_holm:.3g}"
-            ax.set_title(f"{t.method}: p_Holm {p}", fontsize=9)
+            ax.set_title(f"{t.method}: p_Holm {t.p_holm:.3g}", fontsize=9)
         return axes
 
 
@@ -348,9 +370,13 @@ def holm(p: Sequence[float]) -> np.ndarray:
     return out
 
 
-def covariate_tests(res: Residuals, kinds: Mapping[str, str], alpha: float = 0.05) -> CovariateTests:
-    """Every covariate of the measured data, tested for structure in the residual of one feature."""
-    tests = [covariate_test(res, k, kinds[k]) for k in res.covariates.columns]
+def covariate_tests(res: Residuals, kinds: Mapping[str, str], alpha: float = 0.05,
+                    untested: Mapping[str, str] | None = None) -> CovariateTests:
+    """Every covariate of the measured data, tested for structure in the residual of one feature, except those in
+    ``untested`` (covariate -> why: e.g. it varies below its resolution), which take no Holm slot."""
+    untested = untested or {}
+    tests = [CovariateTest(res.feature, k, kinds[k], "none", int(res.covariates[k].nunique()), note=untested[k])
+             if k in untested else covariate_test(res, k, kinds[k]) for k in res.covariates.columns]
     adj = holm([t.p_value for t in tests])
     tests = [CovariateTest(**{**t.__dict__, "p_holm": float(a), "significant": bool(a < alpha)})
              if math.isfinite(a) else t for t, a in zip(tests, adj)]

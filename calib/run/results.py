@@ -10,6 +10,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any, Mapping, Sequence
 
 from calib.errors import SpecError
+from calib.io import atomic_write_bytes
 from calib.run import store
 from calib.run.job import Job
 
@@ -106,7 +107,7 @@ def write_results(report_or_df: RunReport | pd.DataFrame, out_dir: Path | str) -
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     written = {"csv": out / "results.csv"}
-    store.atomic_write_bytes(written["csv"], frame.to_csv(index=False).encode("utf-8"))
+    atomic_write_bytes(written["csv"], frame.to_csv(index=False).encode("utf-8"))
     try:
         import pyarrow  # noqa: F401
     except ImportError:
@@ -121,5 +122,5 @@ def write_results(report_or_df: RunReport | pd.DataFrame, out_dir: Path | str) -
             loose[col] = loose[col].map(lambda v: None if v is None else str(v))
         loose.to_parquet(buf, index=False)
     written["parquet"] = out / "results.parquet"
-    store.atomic_write_bytes(written["parquet"], buf.getvalue())
+    atomic_write_bytes(written["parquet"], buf.getvalue())
     return written

@@ -25,6 +25,8 @@ import time
 from pathlib import Path
 from typing import Any, Mapping
 
+from calib.io import atomic_write_bytes, fsync_dir
+
 RUNS = "runs"
 SUMMARY = "summary.json"
 FAILED = "failed.json"
@@ -67,42 +69,7 @@ def owner_info() -> dict[str, Any]:
     return {"host": socket.gethostname(), "pid": os.getpid()}
 
 
-# ---------------------------------------------------------------- atomic files
-
-
-def fsync_dir(path: Path) -> None:
-    """Make a rename/creation inside ``path`` durable (no-op where directories cannot be opened)."""
-    try:
-        fd = os.open(path, os.O_RDONLY)
-    except OSError:
-        return
-    try:
-        os.fsync(fd)
-    except OSError:
-        pass
-    finally:
-        os.close(fd)
-
-
-def atomic_write_bytes(path: Path, data: bytes, fsync: bool = True) -> None:
-    """Write ``path`` so readers see either the old content or all of the new one, never a part."""
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.{threading.get_ident()}.tmp")
-    try:
-        with open(tmp, "wb") as fh:
-            fh.write(data)
-            fh.flush()
-            if fsync:
-                os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            tmp.unlink()
-        except OSError:
-            pass
-        raise
-    if fsync:
-        fsync_dir(path.parent)
+# ---------------------------------------------------------------- records
 
 
 def dumps(obj: Any) -> str:
@@ -111,7 +78,8 @@ def dumps(obj: Any) -> str:
 
 
 def atomic_write_json(path: Path, obj: Any, fsync: bool = True) -> None:
-    """Serialise first (so a bad value leaves nothing behind), then write atomically."""
+    """A record as JSON (``dumps``): serialised first (so a bad value leaves nothing behind), then written
+    atomically (calib.io.atomic_write_bytes)."""
     atomic_write_bytes(path, dumps(obj).encode("utf-8"), fsync=fsync)
 
 

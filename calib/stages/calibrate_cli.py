@@ -6,6 +6,8 @@ from typing import List, Optional
 
 import typer
 
+from .options import JOBS, QUIET, SCHED, STORE, check_jobs
+
 
 def register(app: typer.Typer) -> None:
     """Add the ``calibrate`` command to ``app`` (calib.stages.verbs calls this)."""
@@ -14,7 +16,7 @@ def register(app: typer.Typer) -> None:
     def calibrate(
         spec: Path = typer.Argument(..., help="campaign TOML (model + [[factor]] + [campaign] seeds/target)"),
         out: Path = typer.Option(..., "--out", help="output folder (writes OUT/calibrate/)"),
-        jobs: int = typer.Option(0, "--jobs", help="engines at once (default: [campaign].jobs or every core)"),
+        jobs: int = JOBS,
         budget: int = typer.Option(20, "--budget", help="at most this many DEM runs"),
         tol: float = typer.Option(0.02, "--tol", help="relative tolerance on F_max, e.g. 0.02 = 2 %"),
         target: Optional[float] = typer.Option(None, "--target", help="target F_max (N); default "
@@ -33,18 +35,16 @@ def register(app: typer.Typer) -> None:
         one_packing: bool = typer.Option(False, "--one-packing",
                                          help="every run on the first seed's packing (deterministic; no replicates; "
                                               "stops at the first run within --tol)"),
-        store: Optional[Path] = typer.Option(None, "--store", help="run store folder (default $CALIB_STORE or "
-                                                                    "~/.cache/calib/store)"),
-        quiet: bool = typer.Option(False, "--quiet", help="no progress bar"),
-        scheduler: Optional[str] = typer.Option(None, "--scheduler", help="tcp://HOST:PORT of a Dask cluster"),
+        store: Optional[Path] = STORE,
+        quiet: bool = QUIET,
+        scheduler: Optional[str] = SCHED,
     ) -> None:
         """Calibrate F_max to the target in a fraction of the runs (Gaussian process + batch acquisition), with the
         set of parameter values consistent with the target."""
-        from ..calibrate import CalibrationInputError, calibrate as run_calibration, parse_factor
+        from ..calibrate import calibrate as run_calibration, parse_factor
         from ..campaign import load
 
-        if jobs < 0:
-            raise CalibrationInputError(f"--jobs must be >= 1, got {jobs}")
+        check_jobs(jobs)
         camp = load(spec)
         facs = [parse_factor(f, camp) for f in factor] if factor else None
         res = run_calibration(camp, out, factors=facs, target=target, tol=tol, confidence=confidence,

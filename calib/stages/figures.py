@@ -1,7 +1,7 @@
 """Diagnostics figures of the workflow stages, in actual units (the I/O edge: numerics never draw or save).
 
 Each ``plot_*`` draws into a given matplotlib Axes from plain data; each ``write_*`` saves one stage's figures
-into its folder atomically (a temp file, then replaced) with the Agg backend and returns the paths. ``FIGURES``
+into its folder (calib.plots.save: atomic, Agg backend) and returns the paths. ``FIGURES``
 names every stage's figures with their captions (calib report reads it).
 """
 from __future__ import annotations
@@ -15,6 +15,7 @@ import numpy as np
 import pandas as pd
 
 from ..io import write_csv_atomic
+from ..plots import pyplot, save
 
 FIGURES: dict[str, list[tuple[str, str]]] = {
     "single_factor": [
@@ -79,26 +80,6 @@ def short(v: float) -> str:
     return np.format_float_positional(v, precision=4, unique=True, fractional=False, trim="-")
 
 
-def _plt():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
-def save(fig, path: Path) -> Path:
-    """Save ``fig`` to ``path`` atomically and close it."""
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp.png")
-    fig.savefig(tmp, dpi=110, bbox_inches="tight")
-    tmp.replace(path)
-    _plt().close(fig)
-    return path
-
-
-# ------------------------------------------------------------------ screening
 def plot_main_effect(ax, values: Sequence[float], means: Sequence[float], se: Sequence[float], factor: str,
                      response: str, log_x: bool = False, title: str = "") -> None:
     """Mean ± standard error of the response at each level of one factor."""
@@ -120,7 +101,7 @@ def plot_main_effect(ax, values: Sequence[float], means: Sequence[float], se: Se
 
 def write_single_factor(d: Path, res) -> list[Path]:
     """Main-effects plot (mean ± SE per level, one panel per factor) of a screening result."""
-    plt = _plt()
+    plt = pyplot()
     n = len(res.anovas)
     ncols = min(n, 4)
     nrows = math.ceil(n / ncols)
@@ -171,7 +152,7 @@ def plot_path(ax, table: pd.DataFrame, target: float, response: str, best_step=N
 
 def write_steepest(d: Path, res) -> list[Path]:
     """Response along the steepest-ascent path of a steepest result."""
-    plt = _plt()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(6.5, 4.3))
     names = [c for c in res.ccd_levels]
     plot_path(ax, res.table, res.target, res.response, res.best_step, res.ccd_steps, names)
@@ -359,7 +340,7 @@ def write_ccd(d: Path, model, opt=None, table: pd.DataFrame | None = None, facto
         for j, f in enumerate(factors):
             table_out.insert(1 + model.k + j, f.name, coded_to_actual(model.X[:, j], f))
     write_csv_atomic(table_out, d / "ccd_diagnostics.csv")
-    plt = _plt()
+    plt = pyplot()
     names = [f for f, _ in FIGURES["ccd"]]
     paths = []
     fig, ax = plt.subplots(figsize=(4.6, 4.2))

@@ -1,7 +1,5 @@
-"""`calib loop SPEC.toml --measured PATH --out DIR`: close the loop between measurements and the calibrated model.
-
-calib.stages.verbs registers it on the CLI (``loop_cli.register(app)``).
-"""
+"""`calib loop SPEC.toml --measured PATH --out DIR`: close the loop between measurements and the calibrated model
+(thin: parse, call calib.loop.run_loop, print its summary lines)."""
 from __future__ import annotations
 
 import dataclasses
@@ -9,6 +7,8 @@ from pathlib import Path
 from typing import List, Optional
 
 import typer
+
+from .options import JOBS, QUIET, SCHED, STORE, campaign_jobs, check_jobs
 
 
 def _parse_maps(items: list[str] | None) -> dict[str, str]:
@@ -34,19 +34,15 @@ def register(app: typer.Typer) -> None:
                                                       help="map a covariate to a spec key: COVARIATE=KEY "
                                                            "(repeatable; KEY empty removes a default)"),
              feature: Optional[str] = typer.Option(None, "--feature", help="feature to attribute (default F_max)"),
-             jobs: int = typer.Option(0, "--jobs", help="engines at once (default: [campaign].jobs or every core)"),
-             store: Optional[Path] = typer.Option(None, "--store", help="run store folder"),
-             quiet: bool = typer.Option(False, "--quiet", help="no progress bar"),
-             scheduler: Optional[str] = typer.Option(None, "--scheduler", help="tcp://HOST:PORT of a Dask cluster"),
-             ) -> None:
+             jobs: int = JOBS, store: Optional[Path] = STORE, quiet: bool = QUIET,
+             scheduler: Optional[str] = SCHED) -> None:
         """Residuals at every measured condition, their structure, attribution to an effect by simulation,
         the effect re-calibrated: OUT/loop/loop.json, manifest.json and figures."""
         from .. import loop as loopmod
         from ..errors import SpecError
         from ..loop.residuals import CovariateMap
 
-        if jobs < 0:
-            raise SpecError(f"--jobs must be >= 1, got {jobs}")
+        check_jobs(jobs)
         camp, cfg = loopmod.load(spec)
         if map_:
             current = {c: {"key": k, "factor": f} for c, (k, f) in cfg.covariates.mapping.items()}
@@ -58,7 +54,7 @@ def register(app: typer.Typer) -> None:
             if feature not in FEATURES:
                 raise SpecError(f"--feature must be one of {', '.join(FEATURES)}, got {feature!r}")
             cfg = dataclasses.replace(cfg, feature=feature)
-        res = loopmod.run_loop(camp, measured, out, cfg, n_jobs=jobs or camp.settings["campaign"]["jobs"],
+        res = loopmod.run_loop(camp, measured, out, cfg, n_jobs=campaign_jobs(camp, jobs),
                                store=store, quiet=quiet, scheduler=scheduler)
         for line in res.summary_lines():
             typer.echo(line)

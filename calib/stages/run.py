@@ -12,13 +12,9 @@ import pandas as pd
 
 from .. import engine, geometry, simulate, spec as specmod
 from ..errors import EngineError
-from ..pack import cache_root
+from ..pack import read_dump
 from ..run import run_jobs
-
-
-def default_store() -> Path:
-    """The run store shared by every command (identical runs are never computed twice)."""
-    return Path(os.environ.get("CALIB_STORE", cache_root() / "store"))
+from ..run.rows import default_store
 
 
 def run_spec(spec: specmod.RunSpec, out: Path, store: Path | None = None, quiet: bool = False,
@@ -54,9 +50,7 @@ def write_vtk(run_dir: Path, out: Path) -> None:
     """ParaView files: final particles (with broken-bond counts), intact and broken bonds, blade at full travel."""
     import meshio
 
-    lines = (run_dir / "final.dump").read_text().splitlines()
-    start = next(i for i, ln in enumerate(lines) if ln.startswith("ITEM: ATOMS")) + 1
-    a = np.loadtxt(lines[start:], ndmin=2)
+    a = read_dump(run_dir / "final.dump")
     ids = a[:, 0].astype(int)
     xyz = a[:, 2:5]
     index = {tag: k for k, tag in enumerate(ids)}

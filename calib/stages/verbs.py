@@ -6,12 +6,10 @@ from typing import List, Optional
 
 import typer
 
+from .options import JOBS, QUIET, SCHED, STORE, campaign_jobs
+
 OUT = typer.Option(..., "--out", help="campaign output folder (each stage writes OUT/<stage>/)")
 RESULTS = typer.Option(None, "--results", help="analyse this stored results CSV instead of running the engine")
-JOBS = typer.Option(0, "--jobs", help="engines at once (default: [campaign].jobs or every core)")
-STORE = typer.Option(None, "--store", help="run store folder (default $CALIB_STORE or ~/.cache/calib/store)")
-QUIET = typer.Option(False, "--quiet", help="no progress bar")
-SCHED = typer.Option(None, "--scheduler", help="tcp://HOST:PORT of an existing Dask cluster")
 DROP = typer.Option(False, "--drop-bad-rows",
                     help="leave out rows of --results/--measured with an empty or non-numeric cell (listed as a "
                          "warning) instead of stopping")
@@ -21,14 +19,6 @@ def _camp(spec: Optional[Path]):
     from ..campaign import load
 
     return load(spec) if spec is not None else None
-
-
-def _jobs(camp, jobs: int) -> int:
-    if jobs < 0:
-        from ..errors import SpecError
-
-        raise SpecError(f"--jobs must be >= 1, got {jobs}")
-    return jobs or (camp.settings["campaign"]["jobs"] if camp else 0)
 
 
 def _warn(warnings) -> None:
@@ -48,7 +38,7 @@ def register(app: typer.Typer) -> None:
                       scheduler: Optional[str] = SCHED, drop_bad_rows: bool = DROP) -> None:
         """Screening: one factor at a time over log-spaced levels, replicate seeds, one-way ANOVA per factor."""
         camp = _camp(spec)
-        res = workflow.single_factor(camp, out, results=results, n_jobs=_jobs(camp, jobs), store=store,
+        res = workflow.single_factor(camp, out, results=results, n_jobs=campaign_jobs(camp, jobs), store=store,
                                      quiet=quiet, scheduler=scheduler, drop_bad_rows=drop_bad_rows)
         _warn(res.warnings)
         typer.echo(res.to_frame().to_string())
@@ -61,8 +51,8 @@ def register(app: typer.Typer) -> None:
                  scheduler: Optional[str] = SCHED, drop_bad_rows: bool = DROP) -> None:
         """Steepest ascent on the significant factors: best step and the CCD levels."""
         camp = _camp(spec)
-        res = workflow.steepest(camp, out, results=results, target=target, n_jobs=_jobs(camp, jobs), store=store,
-                                quiet=quiet, scheduler=scheduler, drop_bad_rows=drop_bad_rows)
+        res = workflow.steepest(camp, out, results=results, target=target, n_jobs=campaign_jobs(camp, jobs),
+                                store=store, quiet=quiet, scheduler=scheduler, drop_bad_rows=drop_bad_rows)
         _warn(res.warnings)
         typer.echo(res.to_frame().to_string(index=False))
         typer.echo(f"best step {res.best_step}; CCD levels {res.ccd_levels}  -> {out}/steepest/")
@@ -89,7 +79,7 @@ def register(app: typer.Typer) -> None:
         camp = _camp(spec)
         model, opt, info = workflow.ccd(camp, out, results=results, optimize=optimize, target=target,
                                         factor_cols=tuple(factor_cols or ("A_coded", "B_coded")),
-                                        n_jobs=_jobs(camp, jobs), store=store, quiet=quiet,
+                                        n_jobs=campaign_jobs(camp, jobs), store=store, quiet=quiet,
                                         elimination=elimination, scheduler=scheduler, drop_bad_rows=drop_bad_rows,
                                         alpha_out=alpha_out, region=region)
         _warn([*info.get("warnings", []), *(opt.warnings if opt is not None else ()),
@@ -124,7 +114,7 @@ def register(app: typer.Typer) -> None:
                quiet: bool = QUIET, scheduler: Optional[str] = SCHED, drop_bad_rows: bool = DROP) -> None:
         """The calibrated model at every measured condition: simulated vs measured (the paper's Table 8)."""
         camp = _camp(spec)
-        t = workflow.verify(camp, out, measured=measured, results=results, n_jobs=_jobs(camp, jobs),
+        t = workflow.verify(camp, out, measured=measured, results=results, n_jobs=campaign_jobs(camp, jobs),
                             store=store, quiet=quiet, scheduler=scheduler, drop_bad_rows=drop_bad_rows)
         _warn(t.attrs.get("warnings"))
         typer.echo(t.to_string(index=False))

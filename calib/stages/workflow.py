@@ -7,15 +7,13 @@ OUT. Every stage can instead analyse a stored results table (``results=``) witho
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any, Sequence
 
 import numpy as np
 import pandas as pd
 
-from .. import deck, engine, simulate
 from ..campaign import Campaign
 from ..design import ccd as ccdmod
 from ..design.factors import Factor, actual_to_coded
@@ -23,78 +21,13 @@ from ..design.single_factor import analyse_single_factor, one_at_a_time
 from ..design.steepest import analyse_steepest, direction_from_screening, fit_first_order, steepest_path
 from ..errors import SpecError, StatsError
 from ..io import write_csv_atomic, write_json
-from ..pack import make_packings
-from ..run import run_jobs, write_results
+from ..manifest import base_manifest, read_manifest
+from ..plots import pyplot, save
 from ..run.results import RESULT_COLUMNS
+from ..run.rows import RESPONSE, simulate_rows
+from ..seeds import replicate_seed
 from ..stats import analyse_ccd_table
 from . import figures
-
-RESPONSE = "f_max_N"
-
-
-def _fig():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
-def _save(fig, path: Path) -> None:
-    tmp = path.with_name(f".{path.name}.tmp.png")
-    fig.savefig(tmp, dpi=110, bbox_inches="tight")
-    tmp.replace(path)
-    _fig().close(fig)
-
-
-def read_manifest(out: Path, stage: str) -> dict[str, Any]:
-    path = Path(out) / stage / "manifest.json"
-    if not path.exists():
-        raise SpecError(f"{path} not found: run `calib {stage.replace('_', '-')}` with the same --out first")
-    return json.loads(path.read_text())
-
-
-def _base_manifest(camp: Campaign | None, stage: str) -> dict[str, Any]:
-    m: dict[str, Any] = {"stage": stage, "template_hash": deck.template_hash()}
-    if camp is not None:
-        m.update(camp.manifest())
-        try:
-            m["engine"] = engine.versions()
-        except Exception as exc:  # analysis-only use without the engine
-            m["engine"] = {"error": str(exc)}
-    return m
-
-
-def simulate_rows(camp: Campaign, rows: pd.DataFrame, stage: str, out: Path, fixed: Mapping[str, Any],
-                  n_jobs: int, store: Path, quiet: bool, scheduler: str | None = None) -> pd.DataFrame:
-    """Run one simulation per row (model + fixed + the row's parameter columns + seed); results joined to rows."""
-    from .run import default_store
-
-    params = [c for c in rows.columns if c in camp.model.params and c != "seed"]
-    specs = []
-    for _, r in rows.iterrows():
-        values = {**fixed, **{c: (float(r[c]) if isinstance(r[c], (int, float, np.floating)) else r[c])
-                              for c in params}}
-        values["seed"] = int(r["seed"])
-        specs.append(camp.model.with_values(values, where=f"{stage}: "))
-    geo_keys = ("diameter_mm", "length_mm", "particle_diameter_mm", "size_spread", "seed", "pack_method", "gap")
-    geos = {tuple(s.params[k] for k in geo_keys): s.params for s in specs}
-    packings = dict(zip(geos, make_packings(list(geos.values()), n_jobs=n_jobs or 1)))
-    jobs = [simulate.build_job(s, stage=stage, label={c: r[c] for c in rows.columns if c != "seed"},
-                               packing=packings[tuple(s.params[k] for k in geo_keys)])
-            for s, (_, r) in zip(specs, rows.iterrows())]
-    report = run_jobs(jobs, store or default_store(), n_jobs=n_jobs or None, quiet=quiet, scheduler=scheduler)
-    (out / stage).mkdir(parents=True, exist_ok=True)
-    write_results(report, out / stage)
-    res = report.rows
-    table = rows.reset_index(drop=True).copy()
-    for col in ("status", "reason", RESPONSE, "cut_complete", "wall_s", "run_dir"):
-        table[col] = res[col].values
-    failed = table[table["status"] == "failed"]
-    if len(failed):
-        table.attrs["warnings"] = [f"{len(failed)} run(s) failed: {failed['reason'].iloc[0]}"]
-    return table
 
 
 # ------------------------------------------------------------------ single factor
@@ -131,12 +64,12 @@ def single_factor(camp: Campaign | None, out: Path, results: Path | None = None,
     d.mkdir(parents=True, exist_ok=True)
     write_csv_atomic(res.to_frame().reset_index(), d / "single_factor.csv")
     write_csv_atomic(res.levels_frame(), d / "single_factor_levels.csv")
-    plt = _fig()
+    plt = pyplot()
     fig = plt.figure(figsize=(4 * min(len(factors), 4), 3.2 * math.ceil(len(factors) / 4)))
     res.plot(fig)
-    _save(fig, d / "main_effects.png")
+    save(fig, d / "main_effects.png")
     figures.write_single_factor(d, res)
-    man = _base_manifest(camp, "single_factor")
+    man = base_manifest(camp, "single_factor")
     man.update(res.to_manifest())
     man["warnings"] = list(res.warnings) + list(table.attrs.get("warnings", []))
     man["results"] = str(results) if results else str(d / "results.csv")
@@ -203,7 +136,7 @@ def steepest(camp: Campaign | None, out: Path, results: Path | None = None, targ
     d.mkdir(parents=True, exist_ok=True)
     write_csv_atomic(res.to_frame(), d / "steepest.csv")
     figures.write_steepest(d, res)
-    man = _base_manifest(camp, "steepest")
+    man = base_manifest(camp, "steepest")
     man.update(res.to_dict())
     man.update({"fixed": fixed, "direction": direction.to_dict() if direction else None,
                 "results": str(results) if results else str(d / "results.csv")})
@@ -268,7 +201,7 @@ def ccd(camp: Campaign | None, out: Path, results: Path | None = None, optimize:
         seeds = camp.seeds
         centre = design["point_type"] == "center"
         design["seed"] = seeds[0]
-        design.loc[centre, "seed"] = [seeds[i % len(seeds)] + (i // len(seeds)) * 1000 for i in range(centre.sum())]
+        design.loc[centre, "seed"] = [replicate_seed(seeds, i) for i in range(centre.sum())]
         table = simulate_rows(camp, design, "ccd", out, fixed, n_jobs, store, quiet, scheduler)
         factor_cols = [f"{f.name}_coded" for f in facs]
         model, opt = analyse_ccd_table(table, factor_cols=tuple(factor_cols), response=RESPONSE,
@@ -286,10 +219,10 @@ def ccd(camp: Campaign | None, out: Path, results: Path | None = None, optimize:
     info["adequacy_warnings"] = model.adequacy()
     info["adequate"] = not info["adequacy_warnings"]
     if opt is not None and opt.contour is not None:
-        plt = _fig()
+        plt = pyplot()
         fig, ax = plt.subplots(figsize=(5.5, 4.5))
         opt.plot(ax)
-        _save(fig, d / "ccd_contour.png")
+        save(fig, d / "ccd_contour.png")
     if optimize and opt is not None and camp is not None and results is None and opt.actual:
         reps = camp.stage("ccd")["verify_replicates"]
         rows = pd.DataFrame([{**opt.actual, "seed": s} for s in (camp.seeds * reps)[:reps]])
@@ -298,7 +231,7 @@ def ccd(camp: Campaign | None, out: Path, results: Path | None = None, optimize:
         info["verification"] = {"mean": float(ok.mean()), "sd": float(ok.std(ddof=1)) if len(ok) > 1 else None,
                                 "n": int(len(ok)), "relative_error": float(abs(ok.mean() - target) / target)}
     figures.write_ccd(d, model, opt, table, facs)
-    man = _base_manifest(camp, "ccd")
+    man = base_manifest(camp, "ccd")
     man.update({"model": info, "results": str(results) if results else str(d / "results.csv"),
                 "calibrated": {**fixed, **(opt.actual or {})} if opt is not None else None,
                 "adequate": info["adequate"], "adequacy_warnings": info["adequacy_warnings"],
@@ -346,7 +279,7 @@ def verify(camp: Campaign, out: Path, measured: Path | None = None, results: Pat
     d = out / "verify"
     d.mkdir(parents=True, exist_ok=True)
     write_csv_atomic(t, d / "verify.csv")
-    plt = _fig()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(4.5, 4.5))
     ax.errorbar(t["measured_N"], t["simulated_N"], yerr=t["simulated_sd"].fillna(0), fmt="o", capsize=3)
     lim = [0, 1.1 * float(np.nanmax(t[["measured_N", "simulated_N"]].values))]
@@ -355,8 +288,8 @@ def verify(camp: Campaign, out: Path, measured: Path | None = None, results: Pat
         ax.annotate(f"{r[cond]:g}", (r["measured_N"], r["simulated_N"]), textcoords="offset points", xytext=(5, 5))
     ax.set_xlabel("measured F_max (N)")
     ax.set_ylabel("simulated F_max (N)")
-    _save(fig, d / "parity.png")
-    man = _base_manifest(camp, "verify")
+    save(fig, d / "parity.png")
+    man = base_manifest(camp, "verify")
     man.update({"calibrated": calibrated, "measured": str(mpath), "table": t.to_dict(orient="records"),
                 "rmse_N": float(np.sqrt(np.nanmean((t["simulated_N"] - t["measured_N"]) ** 2)))})
     man["warnings"] = notes

@@ -1,4 +1,5 @@
-"""One-way analysis of variance (statsmodels ``ols("y ~ C(level)")`` + ``anova_lm``).
+"""One-way analysis of variance (statsmodels ``ols("y ~ C(level)")`` + ``anova_lm``), below both calib.design
+(screening's analysis) and calib.stats (which re-exports it).
 
 ``F = (SS_between / (L - 1)) / (SS_within / (N - L))`` for N observations in L groups; p from F(L-1, N-L).
 """
