@@ -14,7 +14,6 @@ With --out DIR the per-run table and the verdicts are written to DIR/quasi_stati
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 
