@@ -254,6 +254,12 @@ def validate_consistency(spec: RunSpec, where: str = "", explicit: set[str] | No
         raise SpecError(f"{where}[blade].units must be 'mm' or 'm', got {p['units']!r}")
     if p["size_spread"] > 0.3:
         raise SpecError(f"{where}[straw].size_spread must be <= 0.3 (a narrow size range), got {p['size_spread']}")
+    from .effects import combine
+
+    try:
+        combine(p)  # an effect's own consistency rules (e.g. one rind thickness), refused on load
+    except SpecError as exc:
+        raise SpecError(f"{where}{exc}") from None
     return spec
 
 

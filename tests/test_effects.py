@@ -160,3 +160,10 @@ def test_every_effect_is_off_at_its_off_values_and_declares_its_spec_keys():
             assert ref in eff.parameters and key in spec.FLAT
     assert effects.combine(p) == effects.Applied()
     assert "speed_m_s" not in keys and "rate_ref_m_s" not in keys
+
+
+def test_two_rind_thicknesses_are_refused_when_the_spec_loads(tmp_path):
+    path = tmp_path / "s.toml"
+    path.write_text("[effects]\nrind_thickness_mm = 1.0\nrind_fraction = 0.1\n")
+    with pytest.raises(SpecError, match=r"s\.toml: \[effects\]: rind_thickness_mm = 1 and rind_fraction = 0\.1"):
+        spec.load(path)
