@@ -44,8 +44,8 @@ if str(REPO) not in sys.path:
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
-from calib.calibrate import (EngineSimulator, _call_simulate, calibrate, parse_factor,  # noqa: E402
-                             resolve_factors)
+from calib.calibrate import (EngineSimulator, calibrate, call_simulate as _call_simulate,  # noqa: E402
+                             parse_factor, resolve_factors)
 from calib.campaign import load  # noqa: E402
 from calib.design.factors import coded_to_actual  # noqa: E402
 from calib.errors import CalibError  # noqa: E402

@@ -1,12 +1,38 @@
 """`calib calibrate`: sequential GP calibration of F_max on the CLI (thin: parse, call calib.calibrate, print)."""
 from __future__ import annotations
 
+import contextlib
+import logging
 from pathlib import Path
-from typing import List, Optional
+from typing import Iterator, List, Optional
 
 import typer
 
 from .options import JOBS, QUIET, SCHED, STORE, check_jobs
+
+
+class _Progress(logging.Handler):
+    """The library's progress records as ``calib calibrate: ...`` lines on stderr."""
+
+    def emit(self, record: logging.LogRecord) -> None:
+        typer.echo(f"calib calibrate: {record.getMessage()}", err=True)
+
+
+@contextlib.contextmanager
+def progress(quiet: bool) -> Iterator[None]:
+    """Show the ``calib.calibrate`` logger's INFO records on stderr while the block runs (nothing when quiet)."""
+    if quiet:
+        yield
+        return
+    logger, handler = logging.getLogger("calib.calibrate"), _Progress(logging.INFO)
+    level = logger.level
+    logger.addHandler(handler)
+    logger.setLevel(logging.INFO)
+    try:
+        yield
+    finally:
+        logger.removeHandler(handler)
+        logger.setLevel(level)
 
 
 def register(app: typer.Typer) -> None:
@@ -47,20 +73,11 @@ def register(app: typer.Typer) -> None:
         check_jobs(jobs)
         camp = load(spec)
         facs = [parse_factor(f, camp) for f in factor] if factor else None
-        res = run_calibration(camp, out, factors=facs, target=target, tol=tol, confidence=confidence,
-                              budget=budget, batch=batch, n_init=n_init, n_jobs=jobs, store=store, quiet=quiet,
-                              measured_sd=measured_sd, scheduler=scheduler, fresh_seeds=fresh_seeds,
-                              one_packing=one_packing)
-        t = res.runs
-        per_batch = t.groupby("batch").agg(runs=("run", "size"), f_min=("f_max_N", "min"), f_max=("f_max_N", "max"))
-        typer.echo(per_batch.to_string())
-        err = "n/a" if res.final_error is None else f"{100 * res.final_error:.2f}%"
-        sim = "not simulated" if res.simulated_mean_N is None else f"{res.simulated_mean_N:.4g} N (n={res.simulated_n})"
-        typer.echo(f"{res.stopped_because} after {res.runs_used} of {res.budget} runs")
-        typer.echo("chosen: " + ", ".join(f"{k}={v:.4g}" for k, v in res.chosen_actual.items())
-                   + f"  predicted {res.predicted_f_max_N:.4g} ± {res.predicted_sd_N:.2g} N, "
-                     f"P(within {100 * res.tol:g}%) {res.probability:.3f}; simulated {sim}, error {err}")
-        for name, e in res.consistent.get("extent", {}).items():
-            typer.echo(f"consistent {name}: [{e['min']:.4g}, {e['max']:.4g}]")
-        typer.echo(res.statement)
+        with progress(quiet):
+            res = run_calibration(camp, out, factors=facs, target=target, tol=tol, confidence=confidence,
+                                  budget=budget, batch=batch, n_init=n_init, n_jobs=jobs, store=store, quiet=quiet,
+                                  measured_sd=measured_sd, scheduler=scheduler, fresh_seeds=fresh_seeds,
+                                  one_packing=one_packing)
+        for line in res.summary_lines():
+            typer.echo(line)
         typer.echo(f"-> {out}/calibrate/ (calibrate.json, calibrate.csv, calibrate.png, manifest.json)")
