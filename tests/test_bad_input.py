@@ -113,6 +113,12 @@ CASES: dict[str, tuple[dict, list, list[str]]] = {
                                     ["[campaign].not_a_key", "known keys"]),
     "loop-unknown-key": ({"l.toml": camp("[loop]\n", "[loop]\nbogus = 1\n", LOOP_TEXT)}, ["loop", "l.toml"],
                          ["l.toml", "'bogus'", "known:"]),
+    "loop-power-ratio": ({"l.toml": camp("power_ratio = 0.5", "power_ratio = 0", LOOP_TEXT)}, ["loop", "l.toml"],
+                         ["l.toml", "[loop].power_ratio", "> 0", "e.g. 0.5"]),
+    "loop-max-packings": ({"l.toml": camp("max_packings = 16", "max_packings = 2", LOOP_TEXT)}, ["loop", "l.toml"],
+                          ["l.toml", "[loop].max_packings = 2", "below the 3 [loop].seeds", "give at least 3"]),
+    "loop-packing-budget": ({"l.toml": camp("\npacking_budget = 0\n", "\npacking_budget = -4\n", LOOP_TEXT)},
+                            ["loop", "l.toml"], ["l.toml", "[loop].packing_budget", "whole number >= 0"]),
     # ------------------------------------------------------------------ STL
     "stl-open": ({"open.stl": OPEN_STL, "s.toml": blade("open.stl")}, ["run", "s.toml"], ["open.stl", "not closed"]),
     "stl-missing": ({"s.toml": blade("missing.stl")}, ["run", "s.toml"], ["missing.stl"]),

@@ -70,3 +70,21 @@ def make_specimens(folder: Path, conditions: Sequence[Mapping[str, Any]], truth:
             rows.append({"specimen": sid, **cond})
             curves[sid] = triangle(f * float(np.exp(cv * g.standard_normal())))
     return write_specimens(folder, pd.DataFrame(rows), curves)
+
+
+def make_lab_specimens(folder: Path, conditions: Sequence[Mapping[str, Any]],
+                       truth: Callable[[Mapping[str, Any]], Mapping[str, Any]], n: int = 3, noise: float = 0.1,
+                       curve_cv: float = 0.03, first_packing: int = 100_000, seed: int = 11) -> Path:
+    """A testing-machine folder made the way a lab makes data: every specimen is its own packing, F_max =
+    fake_f_max(truth(condition), a packing seed of its own, noise) x a lognormal curve scatter curve_cv; the
+    packing seeds (first_packing + k) are none the loop simulates with."""
+    g = seeds.rng(seed, "loop-test-curve")
+    rows, curves = [], {}
+    for ci, cond in enumerate(conditions):
+        p = truth(cond)
+        for j in range(n):
+            sid = f"c{ci}s{j}"
+            rows.append({"specimen": sid, **cond})
+            f = fake_f_max(p, first_packing + n * ci + j, noise)
+            curves[sid] = triangle(f * float(np.exp(curve_cv * g.standard_normal())))
+    return write_specimens(folder, pd.DataFrame(rows), curves)

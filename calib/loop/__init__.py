@@ -11,6 +11,9 @@ Steps (each a pure function of plain data in the submodules):
 2. ``residuals``: every condition simulated with the calibrated model (replicates = seeds); residual per condition
    and feature; OLS / one-way ANOVA of the residual on every covariate, Holm-corrected, with replicate noise +
    measurement standard error as the yardstick.
+   ``power``: before the tests, packings added per condition (replicate seeds, in batches) until se_sim <=
+   power_ratio x se_meas or the packing budget is spent; when nothing is structured, the minimum detectable residual
+   of every test and the specimens or packings per condition that would detect a given one.
 3. ``attribution``: each candidate effect of calib.effects simulated at a moderate strength; its signature and
    the residual projected off the sensitivity of the calibrated parameters; ranked by explained fraction with an
    F-test; none chosen when the residual is not structured or nothing explains it. When no physical effect
@@ -27,6 +30,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import logging
 import math
 import re
 import tempfile
@@ -42,11 +46,13 @@ from ..errors import SpecError, StatsError
 from .attribution import Attribution, Candidate, attribute, candidate, candidates, inert, paired_difference
 from .measured import (DEFAULT_RESOLUTION, FEATURES, LABELS, Measured, MeasuredConfig, curve_features, load_measured,
                        unit_of)
-from . import recalibrate as _recalibrate, residuals as _residuals
+from . import power as _power, recalibrate as _recalibrate, residuals as _residuals
+from .power import Detectability, Packings
 from .recalibrate import Recalibration, StrengthResponse, errors, fit, grid_strengths, loco
 from .residuals import CovariateMap, CovariateTests, Residuals, condition_values, covariate_tests, yardstick
 
 Simulate = Callable[[pd.DataFrame, str], pd.DataFrame]
+log = logging.getLogger(__name__)
 
 
 # ------------------------------------------------------------------ configuration
@@ -69,6 +75,11 @@ class LoopConfig:
     ambiguity_margin: float = 0.1
     attribute_always: bool = False
     empirical: bool = True
+    power_ratio: float = 0.5
+    max_packings: int = 16
+    packing_budget: int | None = None
+    power: float = 0.8
+    detect_residual: float | None = None
     calibrated: Mapping[str, Any] = field(default_factory=dict)
     covariates: CovariateMap = field(default_factory=CovariateMap)
     measured: MeasuredConfig = field(default_factory=MeasuredConfig)
@@ -120,7 +131,9 @@ class LoopConfig:
         kw["calibrated"] = dict(cal)
         types = {"feature": str, "seeds": "ints", "signature_seeds": "ints", "confirm_seeds": "ints",
                  "recalibrate": "strs", "fd_step": float, "alpha": float, "effects": "strs", "grid_points": int,
-                 "confirm": bool, "ambiguity_margin": float, "attribute_always": bool, "empirical": bool}
+                 "confirm": bool, "ambiguity_margin": float, "attribute_always": bool, "empirical": bool,
+                 "power_ratio": float, "max_packings": int, "packing_budget": int, "power": float,
+                 "detect_residual": float}
         for key, val in data.items():
             if key not in types:
                 known = [*types, "measured", "covariates", "effect", "calibrated", "resolution"]
@@ -155,7 +168,23 @@ class LoopConfig:
         for k in cfg.recalibrate or ():
             if k not in FLAT:
                 raise SpecError(f"{where}.recalibrate: {k!r} is not a spec key")
+        _check_power_keys(cfg, where)
         return cfg
+
+
+def _check_power_keys(cfg: LoopConfig, where: str) -> None:
+    """One-line errors for the keys of the packings stage and the power statement."""
+    if not cfg.power_ratio > 0:
+        raise SpecError(f"{where}.power_ratio must be > 0 (e.g. 0.5: se_sim at most half of se_meas)")
+    if cfg.max_packings < 2:
+        raise SpecError(f"{where}.max_packings must be at least 2 (packings per condition), got {cfg.max_packings}")
+    if cfg.seeds and cfg.max_packings < len(cfg.seeds):
+        raise SpecError(f"{where}.max_packings = {cfg.max_packings} is below the {len(cfg.seeds)} [loop].seeds; give "
+                        f"at least {len(cfg.seeds)}")
+    if not cfg.alpha < cfg.power < 1:
+        raise SpecError(f"{where}.power must be between alpha ({cfg.alpha:g}) and 1 (e.g. 0.8)")
+    if cfg.detect_residual is not None and not cfg.detect_residual > 0:
+        raise SpecError(f"{where}.detect_residual must be > 0 (a fraction of the mean measured feature, e.g. 0.1)")
 
 
 _HEADER = re.compile(r"^\s*\[\[?\s*([^\]]+?)\s*\]\]?\s*(#.*)?$")
@@ -247,6 +276,8 @@ class LoopResult:
     covariate_map: CovariateMap
     condition_values: tuple[Mapping[str, float], ...]
     resolution: Mapping[str, float] = field(default_factory=dict)
+    packings: Packings | None = None
+    power: Detectability | None = None
 
     @property
     def chosen(self) -> str | None:
@@ -304,6 +335,8 @@ class LoopResult:
                            "strength_grid": list(rec.grid) if rec else None},
             "error_before": self.error_before,
             "error_after": rec.error_after() if rec else None,
+            "packings": self.packings.to_dict() if self.packings else None,
+            "power": self.power.to_dict() if self.power else None,
             "statements": list(self.statements),
             "runs": dict(self.runs),
         })
@@ -321,6 +354,10 @@ class LoopResult:
                 + f" -> {'**structured**' if self.structured else 'not structured'}")
         else:
             lines.append("- residual structure: no covariate could be tested")
+        if self.packings is not None:
+            lines.append(f"- {self.packings.statement()}")
+        if self.power is not None:
+            lines += [f"- {s}" for s in self.power.statements()]
         below = [u for u in self.untested() if "spread" in u]
         if below:
             lines.append("- not tested (varies below its resolution): " + "; ".join(
@@ -344,7 +381,8 @@ class LoopResult:
                          + (f"; confirmation runs RMSE {_fmt(ea['simulated']['rmse'])}" if "simulated" in ea else ""))
         elif eb.get("rmse") is not None:
             lines.append(f"- RMSE of the calibrated model: {eb['rmse']:.4g}")
-        lines += [f"- note: {s}" for s in self.statements[:6]]
+        notes = [s for s in self.statements if not s.startswith(("power:", "packings:"))]
+        lines += [f"- note: {s}" for s in notes[:6]]
         return lines
 
     def plot_residuals(self, fig):
@@ -447,6 +485,56 @@ def _empirical(tests: CovariateTests, meas: Measured, base: Mapping[str, Any],
     return cov, candidate(effects.registry()["empirical"], base, o.get("strength"), o.get("moderate"), on)
 
 
+def _new_seeds(seeds: Sequence[int], used: set[int], k: int) -> list[int]:
+    """The next k replicate seeds (calib.seeds.replicate_seed) not yet used at a condition; ``used`` is updated."""
+    from ..seeds import replicate_seed
+
+    out, j = [], 0
+    while len(out) < k:
+        s = replicate_seed(seeds, j)
+        if s not in used:
+            used.add(s)
+            out.append(s)
+        j += 1
+    return out
+
+
+def _add_packings(run, table: pd.DataFrame, meas: Measured, cfg: LoopConfig, labels: Sequence[str],
+                  seeds: Sequence[int]) -> tuple[pd.DataFrame, Packings]:
+    """Add packings in batches until se_sim <= power_ratio x se_meas at every condition, the packing budget is spent
+    or max_packings is reached (calib.loop.power); one simulate call per batch, every condition that needs more in
+    it."""
+    if cfg.max_packings < len(seeds):
+        raise SpecError(f"[loop].max_packings = {cfg.max_packings} is below the {len(seeds)} seeds; give at least "
+                        f"{len(seeds)}")
+    ybar, _, n = meas.values(cfg.feature)
+    used = [set(table.loc[table["condition"] == c, "seed"].astype(int)) for c in labels]
+    attempted = np.array([len(u) for u in used])
+
+    def state(t: pd.DataFrame):
+        res = _residuals.residuals(cfg.feature, meas, t)
+        se = _power.standard_errors(ybar, n, res.simulated, res.simulated_n, res.noise.cv_m, res.noise.cv_s)
+        return (*se, res.simulated_n)
+
+    se_m, se_s0, m0 = state(table)
+    se_s, m = se_s0, m0
+    runs = batches = 0
+    while True:
+        left = None if cfg.packing_budget is None else cfg.packing_budget - runs
+        k = _power.next_batch(se_m, se_s, m, attempted, cfg.power_ratio, cfg.max_packings, left)
+        if not k.any():
+            break
+        batches += 1
+        new = {i: _new_seeds(seeds, used[i], int(k[i])) for i in range(len(labels)) if k[i]}
+        log.info("packings batch %d: %d run(s) at %d condition(s)", batches, int(k.sum()), len(new))
+        table = pd.concat([table, run("packings", [({}, {})], new, name=f"packings/{batches}")], ignore_index=True)
+        attempted += k
+        runs += int(k.sum())
+        se_m, se_s, m = state(table)
+    return table, _power.packings_report(labels, n, se_m, se_s0, m0, se_s, m, cfg.power_ratio, cfg.max_packings,
+                                         cfg.packing_budget, runs, batches, attempted)
+
+
 def run_loop(camp, measured: Path | str | Measured | None, out: Path, config: LoopConfig | None = None,
              simulate: Simulate | None = None, n_jobs: int = 0, store: Path | None = None, quiet: bool = True,
              scheduler: str | None = None, write: bool = True) -> LoopResult:
@@ -479,16 +567,19 @@ def run_loop(camp, measured: Path | str | Measured | None, out: Path, config: Lo
     runs: dict[str, int] = {}
     fixed = {k: base[k] for k in calibrated}
 
-    def run(stage: str, variants: Sequence[tuple[dict[str, Any], dict[str, Any]]], seed_list: Sequence[int]):
+    def run(stage: str, variants: Sequence[tuple[dict[str, Any], dict[str, Any]]],
+            seed_list: Sequence[int] | Mapping[int, Sequence[int]], name: str | None = None):
         """Every condition x seed for each variant (tag columns, spec values); one simulate call per variant, so
-        a call only carries the keys it changes (some off values, e.g. rind_thickness_mm = 0, cannot be set)."""
+        a call only carries the keys it changes (some off values, e.g. rind_thickness_mm = 0, cannot be set).
+        ``seed_list`` is one list for every condition, or {condition index: its seeds}."""
+        per = seed_list if isinstance(seed_list, Mapping) else dict.fromkeys(range(L), seed_list)
         parts = []
         for tag, vals in variants:
             recs = [{"condition": labels[i], **tag, **fixed, **cond_vals[i], **vals, "seed": int(s)}
-                    for i in range(L) for s in seed_list]
+                    for i in range(L) for s in per.get(i, ())]
             rows = _frame(recs, base)
-            name = stage if len(variants) == 1 else f"{stage}/{'-'.join(str(t) for t in tag.values())}"
-            parts.append(_check_table(sim(rows, name), rows, name, cfg.feature))
+            call = name or (stage if len(variants) == 1 else f"{stage}/{'-'.join(str(t) for t in tag.values())}")
+            parts.append(_check_table(sim(rows, call), rows, call, cfg.feature))
         table = pd.concat(parts, ignore_index=True)
         runs[stage] = runs.get(stage, 0) + len(table)
         nfail = int((table["status"] == "failed").sum())
@@ -498,6 +589,8 @@ def run_loop(camp, measured: Path | str | Measured | None, out: Path, config: Lo
 
     # 2. residuals
     baseline = run("baseline", [({}, {})], seeds)
+    baseline, packings = _add_packings(run, baseline, meas, cfg, labels, seeds)
+    statements.append(packings.statement())
     no_peak = int(baseline["has_peak"].map(lambda b: isinstance(b, (bool, np.bool_)) and not b).sum()) \
         if "has_peak" in baseline else 0
     if no_peak:
@@ -523,6 +616,12 @@ def run_loop(camp, measured: Path | str | Measured | None, out: Path, config: Lo
                           "estimate): the residual structure is unknown, so no effect is added")
     yard = yardstick(primary)
     structured = tests[cfg.feature].structured
+    power = None
+    if not structured and tests[cfg.feature].testable and primary.noise.known:
+        power = _power.detectability(primary, tests[cfg.feature], cfg.alpha, cfg.power, cfg.detect_residual)
+        statements += power.statements()
+    elif not structured and tests[cfg.feature].testable:
+        statements.append("power: not computed (no noise estimate: the test uses the residuals' own scatter)")
     if structured and yard.get("p_value") is not None and yard["p_value"] >= cfg.alpha:
         statements.append(f"a covariate test is significant but the residual spread is within the yardstick "
                           f"(Cochran Q p {yard['p_value']:.3g})")
@@ -660,7 +759,7 @@ def run_loop(camp, measured: Path | str | Measured | None, out: Path, config: Lo
         eb["cv"]["note"] = "nothing is re-fitted: the cross-validated error is the error itself"
     result = LoopResult(cfg.feature, meas, res, tests, yard, attribution, rec, plans, dict(calibrated), cal_src,
                         tuple(nuis_vals), eb, tuple(dict.fromkeys(statements)), runs, cfg.covariates,
-                        tuple(cond_vals), dict(cfg.measured.resolution))
+                        tuple(cond_vals), dict(cfg.measured.resolution), packings, power)
     if write:
         write_outputs(result, camp, out)
     return result
@@ -682,6 +781,10 @@ def write_outputs(result: LoopResult, camp, out: Path) -> Path:
         tables["candidates.csv"] = result.attribution.to_frame()
     if result.recalibration is not None:
         tables["recalibration.csv"] = result.recalibration.to_frame()
+    if result.packings is not None:
+        tables["packings.csv"] = result.packings.to_frame()
+    if result.power is not None:
+        tables["power.csv"] = result.power.to_frame()
     for name, df in tables.items():
         write_csv_atomic(df, d / name)
     plt = _fig()
@@ -708,6 +811,7 @@ def write_outputs(result: LoopResult, camp, out: Path) -> Path:
                 "measured": result.measured.source, "tables": list(tables), "figures": figs,
                 "summary_lines": result.summary_lines(), "warnings": list(result.statements),
                 "untested_covariates": result.untested(),
+                "packings": loop["packings"], "power": loop["power"],
                 "runs": dict(result.runs)})
     write_json(d / "manifest.json", man)
     return d

@@ -282,6 +282,14 @@ def wald_test(r: np.ndarray, X: np.ndarray, v: np.ndarray, df: float) -> tuple[f
     return F, q, float(stats.f.sf(F, q, df)) if math.isfinite(df) else float(stats.chi2.sf(W, q)), beta
 
 
+def design_matrix(x: np.ndarray, kind: str) -> np.ndarray:
+    """[1, x] for a numeric covariate, [1, level dummies] (first level the reference) for a categorical one."""
+    if kind == "numeric":
+        return np.column_stack([np.ones(len(x)), x.astype(float)])
+    labs = sorted(set(x.tolist()), key=str)
+    return np.column_stack([np.ones(len(x))] + [(x == lab).astype(float) for lab in labs[1:]])
+
+
 def covariate_test(res: Residuals, covariate: str, kind: str) -> CovariateTest:
     """One covariate: OLS slope (numeric) or one-way ANOVA (categorical) of the condition residuals."""
     import statsmodels.api as sm
@@ -296,11 +304,7 @@ def covariate_test(res: Residuals, covariate: str, kind: str) -> CovariateTest:
     base = dict(feature=res.feature, covariate=covariate, kind=kind, method=method, levels=levels)
     if levels < 2:
         return CovariateTest(**base, note=f"one value ({x[0] if len(x) else 'none'}): not tested")
-    if kind == "numeric":
-        X = np.column_stack([np.ones(len(x)), x.astype(float)])
-    else:
-        labs = sorted(set(x.tolist()), key=str)
-        X = np.column_stack([np.ones(len(x))] + [(x == lab).astype(float) for lab in labs[1:]])
+    X = design_matrix(x, kind)
     p_cols = X.shape[1]
     if res.noise.known and np.all(v > 0):
         F, q, p, beta = wald_test(r, X, v, res.noise.df)
@@ -405,5 +409,5 @@ def yardstick(res: Residuals) -> dict[str, Any]:
 
 
 __all__ = ["CovariateMap", "condition_values", "NoiseModel", "noise_model", "pooled_cv", "Residuals", "residuals",
-           "sim_stats", "CovariateTest", "CovariateTests", "covariate_test", "covariate_tests", "wald_test", "holm",
-           "yardstick"]
+           "sim_stats", "CovariateTest", "CovariateTests", "design_matrix", "covariate_test", "covariate_tests",
+           "wald_test", "holm", "yardstick"]
