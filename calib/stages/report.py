@@ -18,6 +18,7 @@ import pandas as pd
 
 from ..errors import InputError
 from ..io import atomic_write_text
+from ..stats.rsm import fmt_num, fmt_p
 from .figures import FIGURES, unit_of
 
 TEMPLATE_DIR = Path(__file__).resolve().parents[1] / "templates"
@@ -45,18 +46,7 @@ def num(v, digits: int = 4, whole: bool = True) -> str:
     ``whole``: a whole number below 10^6 is written without decimals (a count, a step, a level)."""
     if isinstance(v, bool):
         return "yes" if v else "no"
-    if not _finite(v):
-        return NA
-    v = float(v)
-    if v == 0:
-        return "0"
-    if whole and v.is_integer() and abs(v) < 1e6:
-        return str(int(v))
-    mag = math.floor(math.log10(abs(v)))
-    if not -3 <= mag < 6:
-        m, e = f"{v:.{digits - 1}e}".split("e")
-        return f"{m.rstrip('0').rstrip('.')}e{int(e)}"
-    return f"{v:.{max(0, digits - 1 - mag)}f}"
+    return fmt_num(float(v), digits, whole=whole, trim=True) if _finite(v) else NA
 
 
 def plain(v) -> str:
@@ -67,9 +57,7 @@ def plain(v) -> str:
 
 def pval(p) -> str:
     """A p-value as Design-Expert prints it: 4 decimals, ``< 0.0001`` below that."""
-    if not _finite(p):
-        return NA
-    return "< 0.0001" if float(p) < 1e-4 else f"{float(p):.4f}"
+    return fmt_p(float(p)) if _finite(p) else NA
 
 
 def pct(v) -> str:

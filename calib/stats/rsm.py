@@ -343,18 +343,21 @@ def adequacy(model: RSMResult, alpha: float = 0.05) -> list[str]:
     return out
 
 
-def fmt_num(v, digits: int = 4) -> str:
-    """A number for a console table: ``digits`` significant digits (whole numbers from 10^digits up to 10^6, an
-    exponent beyond), ``n/a`` for None/NaN/inf."""
+def fmt_num(v, digits: int = 4, whole: bool = False, trim: bool = False) -> str:
+    """A number for a table: ``digits`` significant digits (whole numbers from 10^digits up to 10^6, an exponent
+    beyond), ``n/a`` for None/NaN/inf. ``whole``: a whole number below 10^6 without decimals (a count, a step);
+    ``trim``: an exponent's mantissa without trailing zeros (1.5e6, not 1.500e6)."""
     if v is None or not math.isfinite(float(v)):
         return "n/a"
     v = float(v)
     if v == 0:
         return "0"
+    if whole and v.is_integer() and abs(v) < 1e6:
+        return str(int(v))
     mag = math.floor(math.log10(abs(v)))
     if not -3 <= mag < 6:
         m, e = f"{v:.{digits - 1}e}".split("e")
-        return f"{m}e{int(e)}"
+        return f"{m.rstrip('0').rstrip('.') if trim else m}e{int(e)}"
     return f"{v:.{max(0, digits - 1 - mag)}f}"
 
 
