@@ -14,7 +14,6 @@ criterion: <= 5 %).
 from __future__ import annotations
 
 import argparse
-import math
 import sys
 from pathlib import Path
 
@@ -36,9 +35,8 @@ def as_moduli(p) -> dict[str, float]:
     calib.spec.derive_stiffnesses)."""
     R = p["particle_diameter_mm"] * 1e-3 / 2
     out = {}
-    for mod, (ratio, (kn, ks), length) in spec.MODULI.items():
-        area = math.pi * R**2 if mod != "pb_emod" else 1.0
-        out[mod] = p[kn] * length * R / area
+    for mod, (ratio, (kn, ks), _) in spec.MODULI.items():
+        out[mod] = p[kn] / spec.stiffness_per_modulus(mod, R)
         out[ratio] = p[kn] / p[ks]
     return out
 

@@ -4,9 +4,9 @@ The straw lies on the fixture: an anvil plate (default; the blade stops `end_gap
 either side of a slot (the blade travels `overtravel_mm` below the straw); its ends are clamped (particles within
 `clamp_mm` of each end held fixed). The blade starts `clearance_mm` above the straw.
 Severed = no path of intact bonds bridges the band the blade cuts in (`sever_band_mm`: from x < -b to x > +b;
-union-find over the bond graph in the engine), so a tear at a clamp is not a cut; the run then stops once the force has also fallen below stop_frac x its peak, or once the blade has
-moved `post_sever_mm` since (the cut is over: on the test machine the halves fall away, in the model the fragments
-stay jammed in the slot), otherwise it runs the full stroke. Displacement is measured from the first possible
+union-find over the bond graph in the engine), so a tear at a clamp is not a cut; the run then stops once the
+force has also fallen below stop_frac x its peak, or once the blade has moved `post_sever_mm` since (the cut
+is over: on the test machine the halves fall away, in the model the fragments stay jammed in the slot), otherwise it runs the full stroke. Displacement is measured from the first possible
 contact (the straw top), as on the test machine. The force is the z component of the total particle force on the
 blade mesh (fix mesh/surface/stress), averaged over each sampling interval. With `section_mm` only a centred
 section of the packed straw is simulated (`crop_packing`).
@@ -216,12 +216,13 @@ def force_table(run_dir: Path, meta: Mapping[str, Any]) -> pd.DataFrame:
 
 
 def ke_over_work(ft: pd.DataFrame, i_peak: int) -> float | None:
-    """Quasi-static indicator: the largest kinetic energy of the straw up to the peak over the work the blade has
-    done by then, max KE / integral F dz (a quasi-static cut turns the work into strain energy and fracture, not
-    motion; KE grows like the blade speed squared)."""
+    """Kinetic-energy indicator: the straw's largest kinetic energy up to the peak over the work the blade has done
+    by then, max KE / integral F dz. Loading inertia would grow like the blade speed squared; on a brittle cut the
+    snapping bonds dominate it, so it does not replace the half-speed check (docs/quasi-static.md)."""
     head = ft.iloc[: i_peak + 1]
     z = np.clip(head["displacement_mm"].to_numpy() * 1e-3, 0, None)
-    work = float(np.sum(0.5 * (head["force_N"].to_numpy()[1:] + head["force_N"].to_numpy()[:-1]) * np.diff(z)))
+    f = head["force_N"].to_numpy()
+    work = float(np.sum(0.5 * (f[1:] + f[:-1]) * np.diff(z)))
     ke = head["kinetic_energy_J"].to_numpy()
     return float(np.nanmax(ke) / work) if work > 0 and np.isfinite(ke).any() else None
 

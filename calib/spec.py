@@ -206,12 +206,18 @@ MODULI = {"emod": ("kratio", ("ball_ball_kn", "ball_ball_ks"), 2.0),
           "pb_emod": ("pb_kratio", ("pb_kn", "pb_ks"), 2.0)}
 
 
+def stiffness_per_modulus(mod: str, radius_m: float) -> float:
+    """k_n / E* for modulus key ``mod`` at particle radius R: A/L (m) for a contact, 1/L (1/m) for the bond."""
+    length = MODULI[mod][2] * radius_m
+    return (1.0 if mod == "pb_emod" else math.pi * radius_m**2) / length
+
+
 def derive_stiffnesses(params: Mapping[str, Any], explicit: set[str], where: str = "") -> dict[str, Any]:
     """The stiffnesses each nonzero modulus sets (for the mean particle radius); a stiffness set explicitly
     alongside its modulus is refused, as it would be overwritten."""
     p = dict(params)
     R = p["particle_diameter_mm"] * 1e-3 / 2
-    for mod, (ratio, (kn, ks), length) in MODULI.items():
+    for mod, (ratio, (kn, ks), _) in MODULI.items():
         if not p[mod]:
             continue
         clash = explicit & {kn, ks}
@@ -219,8 +225,7 @@ def derive_stiffnesses(params: Mapping[str, Any], explicit: set[str], where: str
             sec = FLAT[mod]
             raise SpecError(f"{where}[{sec}].{mod} sets {kn} and {ks} from the particle size: give either "
                             f"{mod} or {' and '.join(sorted(clash))}, not both")
-        area = math.pi * R**2 if mod != "pb_emod" else 1.0
-        p[kn] = area * p[mod] / (length * R)
+        p[kn] = p[mod] * stiffness_per_modulus(mod, R)
         p[ks] = p[kn] / p[ratio]
     return p
 
