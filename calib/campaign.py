@@ -88,7 +88,12 @@ class Campaign:
 
 def load(path: Path) -> Campaign:
     path = Path(path)
-    data = specmod.read_toml(path)
+    return from_mapping(specmod.read_toml(path), path)
+
+
+def from_mapping(data: Mapping[str, Any], path: Path) -> Campaign:
+    """A parsed campaign file (``path`` names it in errors and anchors its relative paths), validated."""
+    path = Path(path)
     where = f"{path}: "
     model_sections = {k: v for k, v in data.items() if k in specmod.SCHEMA}
     model = specmod.from_mapping(model_sections, where=where, base_dir=path.resolve().parent)

@@ -1,0 +1,262 @@
+"""LoopResult: everything the loop found, as loop.json (``to_dict``), tables, Markdown lines and figures;
+``write_outputs`` writes them to OUT/loop/."""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Mapping
+
+import numpy as np
+import pandas as pd
+
+from .attribution import Attribution, Candidate
+from .measured import LABELS, Measured, unit_of
+from .power import Detectability, Packings
+from .recalibrate import Recalibration
+from .residuals import CovariateMap, CovariateTests, Residuals
+
+
+@dataclass(frozen=True)
+class LoopResult:
+    """Everything the loop found; ``to_dict()`` is loop.json."""
+
+    feature: str
+    measured: Measured
+    residuals: Mapping[str, Residuals]
+    tests: Mapping[str, CovariateTests]
+    yardstick: Mapping[str, Any]
+    attribution: Attribution | None
+    recalibration: Recalibration | None
+    plans: Mapping[str, Candidate]
+    calibrated: Mapping[str, Any]
+    calibrated_source: str
+    nuisance: tuple[str, ...]
+    error_before: Mapping[str, Any]
+    statements: tuple[str, ...]
+    runs: Mapping[str, int]
+    covariate_map: CovariateMap
+    condition_values: tuple[Mapping[str, float], ...]
+    resolution: Mapping[str, float] = field(default_factory=dict)
+    packings: Packings | None = None
+    power: Detectability | None = None
+
+    @property
+    def chosen(self) -> str | None:
+        return self.attribution.chosen if self.attribution else None
+
+    @property
+    def structured(self) -> bool:
+        return self.tests[self.feature].structured
+
+    def untested(self) -> list[dict[str, Any]]:
+        """The covariates of the primary feature that were not tested, each with why (and, for those below their
+        resolution, the spread and the resolution)."""
+        out = []
+        for t in self.tests[self.feature].tests:
+            if math.isfinite(t.p_value):
+                continue
+            row: dict[str, Any] = {"covariate": t.covariate, "reason": t.note}
+            row.update(self.measured.unresolved.get(t.covariate, {}))
+            out.append(row)
+        return out
+
+    def to_frame(self) -> pd.DataFrame:
+        """Residuals of every feature, one row per condition and feature."""
+        return pd.concat([r.to_frame() for r in self.residuals.values()], ignore_index=True)
+
+    def to_dict(self) -> dict[str, Any]:
+        rec = self.recalibration
+        tests = [t for f in [self.feature, *[f for f in self.tests if f != self.feature]]
+                 for t in self.tests[f].to_list()]
+        return _clean({
+            "feature": self.feature,
+            "measured": {"source": self.measured.source, "kind": self.measured.kind,
+                         "covariates": {k: self.measured.kinds[k] for k in self.measured.covariates},
+                         "conditions": self.measured.conditions.to_dict(orient="records")},
+            "covariate_map": self.covariate_map.to_dict(),
+            "resolution": dict(self.resolution),
+            "untested_covariates": self.untested(),
+            "simulated_conditions": [{"condition": c, **v} for c, v in
+                                     zip(self.measured.conditions["condition"], self.condition_values)],
+            "residuals": self.residuals[self.feature].to_frame().to_dict(orient="records"),
+            "yardstick": dict(self.yardstick),
+            "covariate_tests": tests,
+            "structured": self.structured,
+            "candidates": self.attribution.to_list() if self.attribution else [],
+            "beyond_recalibration": None if self.attribution is None else {
+                "dimension": self.attribution.dimension, "F": self.attribution.beyond_F,
+                "p_value": self.attribution.beyond_p},
+            "chosen": self.chosen,
+            "chosen_kind": self.plans[self.chosen].kind if self.chosen else None,
+            "parameters": {"calibrated": dict(self.calibrated), "calibrated_source": self.calibrated_source,
+                           "recalibrated_parameters": list(self.nuisance),
+                           "effect": self.plans[self.chosen].to_dict() if self.chosen else None,
+                           "after": (None if rec is None else
+                                     {**dict(self.plans[self.chosen].on_values), **dict(rec.parameters)}),
+                           "strength_grid": list(rec.grid) if rec else None},
+            "error_before": self.error_before,
+            "error_after": rec.error_after() if rec else None,
+            "packings": self.packings.to_dict() if self.packings else None,
+            "power": self.power.to_dict() if self.power else None,
+            "statements": list(self.statements),
+            "runs": dict(self.runs),
+        })
+
+    def summary_lines(self) -> list[str]:
+        """Short Markdown lines for `calib report`."""
+        lines = self._structure_lines()
+        if self.attribution and self.attribution.candidates:
+            lines.append("- candidates: " + "; ".join(
+                f"{c.name}{' (empirical)' if c.kind == 'empirical' else ''} EF {c.explained_fraction:.3f}"
+                + (f" (p_Holm {c.p_holm:.3g})" if math.isfinite(c.p_holm) else "")
+                for c in self.attribution.candidates))
+        kind = " (EMPIRICAL: describes the trend, explains nothing)" \
+            if self.chosen and self.plans[self.chosen].kind == "empirical" else ""
+        lines.append(f"- chosen effect: **{self.chosen or 'none'}**{kind}")
+        eb = self.error_before
+        if self.recalibration is not None:
+            ea = self.recalibration.error_after()
+            p = ", ".join(f"{k} = {v:.4g}" for k, v in self.recalibration.parameters.items())
+            lines.append(f"- re-calibrated: {p}")
+            lines.append(f"- RMSE {eb['rmse']:.4g} -> {ea['rmse']:.4g}; leave-one-condition-out RMSE "
+                         f"{_fmt(eb['cv']['rmse'])} -> {_fmt(ea['cv']['rmse'])}"
+                         + (f"; confirmation runs RMSE {_fmt(ea['simulated']['rmse'])}" if "simulated" in ea else ""))
+        elif eb.get("rmse") is not None:
+            lines.append(f"- RMSE of the calibrated model: {eb['rmse']:.4g}")
+        notes = [s for s in self.statements if not s.startswith(("power:", "packings:"))]
+        lines += [f"- note: {s}" for s in notes[:6]]
+        return lines
+
+    def _structure_lines(self) -> list[str]:
+        """The summary's lines on the measured data, the residual structure, packings, power and what was not
+        tested."""
+        m = self.measured
+        lines = [f"- measured: {len(m.conditions)} conditions"
+                 + (f", {len(m.specimens)} specimens" if m.specimens is not None else " (summary table)")
+                 + f" from `{m.source}`; feature {LABELS.get(self.feature, self.feature)}"]
+        sig = [t for t in self.tests[self.feature].tests if math.isfinite(t.p_value)]
+        if sig:
+            lines.append("- residual structure: " + "; ".join(
+                f"{t.covariate} ({t.method}) p_Holm {t.p_holm:.3g}" for t in sig)
+                + f" -> {'**structured**' if self.structured else 'not structured'}")
+        else:
+            lines.append("- residual structure: no covariate could be tested")
+        if self.packings is not None:
+            lines.append(f"- {self.packings.statement()}")
+        if self.power is not None:
+            lines += [f"- {s}" for s in self.power.statements()]
+        below = [u for u in self.untested() if "spread" in u]
+        if below:
+            lines.append("- not tested (varies below its resolution): " + "; ".join(
+                f"{u['covariate']} varies by {u['spread']:.2g}{unit_of(u['covariate'])} < resolution "
+                f"{u['resolution']:g}{unit_of(u['covariate'])}" for u in below))
+        return lines
+
+    def plot_residuals(self, fig):
+        """Residual vs each tested covariate (primary feature)."""
+        tests = self.tests[self.feature]
+        axes = fig.subplots(1, max(1, len(tests.tested)), squeeze=False)[0]
+        tests.plot(axes, self.residuals[self.feature])
+        return fig
+
+    def plot_parity(self, ax):
+        """Measured vs simulated: before, and after re-calibration when an effect was chosen."""
+        if self.recalibration is not None:
+            return self.recalibration.plot(ax)
+        r = self.residuals[self.feature]
+        ax.errorbar(r.measured, r.simulated, yerr=np.sqrt(r.noise.vs), fmt="o", capsize=3,
+                    label="calibrated model (± se of the replicate mean)")
+        lim = [0, 1.1 * float(np.nanmax(np.concatenate([r.measured, r.simulated])))]
+        ax.plot(lim, lim, "k--", lw=1)
+        ax.set_xlabel("measured")
+        ax.set_ylabel("simulated")
+        ax.legend(fontsize=8)
+        return ax
+
+
+def _fmt(v) -> str:
+    return "n/a" if v is None else f"{v:.4g}"
+
+
+def _clean(obj: Any) -> Any:
+    """JSON-ready: numpy scalars to Python, NaN/inf to None."""
+    if isinstance(obj, Mapping):
+        return {str(k): _clean(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_clean(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return [_clean(v) for v in obj.tolist()]
+    if isinstance(obj, (np.bool_, bool)):
+        return bool(obj)
+    if isinstance(obj, (np.integer,)):
+        return int(obj)
+    if isinstance(obj, (float, np.floating)):
+        return float(obj) if math.isfinite(obj) else None
+    return obj
+
+
+
+def write_outputs(result: LoopResult, camp, out: Path) -> Path:
+    """OUT/loop/: loop.json, manifest.json (with summary_lines), CSV tables and PNG figures."""
+    from ..io import write_csv_atomic, write_json
+    from ..manifest import base_manifest as _base_manifest
+
+    d = Path(out) / "loop"
+    d.mkdir(parents=True, exist_ok=True)
+    tables = _tables(result)
+    for name, df in tables.items():
+        write_csv_atomic(df, d / name)
+    figs = _figures(result, d)
+    loop = result.to_dict()
+    loop["figures"] = figs
+    write_json(d / "loop.json", loop)
+    man = _base_manifest(camp, "loop")
+    man.update({"loop": "loop.json", "chosen": result.chosen, "structured": result.structured,
+                "measured": result.measured.source, "tables": list(tables), "figures": figs,
+                "summary_lines": result.summary_lines(), "warnings": list(result.statements),
+                "untested_covariates": result.untested(),
+                "packings": loop["packings"], "power": loop["power"],
+                "runs": dict(result.runs)})
+    write_json(d / "manifest.json", man)
+    return d
+
+
+def _tables(result: LoopResult) -> dict[str, pd.DataFrame]:
+    """The CSV tables of OUT/loop/ by file name; those of a step that did not run are left out."""
+    tables = {"measured_conditions.csv": result.measured.to_frame(), "residuals.csv": result.to_frame(),
+              "covariate_tests.csv": pd.concat([t.to_frame() for t in result.tests.values()], ignore_index=True)}
+    if result.measured.specimens is not None:
+        tables["specimens.csv"] = result.measured.specimens
+    if result.attribution is not None:
+        tables["candidates.csv"] = result.attribution.to_frame()
+    if result.recalibration is not None:
+        tables["recalibration.csv"] = result.recalibration.to_frame()
+    if result.packings is not None:
+        tables["packings.csv"] = result.packings.to_frame()
+    if result.power is not None:
+        tables["power.csv"] = result.power.to_frame()
+    return tables
+
+
+def _figures(result: LoopResult, d: Path) -> list[str]:
+    """The PNG figures saved into ``d``: residuals, parity and, when candidates were scored, attribution."""
+    from ..plots import pyplot as _fig, save as _save
+
+    plt = _fig()
+    figs = []
+    fig = plt.figure(figsize=(4.2 * max(1, len(result.tests[result.feature].tested)), 3.6))
+    result.plot_residuals(fig)
+    fig.tight_layout()
+    _save(fig, d / "residuals.png")
+    figs.append("residuals.png")
+    fig, ax = plt.subplots(figsize=(4.8, 4.5))
+    result.plot_parity(ax)
+    _save(fig, d / "parity.png")
+    figs.append("parity.png")
+    if result.attribution is not None and result.attribution.candidates:
+        fig, ax = plt.subplots(figsize=(4.8, 3.6))
+        result.attribution.plot(ax)
+        _save(fig, d / "attribution.png")
+        figs.append("attribution.png")
+    return figs
