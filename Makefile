@@ -34,11 +34,12 @@ bench-pack: setup
 	$(VENV)/python bench/bench_pack.py --spec campaigns/tiny.toml --seeds 10 --cut-seeds 10 \
 		--spec campaigns/bench_paper.toml --seeds 2 --cut-seeds 1 --out $(OUT)/bench-pack
 
-## The paper-size cut, today's settings vs cheaper ones (NEW=...), same packings, quasi-static check (hours).
-NEW ?= --new neighbor_skin=0.1
+## The paper-size cut at its calibrated strengths, today's settings vs cheaper ones (NEW=...), same packings,
+## quasi-static check at 13, 15 and 17 mm (docs/quasi-static.md; ~8 core-hours).
+NEW ?= --new speed_m_s=0.4 --new facet_shear_damping=0
 bench-run: setup
-	$(VENV)/python bench/bench_run.py --spec campaigns/bench_paper.toml --seeds 1,2,3,4,5 $(NEW) \
-		--diameters 13,15,17 --out $(OUT)/bench-run
+	$(VENV)/python bench/bench_run.py --spec campaigns/bench_paper.toml --set pb_ten=7.1e6 --set pb_coh=1.42e7 \
+		--seeds 1,2,3,4,5 $(NEW) --diameters 13,15,17 --out $(OUT)/bench-run
 
 ## F_max against particle size at fixed moduli, 5 packings each (docs/physics.md "Convergence"; ~15 min).
 bench-convergence: setup

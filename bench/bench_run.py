@@ -1,15 +1,16 @@
 """The paper-size cut, today's settings against cheaper ones, on the same packings, with the quasi-static check.
 
-    python bench/bench_run.py [--spec campaigns/bench_paper.toml] [--seeds 1,2,3,4,5]
-                              [--new speed_m_s=0.6 --new local_damping=0.7] [--diameters 13,15,17] [--out DIR]
+    python bench/bench_run.py [--spec campaigns/bench_paper.toml] [--set KEY=VALUE ...] [--seeds 1,2,3,4,5]
+                              [--new speed_m_s=0.4 --new facet_shear_damping=0] [--diameters 13,15,17] [--out DIR]
 
-At the spec's diameter every packing (seed) is cut with the spec's settings (today) and with the --new settings;
-at every diameter of --diameters the --new settings are also cut at half the blade speed (the quasi-static check:
-F_max must not change when the loading rate halves). All runs of one call share the machine (--jobs engines at
-once, one core each), so their wall times compare side by side. Prints per diameter the mean F_max of each setting
-and the paired relative differences (95 % t intervals): new vs half speed (quasi-static) and new vs today (same
-physics), and the median wall time per run; the last line is `speedup <ratio> at quasi-static error <pct>` at the
-spec's diameter (ratio of median wall times, today / new; error = |mean F(new) - mean F(new, v/2)| / mean F(v/2)).
+At the spec's diameter and at every diameter of --diameters, every packing (seed) is cut with the spec's settings
+(today, after --set), with the --new settings and with the --new settings at half the blade speed (the
+quasi-static check: F_max must not change when the loading rate halves). All runs of one call share the machine
+(--jobs engines at once, one core each), so their wall times compare side by side. Prints per diameter the mean
+F_max of each setting and the paired relative differences (95 % t intervals): new vs half speed (quasi-static),
+new at half speed vs today (the scheme's physics at one speed, when --new doubles today's speed) and new vs today,
+and the median wall time per run; the last line is `speedup <ratio> at quasi-static error <pct>` at the spec's
+diameter (ratio of median wall times, today / new; error = |mean F(new) - mean F(new, v/2)| / mean F(v/2)).
 """
 from __future__ import annotations
 
@@ -32,17 +33,16 @@ from calib.stages.run import default_store  # noqa: E402
 
 
 def cases(s: spec.RunSpec, new: dict, seeds: list[int], diameters: list[float]) -> list[tuple[str, float, int, dict]]:
-    """(setting, diameter, seed, values) of every run: today and new at the spec's diameter, new and new at half
-    speed at every diameter."""
+    """(setting, diameter, seed, values) of every run: today, new and new at half speed at every diameter, the
+    spec's first."""
     d0 = float(s.params["diameter_mm"])
     half = {**new, "speed_m_s": new.get("speed_m_s", s.params["speed_m_s"]) / 2}
     out = []
-    for d in sorted({d0, *diameters}):
+    for d in [d0, *sorted(set(diameters) - {d0})]:
         for seed in seeds:
             base = {"diameter_mm": d, "seed": seed}
-            if d == d0:
-                out.append(("today", d, seed, base))
-            out += [("new", d, seed, {**base, **new}), ("new_half_speed", d, seed, {**base, **half})]
+            out += [("today", d, seed, base), ("new", d, seed, {**base, **new}),
+                    ("new_half_speed", d, seed, {**base, **half})]
     return out
 
 
@@ -58,15 +58,17 @@ def paired(wide: pd.DataFrame, a: str, b: str) -> str:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--spec", default="campaigns/bench_paper.toml")
+    ap.add_argument("--set", dest="sets", action="append", default=None, metavar="KEY=VALUE",
+                    help="today's settings: the spec with these values")
     ap.add_argument("--seeds", default="1,2,3,4,5")
     ap.add_argument("--new", action="append", default=None, metavar="KEY=VALUE",
-                    help="the cheaper settings (default speed_m_s=0.6, local_damping=0.7)")
+                    help="the cheaper settings (default speed_m_s=0.4, facet_shear_damping=0)")
     ap.add_argument("--diameters", default="", help="comma-separated diameters (mm) for the quasi-static check")
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--out", type=Path, default=None)
     args = ap.parse_args(argv)
-    s = load_model(Path(args.spec))
-    new = spec.parse_set(args.new or ["speed_m_s=0.6", "local_damping=0.7"])
+    s = load_model(Path(args.spec)).with_values(spec.parse_set(args.sets))
+    new = spec.parse_set(args.new or ["speed_m_s=0.4", "facet_shear_damping=0"])
     try:
         seeds = [int(x) for x in args.seeds.split(",")]
         diameters = [float(x) for x in args.diameters.split(",") if x]
@@ -87,9 +89,8 @@ def main(argv: list[str] | None = None) -> int:
         wide = grp.pivot(index="seed", columns="setting", values="f_max_N")
         wall = grp.groupby("setting")["wall_s"].median()
         print(f"\n{d:g} mm: median wall per run " + ", ".join(f"{k} {v:.1f} s" for k, v in wall.items()))
-        print("  " + paired(wide, "new", "new_half_speed"))
-        if d == d0:
-            print("  " + paired(wide, "new", "today"))
+        for a, b in (("new", "new_half_speed"), ("new_half_speed", "today"), ("new", "today")):
+            print("  " + paired(wide, a, b))
     at = runs[runs["diameter_mm"] == d0]
     wall = at.groupby("setting")["wall_s"].median()
     means = at.groupby("setting")["f_max_N"].mean()

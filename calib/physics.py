@@ -111,7 +111,7 @@ def particle_springs(p: Mapping[str, float]) -> tuple[Spring, Spring, Spring, tu
     m_mean = particle_mass(p["particle_diameter_mm"] * 1e-3, p["density"])
     g, bn, bs = gamma_per_mass, p["beta_n"], p["beta_s"]
     kn_f, ks_f, kn_c, ks_c = p["ball_facet_kn"], p["ball_facet_ks"], p["ball_ball_kn"], p["ball_ball_ks"]
-    facet = Spring(kn_f, ks_f, g(bn, kn_f, m_mean) * m, g(bs, ks_f, m_mean) * m)
+    facet = Spring(kn_f, ks_f, g(bn, kn_f, m_mean) * m, p["facet_shear_damping"] * g(bs, ks_f, m_mean) * m)
     contact = Spring(kn_c, ks_c, g(bn, kn_c, m_mean / 2) * m / 2, g(bs, ks_c, m_mean / 2) * m / 2)
     geo = BondGeometry.of(r, r, p["pb_rmul"])
     kn_b, ks_b = p["pb_kn"] * geo.area, p["pb_ks"] * geo.area

@@ -50,6 +50,10 @@ SCHEMA: dict[str, dict[str, tuple[Any, str, str]]] = {
         "mu_ball_ball": (0.35, "nonneg", "friction coefficient ball-ball (not in the paper; default = mu)"),
         "beta_n": (0.5, "ratio", "normal critical damping ratio (contacts and bonds)"),
         "beta_s": (1.0, "ratio", "shear critical damping ratio (contacts and bonds)"),
+        "facet_shear_damping": (1.0, "frac", "ball-facet (blade, supports) shear dashpot as a fraction of the one "
+                                "beta_s gives (1 = like every contact, 0 = none): that dashpot over-damps the "
+                                "contact's shear + spin mode and sets the timestep (docs/quasi-static.md); valid "
+                                "where shown not to change F_max"),
         "local_damping": (0.0, "frac", "PFC local damping coefficient alpha (0 = off): each particle's force and "
                           "moment components are reduced by alpha |F| against its velocity (non-viscous); a "
                           "numerical device for quasi-static runs, valid where shown not to change F_max "

@@ -174,8 +174,10 @@ def floor_stl(path: Path) -> None:
     path.write_text("\n".join([*lines, "endsolid floor"]) + "\n")
 
 
-def kicked_ball(exe: str, tmp: Path, dt: float, steps: int = 2000, v0: float = 1e-3) -> np.ndarray:
-    """Slip velocity vx - R wy of the contact point of a ball kicked along x on a facet, every 10 steps."""
+def kicked_ball(exe: str, tmp: Path, dt: float, steps: int = 2000, v0: float = 1e-3,
+                shear_damping: float = 1.0) -> np.ndarray:
+    """Slip velocity vx - R wy of the contact point of a ball kicked along x on a facet, every 10 steps; the shear
+    dashpot is shear_damping x beta_s's (calib's facet_shear_damping)."""
     tmp.mkdir(parents=True, exist_ok=True)
     floor_stl(tmp / "floor.stl")
     g, mu = 1000.0, 1000.0  # a 100 x gravity presses the ball; mu g m = 0.13 N caps a force 2500 x the kick's
@@ -193,7 +195,7 @@ pair_coeff * *
 fix m1 all property/global kn peratomtypepair 2 {four(KN)}
 fix m2 all property/global kt peratomtypepair 2 {four(KS)}
 fix m3 all property/global gamman peratomtypepair 2 {four(gam(BETA_N, KN, M))}
-fix m4 all property/global gammat peratomtypepair 2 {four(gam(BETA_S, KS, M))}
+fix m4 all property/global gammat peratomtypepair 2 {four(shear_damping * gam(BETA_S, KS, M))}
 fix m5 all property/global coefficientFriction peratomtypepair 2 {four(mu)}
 timestep {dt!r}
 fix floor all mesh/surface file floor.stl type 2
