@@ -424,7 +424,7 @@ def test_config_loading_and_errors(tmp_path):
 
 
 def test_loop_command_in_process(tmp_path, tiny, monkeypatch):
-    from calib.stages import loop_cli
+    from calib.cli import loop as loop_cli
 
     camp, cfg, model = tiny
     monkeypatch.setattr(loop, "engine_simulator", lambda *a, **k: fake_simulator(model))

@@ -1,1 +1,2 @@
-"""Stages of the workflow, one module per CLI verb: run (one simulation), screening, steepest, ccd, verify, report."""
+"""The paper's workflow stages below the CLI: run (one simulation), screening, steepest, ccd, verify, report, and
+their figures and tables."""
