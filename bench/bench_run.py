@@ -95,6 +95,9 @@ def main(argv: list[str] | None = None) -> int:
     wall = at.groupby("setting")["wall_s"].median()
     means = at.groupby("setting")["f_max_N"].mean()
     err = abs(means["new"] - means["new_half_speed"]) / means["new_half_speed"]
+    steps = at.groupby("setting")["steps"].median()
+    print(f"median steps per run at {d0:g} mm: today {steps['today']:.0f}, new {steps['new']:.0f} "
+          f"(ratio {steps['today'] / steps['new']:.2f})")
     print(f"speedup {wall['today'] / wall['new']:.2f} at quasi-static error {100 * err:.2f} %")
     return 0
 
