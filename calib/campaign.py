@@ -11,7 +11,6 @@
 from __future__ import annotations
 
 import difflib
-import json
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping
@@ -19,21 +18,44 @@ from typing import Any, Mapping
 from . import spec as specmod
 from .design.factors import Factor
 from .errors import SpecError
+from .schema import Field, validate_table
 
-STAGE_SCHEMA: dict[str, dict[str, tuple[Any, type | tuple]]] = {
-    "campaign": {"name": ("campaign", str), "seeds": ([1, 2, 3], list), "jobs": (0, int),
-                 "target_f_max_N": (199.0, (int, float))},
-    "single_factor": {"levels": (5, int), "alpha": (0.05, float)},
-    "steepest": {"n_steps": (5, int), "step": (0.25, (int, float)), "start": (-2, int), "factors": ([], list),
-                 "direction": ({}, dict)},
-    "ccd": {"n_center": (5, int), "scale": ("auto", str), "elimination": (False, bool),
-            "alpha_out": (0.10, (int, float)), "verify_replicates": (3, int), "factors": ([], list)},
-    "verify": {"measured": ("", str), "condition": ("diameter_mm", str), "measured_column": ("f_max_N", str),
-               "replicates": (3, int)},
+# section -> key -> Field(default, kind, description), checked by calib.schema.validate_table ("number": kept as
+# written, an integer stays one; "list"/"table": their items are checked below or by the stage)
+STAGE_SCHEMA: dict[str, dict[str, Field]] = {
+    "campaign": {
+        "name": Field("campaign", "str", "the campaign's name"),
+        "seeds": Field([1, 2, 3], "list", "packing replicate seeds of every run (positive integers)"),
+        "jobs": Field(0, "int", "engines at once when --jobs is not given (0 = every core)"),
+        "target_f_max_N": Field(199.0, "number", "measured peak cutting force the calibration aims at (N)"),
+    },
+    "single_factor": {
+        "levels": Field(5, "int", "levels of each factor (at least 2)"),
+        "alpha": Field(0.05, "number", "significance level of each factor's test"),
+    },
+    "steepest": {
+        "n_steps": Field(5, "int", "steps along the path"),
+        "step": Field(0.25, "number", "step length (coded units)"),
+        "start": Field(-2, "int", "offset of the first step (< 0 puts the base inside the path)"),
+        "factors": Field([], "list", "factors along the path (names of [[factor]]s)"),
+        "direction": Field({}, "table", "the path's direction, factor name = weight (else from single-factor)"),
+    },
+    "ccd": {
+        "n_center": Field(5, "int", "centre points of the central composite design"),
+        "scale": Field("auto", "str", "factor scale of the design (auto = each factor's own scale)"),
+        "elimination": Field(False, "bool", "backward elimination of the quadratic model's terms"),
+        "alpha_out": Field(0.10, "number", "elimination's alpha (between 0 and 1)"),
+        "verify_replicates": Field(3, "int", "replicate runs at the optimum"),
+        "factors": Field([], "list", "factors of the design (names of [[factor]]s)"),
+    },
+    "verify": {
+        "measured": Field("", "str", "measured data CSV (path)"),
+        "condition": Field("diameter_mm", "str", "the run-spec key the measured conditions vary"),
+        "measured_column": Field("f_max_N", "str", "the measured data's column compared"),
+        "replicates": Field(3, "int", "runs (seeds) at each measured condition"),
+    },
 }
 FACTOR_KEYS = {"name", "low", "high", "scale", "base"}
-_KIND = {str: "a string", int: "a whole number", float: "a number", (int, float): "a number", list: "a list",
-         dict: "a table", bool: "true or false"}
 # sections only a campaign has ([loop] belongs to `calib loop`, calib.loop.load validates it)
 CAMPAIGN_SECTIONS = frozenset({*STAGE_SCHEMA, "factor", "loop"})
 
@@ -97,23 +119,8 @@ def from_mapping(data: Mapping[str, Any], path: Path) -> Campaign:
     where = f"{path}: "
     model_sections = {k: v for k, v in data.items() if k in specmod.SCHEMA}
     model = specmod.from_mapping(model_sections, where=where, base_dir=path.resolve().parent)
-    settings: dict[str, dict[str, Any]] = {}
-    for sec, keys in STAGE_SCHEMA.items():
-        table = data.get(sec, {})
-        if not isinstance(table, Mapping):
-            raise SpecError(f"{where}[{sec}] must be a table")
-        vals = {}
-        for key, (default, typ) in keys.items():
-            val = table.get(key, default)
-            if (isinstance(val, bool) and typ is not bool) or not isinstance(val, typ):
-                raise SpecError(f"{where}[{sec}].{key} has the wrong type: got {val!r}; give {_KIND[typ]}, "
-                                f"e.g. {key} = {json.dumps(default)}")
-            vals[key] = val
-        unknown = set(table) - set(keys)
-        if unknown:
-            raise SpecError(f"{where}unknown key [{sec}].{sorted(unknown)[0]}; known keys in [{sec}]: "
-                            f"{', '.join(keys)}")
-        settings[sec] = vals
+    settings = {sec: validate_table(data.get(sec, {}), fields, where, sec, fill_defaults=True)
+                for sec, fields in STAGE_SCHEMA.items()}
     unknown_sections = set(data) - set(specmod.SCHEMA) - CAMPAIGN_SECTIONS
     if unknown_sections:
         name = sorted(unknown_sections)[0]

@@ -15,104 +15,107 @@ from types import MappingProxyType
 from typing import Any, Mapping
 
 from .errors import SpecError
+from .schema import Field, validate_table
 
-# section -> key -> (default, kind, description). kind: "pos" (>0 float), "nonneg", "frac" (0..1), "int+", "str",
-# "bool", "ratio" (critical damping ratio >= 0).
-SCHEMA: dict[str, dict[str, tuple[Any, str, str]]] = {
+# section -> key -> Field(default, kind, description), checked by calib.schema.validate_table. kind: "pos" (>0 float),
+# "nonneg", "frac" (0..1), "int+", "str", "bool", "ratio" (critical damping ratio >= 0), "real" (calib.schema.KINDS).
+SCHEMA: dict[str, dict[str, Field]] = {
     "straw": {
-        "diameter_mm": (15.0, "pos", "straw diameter d"),
-        "length_mm": (120.0, "pos", "straw length L"),
-        "section_mm": (0.0, "nonneg", "length simulated, centred on the cut plane: the length_mm packing cropped "
-                       "to |x| <= section_mm/2 (0 = the whole straw); valid where shown not to change F_max "
-                       "(docs/physics.md)"),
-        "particle_diameter_mm": (1.8, "pos", "particle diameter dp"),
-        "size_spread": (0.0, "frac", "relative half-width of the particle size range (0 = monodisperse)"),
-        "density": (243.0, "pos", "particle density rho (kg/m3)"),
-        "seed": (1, "int+", "packing replicate seed"),
-        "pack_method": ("carve", "str", "carve: each seed carved out of a cached dense periodic block (milliseconds "
-                        "per seed, docs/packing.md); grow-settle: grown and settled under gravity in a cylinder "
-                        "(LIGGGHTS, tens of seconds per seed)"),
-        "moisture_pct": (17.2, "nonneg", "straw moisture content (wet basis, %); used by the moisture effect"),
+        "diameter_mm": Field(15.0, "pos", "straw diameter d"),
+        "length_mm": Field(120.0, "pos", "straw length L"),
+        "section_mm": Field(0.0, "nonneg", "length simulated, centred on the cut plane: the length_mm packing cropped "
+                            "to |x| <= section_mm/2 (0 = the whole straw); valid where shown not to change F_max "
+                            "(docs/physics.md)"),
+        "particle_diameter_mm": Field(1.8, "pos", "particle diameter dp"),
+        "size_spread": Field(0.0, "frac", "relative half-width of the particle size range (0 = monodisperse)"),
+        "density": Field(243.0, "pos", "particle density rho (kg/m3)"),
+        "seed": Field(1, "int+", "packing replicate seed"),
+        "pack_method": Field("carve", "str", "carve: each seed carved out of a cached dense periodic block "
+                             "(milliseconds per seed, docs/packing.md); grow-settle: grown and settled under gravity "
+                             "in a cylinder (LIGGGHTS, tens of seconds per seed)"),
+        "moisture_pct": Field(17.2, "nonneg", "straw moisture content (wet basis, %); used by the moisture effect"),
     },
     "contact": {
-        "ball_ball_kn": (5e3, "pos", "ball-ball normal stiffness (N/m)"),
-        "ball_ball_ks": (5e3, "pos", "ball-ball shear stiffness (N/m)"),
-        "ball_facet_kn": (17662.0, "pos", "ball-facet (blade, supports) normal stiffness (N/m)"),
-        "ball_facet_ks": (52499.0, "pos", "ball-facet shear stiffness (N/m)"),
-        "emod": (0.0, "nonneg", "ball-ball effective modulus E* (Pa, PFC 5's deformability method; 0 = off): "
-                 "ball_ball_kn = pi R^2 E*/(2R), ball_ball_ks = kn/kratio, R the mean radius, so the straw's "
-                 "modulus does not change with the particle size; replaces ball_ball_kn/ks"),
-        "kratio": (1.0, "pos", "ball-ball normal-to-shear stiffness ratio kn/ks (with emod)"),
-        "facet_emod": (0.0, "nonneg", "ball-facet effective modulus E* (Pa; 0 = off): ball_facet_kn = pi R^2 E*/R, "
-                       "ball_facet_ks = kn/facet_kratio; replaces ball_facet_kn/ks"),
-        "facet_kratio": (1.0, "pos", "ball-facet kn/ks (with facet_emod)"),
-        "mu": (0.35, "nonneg", "friction coefficient straw-wall (blade, supports)"),
-        "mu_ball_ball": (0.35, "nonneg", "friction coefficient ball-ball (not in the paper; default = mu)"),
-        "beta_n": (0.5, "ratio", "normal critical damping ratio (contacts and bonds)"),
-        "beta_s": (1.0, "ratio", "shear critical damping ratio (contacts and bonds)"),
-        "facet_shear_damping": (1.0, "frac", "ball-facet (blade, supports) shear dashpot as a fraction of the one "
-                                "beta_s gives (1 = like every contact, 0 = none): that dashpot over-damps the "
-                                "contact's shear + spin mode and sets the timestep (docs/quasi-static.md); valid "
-                                "where shown not to change F_max"),
-        "local_damping": (0.0, "frac", "PFC local damping coefficient alpha (0 = off): each particle's force and "
-                          "moment components are reduced by alpha |F| against its velocity (non-viscous); a "
-                          "numerical device for quasi-static runs, valid where shown not to change F_max "
-                          "(docs/quasi-static.md)"),
+        "ball_ball_kn": Field(5e3, "pos", "ball-ball normal stiffness (N/m)"),
+        "ball_ball_ks": Field(5e3, "pos", "ball-ball shear stiffness (N/m)"),
+        "ball_facet_kn": Field(17662.0, "pos", "ball-facet (blade, supports) normal stiffness (N/m)"),
+        "ball_facet_ks": Field(52499.0, "pos", "ball-facet shear stiffness (N/m)"),
+        "emod": Field(0.0, "nonneg", "ball-ball effective modulus E* (Pa, PFC 5's deformability method; 0 = off): "
+                      "ball_ball_kn = pi R^2 E*/(2R), ball_ball_ks = kn/kratio, R the mean radius, so the straw's "
+                      "modulus does not change with the particle size; replaces ball_ball_kn/ks"),
+        "kratio": Field(1.0, "pos", "ball-ball normal-to-shear stiffness ratio kn/ks (with emod)"),
+        "facet_emod": Field(0.0, "nonneg", "ball-facet effective modulus E* (Pa; 0 = off): ball_facet_kn = pi R^2 "
+                            "E*/R, ball_facet_ks = kn/facet_kratio; replaces ball_facet_kn/ks"),
+        "facet_kratio": Field(1.0, "pos", "ball-facet kn/ks (with facet_emod)"),
+        "mu": Field(0.35, "nonneg", "friction coefficient straw-wall (blade, supports)"),
+        "mu_ball_ball": Field(0.35, "nonneg", "friction coefficient ball-ball (not in the paper; default = mu)"),
+        "beta_n": Field(0.5, "ratio", "normal critical damping ratio (contacts and bonds)"),
+        "beta_s": Field(1.0, "ratio", "shear critical damping ratio (contacts and bonds)"),
+        "facet_shear_damping": Field(1.0, "frac", "ball-facet (blade, supports) shear dashpot as a fraction of the one "
+                                     "beta_s gives (1 = like every contact, 0 = none): that dashpot over-damps the "
+                                     "contact's shear + spin mode and sets the timestep (docs/quasi-static.md); valid "
+                                     "where shown not to change F_max"),
+        "local_damping": Field(0.0, "frac", "PFC local damping coefficient alpha (0 = off): each particle's force and "
+                               "moment components are reduced by alpha |F| against its velocity (non-viscous); a "
+                               "numerical device for quasi-static runs, valid where shown not to change F_max "
+                               "(docs/quasi-static.md)"),
     },
     "bond": {
-        "pb_kn": (2e7, "pos", "bond normal stiffness (Pa/m)"),
-        "pb_ks": (2e7, "pos", "bond shear stiffness (Pa/m)"),
-        "pb_emod": (0.0, "nonneg", "bond effective modulus E* (Pa; 0 = off): pb_kn = E*/(2R) (Pa/m), pb_ks = "
-                    "pb_kn/pb_kratio, R the mean radius; replaces pb_kn/pb_ks"),
-        "pb_kratio": (1.0, "pos", "bond pb_kn/pb_ks (with pb_emod)"),
-        "pb_ten": (5e4, "pos", "bond tensile strength (Pa)"),
-        "pb_coh": (1e5, "pos", "bond cohesion (shear) strength (Pa)"),
-        "pb_strength_mul": (1.0, "pos", "scales pb_ten and pb_coh together (their ratio fixed): one factor for the "
-                            "bond strength when both failure modes matter"),
-        "pb_rmul": (0.5, "pos", "bond radius multiplier: bond radius = pb_rmul x min(R1, R2)"),
-        "gap": (0.1, "nonneg", "bond formation gap tolerance, as a fraction of dp"),
-        "pb_fa": (0.0, "nonneg", "bond friction angle (degrees, PFC 5's pb_fa): shear strength pb_coh - sigma "
-                  "tan(pb_fa), sigma the bond's normal stress (tension > 0), so compression strengthens it; 0 = off"),
-        "pb_duct": (0.0, "nonneg", "bond ductility (0 = brittle): a bond at its strength yields and carries it "
-                    "(perfectly plastic) until its plastic displacement reaches pb_duct x its elastic limit "
-                    "(pb_ten/pb_kn in tension, pb_coh/pb_ks in shear), then breaks; fracture work x (1 + 2 pb_duct)"),
+        "pb_kn": Field(2e7, "pos", "bond normal stiffness (Pa/m)"),
+        "pb_ks": Field(2e7, "pos", "bond shear stiffness (Pa/m)"),
+        "pb_emod": Field(0.0, "nonneg", "bond effective modulus E* (Pa; 0 = off): pb_kn = E*/(2R) (Pa/m), pb_ks = "
+                         "pb_kn/pb_kratio, R the mean radius; replaces pb_kn/pb_ks"),
+        "pb_kratio": Field(1.0, "pos", "bond pb_kn/pb_ks (with pb_emod)"),
+        "pb_ten": Field(5e4, "pos", "bond tensile strength (Pa)"),
+        "pb_coh": Field(1e5, "pos", "bond cohesion (shear) strength (Pa)"),
+        "pb_strength_mul": Field(1.0, "pos", "scales pb_ten and pb_coh together (their ratio fixed): one factor for "
+                                 "the bond strength when both failure modes matter"),
+        "pb_rmul": Field(0.5, "pos", "bond radius multiplier: bond radius = pb_rmul x min(R1, R2)"),
+        "gap": Field(0.1, "nonneg", "bond formation gap tolerance, as a fraction of dp"),
+        "pb_fa": Field(0.0, "nonneg", "bond friction angle (degrees, PFC 5's pb_fa): shear strength pb_coh - sigma "
+                       "tan(pb_fa), sigma the bond's normal stress (tension > 0), so compression strengthens it; 0 = "
+                       "off"),
+        "pb_duct": Field(0.0, "nonneg", "bond ductility (0 = brittle): a bond at its strength yields and carries it "
+                         "(perfectly plastic) until its plastic displacement reaches pb_duct x its elastic limit "
+                         "(pb_ten/pb_kn in tension, pb_coh/pb_ks in shear), then breaks; fracture work x (1 + 2 "
+                         "pb_duct)"),
     },
     "blade": {
-        "stl": ("blades/wedge_3mm_30deg.stl", "str", "blade STL (closed surface, edge along y at its lowest z)"),
-        "units": ("mm", "str", "units of the STL coordinates: mm or m"),
-        "speed_m_s": (0.025, "pos", "blade speed (m/s); 0.025 shown quasi-static on the paper's model "
-                      "(docs/quasi-static.md); valid only where shown quasi-static"),
-        "clearance_mm": (0.5, "nonneg", "gap between blade edge and straw top at the start"),
+        "stl": Field("blades/wedge_3mm_30deg.stl", "str", "blade STL (closed surface, edge along y at its lowest z)"),
+        "units": Field("mm", "str", "units of the STL coordinates: mm or m"),
+        "speed_m_s": Field(0.025, "pos", "blade speed (m/s); 0.025 shown quasi-static on the paper's model "
+                           "(docs/quasi-static.md); valid only where shown quasi-static"),
+        "clearance_mm": Field(0.5, "nonneg", "gap between blade edge and straw top at the start"),
     },
     "fixture": {
-        "type": ("anvil", "str", "anvil: straw on a flat steel plate, the blade stops end_gap_mm above it; "
-                 "supports: two blocks either side of a slot the blade passes through"),
-        "end_gap_mm": (0.0, "nonneg", "anvil: gap left between blade edge and anvil at full stroke"),
-        "support_gap_mm": (6.0, "pos", "supports: slot between the two supports, centred on the cut plane"),
-        "support_height_mm": (5.0, "pos", "height of the support blocks"),
-        "clamp_mm": (10.0, "nonneg", "length held fixed at each straw end (clamps)"),
-        "overtravel_mm": (2.0, "nonneg", "supports: blade travel below the straw bottom at full stroke"),
+        "type": Field("anvil", "str", "anvil: straw on a flat steel plate, the blade stops end_gap_mm above it; "
+                      "supports: two blocks either side of a slot the blade passes through"),
+        "end_gap_mm": Field(0.0, "nonneg", "anvil: gap left between blade edge and anvil at full stroke"),
+        "support_gap_mm": Field(6.0, "pos", "supports: slot between the two supports, centred on the cut plane"),
+        "support_height_mm": Field(5.0, "pos", "height of the support blocks"),
+        "clamp_mm": Field(10.0, "nonneg", "length held fixed at each straw end (clamps)"),
+        "overtravel_mm": Field(2.0, "nonneg", "supports: blade travel below the straw bottom at full stroke"),
     },
     "run": {
-        "dt_s": (0.0, "nonneg", "timestep (0 = automatic: dt_safety x the stable limit); a dt_s above the "
-                 "stable limit of the stiffest mode is refused (docs/physics.md)"),
-        "dt_safety": (0.8, "pos", "automatic dt = dt_safety x the stable limit of the stiffest mode (rotation, "
-                      "damping and the particle's other springs included, docs/physics.md); at most 1"),
-        "samples": (400, "int+", "force samples over the full stroke (force averaged over each interval)"),
-        "stop_frac": (0.2, "frac", "stop once severed and the force < stop_frac x peak"),
-        "post_sever_mm": (1.0, "nonneg", "stop once severed and the blade has moved this far since (0 = off): "
-                          "the cutting force is over; later force is fragments jammed in the slot"),
-        "timeout_s": (7200.0, "pos", "wall-clock limit of one engine run"),
-        "neighbor_skin": (0.3, "pos", "neighbour-list skin as a fraction of dp (numerical only: the list is "
-                          "rebuilt whenever a particle or the blade has moved half of it)"),
-        "vtk": (False, "bool", "write VTK files (particles, bonds, blade) for ParaView"),
+        "dt_s": Field(0.0, "nonneg", "timestep (0 = automatic: dt_safety x the stable limit); a dt_s above the "
+                      "stable limit of the stiffest mode is refused (docs/physics.md)"),
+        "dt_safety": Field(0.8, "pos", "automatic dt = dt_safety x the stable limit of the stiffest mode (rotation, "
+                           "damping and the particle's other springs included, docs/physics.md); at most 1"),
+        "samples": Field(400, "int+", "force samples over the full stroke (force averaged over each interval)"),
+        "stop_frac": Field(0.2, "frac", "stop once severed and the force < stop_frac x peak"),
+        "post_sever_mm": Field(1.0, "nonneg", "stop once severed and the blade has moved this far since (0 = off): "
+                               "the cutting force is over; later force is fragments jammed in the slot"),
+        "timeout_s": Field(7200.0, "pos", "wall-clock limit of one engine run"),
+        "neighbor_skin": Field(0.3, "pos", "neighbour-list skin as a fraction of dp (numerical only: the list is "
+                               "rebuilt whenever a particle or the blade has moved half of it)"),
+        "vtk": Field(False, "bool", "write VTK files (particles, bonds, blade) for ParaView"),
     },
 }
 
-def _effects_schema() -> dict[str, tuple[Any, str, str]]:
+def _effects_schema() -> dict[str, Field]:
     from .effects import spec_keys
 
-    return spec_keys()
+    return {key: Field(*f) for key, f in spec_keys().items()}
 
 
 SCHEMA["effects"] = _effects_schema()
@@ -124,35 +127,6 @@ if len(FLAT) != sum(len(k) for k in SCHEMA.values()):  # pragma: no cover - sche
 # The paper's Table 1 parameters (12), as calib's spec keys.
 PAPER_PARAMETERS = ("density", "ball_ball_kn", "ball_ball_ks", "mu", "beta_n", "beta_s", "pb_ten", "pb_coh",
                     "pb_kn", "pb_ks", "ball_facet_kn", "ball_facet_ks", "pb_rmul")
-
-
-def _check(sec: str, key: str, value: Any, where: str) -> Any:
-    default, kind, _ = SCHEMA[sec][key]
-    name = f"{where}[{sec}].{key}"
-    if kind == "str":
-        if not isinstance(value, str):
-            raise SpecError(f"{name} must be a string, got {value!r}")
-        return value
-    if kind == "bool":
-        if not isinstance(value, bool):
-            raise SpecError(f"{name} must be true or false, got {value!r}")
-        return value
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise SpecError(f"{name} must be a number, got {value!r}")
-    if kind == "int+":
-        if int(value) != value or value < 1:
-            raise SpecError(f"{name} must be a positive integer, got {value!r}")
-        return int(value)
-    value = float(value)
-    if not math.isfinite(value):
-        raise SpecError(f"{name} must be finite, got {value!r}")
-    if kind == "pos" and value <= 0:
-        raise SpecError(f"{name} must be > 0, got {value!r}: give a positive value")
-    if kind in ("nonneg", "ratio") and value < 0:
-        raise SpecError(f"{name} must be >= 0, got {value!r}")
-    if kind == "frac" and not 0 <= value <= 1:
-        raise SpecError(f"{name} must be between 0 and 1, got {value!r}")
-    return value
 
 
 @dataclass(frozen=True)
@@ -180,7 +154,7 @@ class RunSpec:
         for key, val in values.items():
             if key not in FLAT:
                 raise SpecError(f"{where}unknown parameter {key!r}; known: {', '.join(sorted(FLAT))}")
-            new[key] = _check(FLAT[key], key, val, where)
+            new.update(validate_table({key: val}, SCHEMA[FLAT[key]], where, FLAT[key]))
         return validate_consistency(RunSpec(new, self.base_dir), where, set(values))
 
     def blade_path(self) -> Path:
@@ -280,14 +254,9 @@ def from_mapping(data: Mapping[str, Any], where: str = "", base_dir: Path = Path
     for sec, table in data.items():
         if sec not in SCHEMA:
             raise SpecError(f"{where}unknown section [{sec}]; known sections: {', '.join(SCHEMA)}")
-        if not isinstance(table, Mapping):
-            raise SpecError(f"{where}[{sec}] must be a table")
-        for key, val in table.items():
-            if key not in SCHEMA[sec]:
-                raise SpecError(f"{where}unknown key [{sec}].{key}; known keys in [{sec}]: "
-                                f"{', '.join(SCHEMA[sec])}")
-            params[key] = _check(sec, key, val, where)
-            explicit.add(key)
+        vals = validate_table(table, SCHEMA[sec], where, sec)
+        params.update(vals)
+        explicit.update(vals)
     return validate_consistency(RunSpec(params, base_dir), where, explicit)
 
 

@@ -10,15 +10,11 @@ from pathlib import Path
 from typing import Any, Mapping
 
 from ..errors import SpecError
+from ..schema import Field, validate_table
 from .measured import DEFAULT_RESOLUTION, FEATURES, MeasuredConfig
 from .residuals import CovariateMap
 
-# the plain keys of [loop] and their kinds ("ints": positive integers, "strs": names)
-_PLAIN: dict[str, Any] = {
-    "feature": str, "seeds": "ints", "signature_seeds": "ints", "confirm_seeds": "ints", "recalibrate": "strs",
-    "fd_step": float, "alpha": float, "effects": "strs", "grid_points": int, "confirm": bool,
-    "ambiguity_margin": float, "attribute_always": bool, "empirical": bool, "power_ratio": float,
-    "max_packings": int, "packing_budget": int, "power": float, "detect_residual": float}
+# the sub-tables of [loop], each checked by its own function below (the plain keys: PLAIN, after LoopConfig)
 _TABLES = ("measured", "covariates", "effect", "calibrated", "resolution")
 
 
@@ -64,11 +60,41 @@ class LoopConfig:
         if not isinstance(cal, Mapping) or any(k not in FLAT for k in cal):
             raise SpecError(f"{where}.calibrated must be a table of spec keys (e.g. {{ pb_ten = 3e4 }})")
         kw["calibrated"] = dict(cal)
-        for key, val in data.items():
-            kw[key] = _plain_key(key, val, where)
+        kw.update(validate_table(data, PLAIN, where, more_known=_TABLES))
         cfg = cls(**kw)
         _check(cfg, FLAT, where)
         return cfg
+
+
+def _plain_fields() -> dict[str, Field]:
+    """The plain keys of [loop] (LoopConfig's fields but those of the sub-tables), at LoopConfig's defaults; the
+    checks across keys are _check's."""
+    default = {f.name: f.default for f in dataclasses.fields(LoopConfig)}
+    return {key: Field(default[key], kind, doc) for key, kind, doc in (
+        ("feature", "str", "the measured feature compared (calib.loop.measured.FEATURES)"),
+        ("seeds", "ints", "replicate seeds of every measured condition (at least 2: the yardstick)"),
+        ("signature_seeds", "ints", "seeds of the signature, sensitivity and strength runs (paired)"),
+        ("confirm_seeds", "ints", "seeds of the confirmation runs at the re-calibrated values"),
+        ("recalibrate", "names", "the calibrated spec keys re-calibration can absorb (default: the CCD's or the "
+                                 "campaign's factors)"),
+        ("fd_step", "real", "relative finite-difference step of their sensitivities (0..1)"),
+        ("alpha", "real", "significance level of the structure tests (0..1)"),
+        ("effects", "names", "the candidate effects (default: every effect of the registry)"),
+        ("grid_points", "int0", "extra strengths simulated for the chosen effect (besides off and moderate)"),
+        ("confirm", "bool", "confirmation runs at the re-calibrated values"),
+        ("ambiguity_margin", "real", "two candidates' explained fractions closer than this are ambiguous"),
+        ("attribute_always", "bool", "simulate the candidates even when the residual is not structured"),
+        ("empirical", "bool", "the empirical fallback when no candidate is selectable"),
+        ("power_ratio", "real", "packings are added while se_sim > power_ratio x se_meas"),
+        ("max_packings", "int0", "packings per condition at most (>= 2 and >= the number of seeds)"),
+        ("packing_budget", "int0", "extra runs the packings stage may spend in all (none: no limit)"),
+        ("power", "real", "target power of the detectability statement (between alpha and 1)"),
+        ("detect_residual", "real", "the residual to detect, as a fraction of the mean measured feature (none: "
+                                    "the largest condition miss)"),
+    )}
+
+
+PLAIN = _plain_fields()
 
 
 def _measured_keys(meas: Any, res: Any, where: str) -> dict[str, Any]:
@@ -109,32 +135,6 @@ def _effect_keys(eff: Any, where: str) -> tuple[dict[str, dict[str, Any]], dict[
                 raise SpecError(f"{where}.effect.{name}.strengths must be a list of numbers")
             strengths[name] = tuple(float(s) for s in t["strengths"])
     return overrides, strengths
-
-
-def _plain_key(key: str, val: Any, where: str) -> Any:
-    """One plain [loop] key, checked against its kind and converted (lists to tuples, numbers to float)."""
-    if key not in _PLAIN:
-        raise SpecError(f"{where}: unknown key {key!r}; known: {', '.join([*_PLAIN, *_TABLES])}")
-    t = _PLAIN[key]
-    if t == "ints":
-        if not isinstance(val, list) or not all(isinstance(s, int) and not isinstance(s, bool) and s >= 1
-                                                for s in val):
-            raise SpecError(f"{where}.{key} must be a list of positive integers")
-        return tuple(val)
-    if t == "strs":
-        if not isinstance(val, list) or not all(isinstance(s, str) for s in val):
-            raise SpecError(f"{where}.{key} must be a list of names")
-        return tuple(val)
-    if t is float:
-        if isinstance(val, bool) or not isinstance(val, (int, float)):
-            raise SpecError(f"{where}.{key} must be a number")
-        return float(val)
-    if t is int:
-        if isinstance(val, bool) or not isinstance(val, int) or val < 0:
-            raise SpecError(f"{where}.{key} must be a whole number >= 0")
-    elif not isinstance(val, t):
-        raise SpecError(f"{where}.{key} has the wrong type: got {val!r}")
-    return val
 
 
 def _check(cfg: LoopConfig, flat: Mapping[str, Any], where: str) -> None:
