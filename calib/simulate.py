@@ -26,7 +26,7 @@ import pandas as pd
 from . import deck, effects, engine, geometry, physics, plots, spec as specmod
 from .errors import EngineError, InputError
 from .pack import Packing, make_packing
-from .run.job import Job
+from .job import Job
 
 PARSER = "calib.simulate:parse_run"
 LOST_TOLERANCE = 0.01  # fragments thrown out of the box by the cut; more than 1 % of the straw is a failed run

@@ -17,7 +17,7 @@ from typing import Any, Sequence
 
 from calib.errors import SpecError
 from calib.run import store
-from calib.run.job import Job, job_key, load_parser
+from calib.job import Job, job_key, load_parser
 from calib.run.results import RunReport, check_labels, make_report, write_results
 
 __all__ = ["Job", "RunReport", "run_jobs", "write_results", "job_key"]

@@ -24,7 +24,7 @@ from typing import Any, Callable, Mapping, Sequence
 
 from calib.errors import CalibError, EngineError
 from calib.run import store
-from calib.run.job import Job, load_parser
+from calib.job import Job, load_parser
 
 GRACE_S = 2.0
 """Seconds between SIGTERM and SIGKILL when stopping an engine (lets mpirun tidy up)."""

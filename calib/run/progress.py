@@ -9,7 +9,7 @@ import sys
 from typing import Any, Mapping, TextIO
 
 from calib.run import store
-from calib.run.job import Job
+from calib.job import Job
 
 
 def describe(job: Job) -> str:

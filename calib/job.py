@@ -18,7 +18,8 @@ from typing import Any, Callable, Mapping
 from calib.errors import SpecError
 
 KEY_SCHEMA = "calib.run.job/1"
-"""Bumped whenever the key recipe changes, so old run folders are never mistaken for new ones."""
+"""The key recipe's version (a name, not a module path): bumped whenever the recipe changes, so old run folders are
+never mistaken for new ones."""
 
 RESERVED_FILES = frozenset({"log.txt", "summary.json", "failed.json", ".calib-owner.json"})
 """Names the runner writes itself in a run folder; a job may not supply them."""
