@@ -5,8 +5,8 @@
 
 Every variant (default: the spec as it is, "spec") is cut at every diameter with every seed. The exponent is the
 least-squares slope of log F_max on log d over all runs, with its 95 % t interval; F/d^2 per diameter shows
-whether F follows the cross-section. --measured gives the measured series (default: the paper's Table 8,
-151 / 199 / 241 N at 13 / 15 / 17 mm, exponent 1.74) for comparison. The last line is
+whether F follows the cross-section, error_pct the mean's relative error against the measured series. --measured
+gives the measured series (default: the paper's Table 8, 151 / 199 / 241 N at 13 / 15 / 17 mm, exponent 1.74). The last line is
 `exponent <variant> <b> (95 % CI lo .. hi), measured <b>` for each variant.
 """
 from __future__ import annotations
@@ -76,6 +76,7 @@ def main(argv: list[str] | None = None) -> int:
     for name, grp in runs.dropna(subset=["f_max_N"]).groupby("variant", sort=False):
         per = grp.groupby("diameter_mm")["f_max_N"].agg(["mean", "std", "count"])
         per["F_over_d2"] = per["mean"] / per.index.to_numpy() ** 2
+        per["error_pct"] = [100 * (m / measured[d] - 1) if d in measured else np.nan for d, m in per["mean"].items()]
         print(f"\n{name}:\n{per.to_string(float_format=lambda v: f'{v:.4g}')}")
         b, lo, hi = exponent(grp["diameter_mm"].to_numpy(), grp["f_max_N"].to_numpy())
         lines.append(f"exponent {name} {b:.2f} (95 % CI {lo:.2f} .. {hi:.2f}), measured {bm:.2f}")
