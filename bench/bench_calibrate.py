@@ -135,8 +135,9 @@ def method_paper(camp, facs, args, out: Path) -> dict:
     try:
         workflow.single_factor(camp2, out, n_jobs=args.jobs, store=args.store, quiet=True)
         workflow.steepest(camp2, out, target=args.target, n_jobs=args.jobs, store=args.store, quiet=True)
-        _, opt, info = workflow.ccd(camp2, out, optimize=True, target=args.target, n_jobs=args.jobs,
-                                    store=args.store, quiet=True)
+        res = workflow.ccd(camp2, out, optimize=True, target=args.target, n_jobs=args.jobs, store=args.store,
+                           quiet=True)
+        opt, info = res.opt, res.info
     except CalibError as exc:
         stopped, note, info = "stopped early", f"{type(exc).__name__}: {exc}", {}
     runs, fs, tables = 0, [], {}

@@ -74,11 +74,12 @@ def test_ccd_alpha_out_from_the_campaign(tmp_path):
     assert camp.stage("ccd")["alpha_out"] == 0.05
     assert load(TINY).stage("ccd")["alpha_out"] == 0.10
     t5 = PAPER / "table5_ccd.csv"
-    model, _, info = workflow.ccd(camp, tmp_path / "a", results=t5, optimize=False, elimination=True)
-    assert model.terms == () and info["elimination"] == {"on": True, "alpha_out": 0.05}
-    model, _, info = workflow.ccd(camp, tmp_path / "b", results=t5, optimize=False, elimination=True,
-                                  alpha_out=0.10)
-    assert model.term_labels == ["A", "A^2"] and info["elimination"]["alpha_out"] == 0.10
+    res = workflow.ccd(camp, tmp_path / "a", results=t5, optimize=False, elimination=True)
+    assert res.model.terms == () and res.info["elimination"] == {"on": True, "alpha_out": 0.05}
+    assert res.opt is None and res.summary_lines()[0].startswith("backward elimination (alpha out 0.05) removed")
+    res = workflow.ccd(camp, tmp_path / "b", results=t5, optimize=False, elimination=True, alpha_out=0.10)
+    assert res.model.term_labels == ["A", "A^2"] and res.info["elimination"]["alpha_out"] == 0.10
+    assert list(res.to_frame().index) == ["Intercept", "A", "A^2"]
 
 
 def test_steepest_on_the_papers_table(tmp_path):

@@ -12,20 +12,16 @@ from ..design.factors import Factor, actual_to_coded
 from .base import STAGE
 from .consistent import consistent_mask
 from .plot import plot
+from .settings import Settings
 from .surrogate import Surrogate
 
 
 @dataclass
 class CalibrationResult:
-    """What ``calibrate`` found: chosen point, every run, the history per batch and the consistent set."""
+    """What ``calibrate`` found: chosen point, every run, the history per batch and the consistent set, under the
+    ``settings`` it ran with (their factors, target, tol, confidence, budget, batch and n_init read through)."""
 
-    factors: tuple[Factor, ...]
-    target: float
-    tol: float
-    confidence: float
-    budget: int
-    batch: int
-    n_init: int
+    settings: Settings
     runs: pd.DataFrame
     history: list[dict[str, Any]]
     chosen_coded: dict[str, float]
@@ -49,8 +45,36 @@ class CalibrationResult:
     surrogate: Surrogate | None = field(default=None, repr=False)
 
     @property
+    def factors(self) -> tuple[Factor, ...]:
+        return self.settings.factors
+
+    @property
+    def target(self) -> float:
+        return self.settings.target
+
+    @property
+    def tol(self) -> float:
+        return float(self.settings.tol)
+
+    @property
+    def confidence(self) -> float:
+        return float(self.settings.confidence)
+
+    @property
+    def budget(self) -> int:
+        return self.settings.budget
+
+    @property
+    def batch(self) -> int:
+        return self.settings.batch
+
+    @property
+    def n_init(self) -> int:
+        return self.settings.n_init
+
+    @property
     def names(self) -> list[str]:
-        return [f.name for f in self.factors]
+        return self.settings.names
 
     def _coded(self, points) -> np.ndarray:
         if isinstance(points, pd.DataFrame):

@@ -213,10 +213,9 @@ class Search:
                                                seeded_rng(s.design_seed, "calibrate:dense"))
         self._final_notes(table)
         res = CalibrationResult(
-            factors=s.factors, target=s.target, tol=float(s.tol), confidence=float(s.confidence), budget=s.budget,
-            batch=s.batch, n_init=s.n_init, runs=table, history=self.history, chosen_coded=info["coded"],
-            chosen_actual=info["actual"], predicted_f_max_N=info["predicted_f_max_N"],
-            predicted_sd_N=info["predicted_sd_N"], probability=info["probability_within_tol"],
+            settings=s, runs=table, history=self.history, chosen_coded=info["coded"], chosen_actual=info["actual"],
+            predicted_f_max_N=info["predicted_f_max_N"], predicted_sd_N=info["predicted_sd_N"],
+            probability=info["probability_within_tol"],
             simulated_mean_N=mean_at, simulated_n=len(at),
             final_error=abs(mean_at - s.target) / s.target if mean_at is not None else None,
             stopped_because=self.stopped, runs_used=len(self.runs), consistent=consistent, statement=statement,

@@ -2,25 +2,12 @@
 (parse, call calib.loop.run_loop, print its summary lines)."""
 from __future__ import annotations
 
-import dataclasses
 from pathlib import Path
 from typing import List, Optional
 
 import typer
 
 from .options import JOBS, QUIET, SCHED, STORE, campaign_jobs, check_jobs
-
-
-def _parse_maps(items: list[str] | None) -> dict[str, str]:
-    from ..errors import SpecError
-
-    out = {}
-    for item in items or []:
-        if "=" not in item:
-            raise SpecError(f"--map {item!r}: expected COVARIATE=SPEC_KEY, e.g. --map blade_speed_mm_min=speed_m_s")
-        cov, key = (s.strip() for s in item.split("=", 1))
-        out[cov] = key
-    return out
 
 
 def loop(spec: Path = typer.Argument(..., help="campaign TOML (with an optional [loop] section)"),
@@ -37,21 +24,10 @@ def loop(spec: Path = typer.Argument(..., help="campaign TOML (with an optional 
     """Residuals at every measured condition, their structure, attribution to an effect by simulation,
     the effect re-calibrated: OUT/loop/loop.json, manifest.json and figures."""
     from .. import loop as loopmod
-    from ..errors import SpecError
-    from ..loop.residuals import CovariateMap
 
     check_jobs(jobs)
     camp, cfg = loopmod.load(spec)
-    if map_:
-        current = {c: {"key": k, "factor": f} for c, (k, f) in cfg.covariates.mapping.items()}
-        merged = CovariateMap.from_mapping({**current, **_parse_maps(map_)}, where="--map")
-        cfg = dataclasses.replace(cfg, covariates=merged)
-    if feature:
-        from ..loop.measured import FEATURES
-
-        if feature not in FEATURES:
-            raise SpecError(f"--feature must be one of {', '.join(FEATURES)}, got {feature!r}")
-        cfg = dataclasses.replace(cfg, feature=feature)
+    cfg = cfg.with_cli(map_, feature)
     res = loopmod.run_loop(camp, measured, out, cfg, n_jobs=campaign_jobs(camp, jobs),
                            store=store, quiet=quiet, scheduler=scheduler)
     for line in res.summary_lines():

@@ -68,37 +68,14 @@ def ccd(spec: Optional[Path] = typer.Argument(None), out: Path = OUT, results: O
         jobs: int = JOBS, store: Optional[Path] = STORE, quiet: bool = QUIET,
         scheduler: Optional[str] = SCHED, drop_bad_rows: bool = DROP) -> None:
     """Rotatable central composite design, quadratic response surface, ANOVA, optimisation."""
-    from ..stats.rsm import fmt_num
-
     camp = _camp(spec)
-    model, opt, info = workflow.ccd(camp, out, results=results, optimize=optimize, target=target,
-                                    factor_cols=tuple(factor_cols or ("A_coded", "B_coded")),
-                                    n_jobs=campaign_jobs(camp, jobs), store=store, quiet=quiet,
-                                    elimination=elimination, scheduler=scheduler, drop_bad_rows=drop_bad_rows,
-                                    alpha_out=alpha_out, region=region)
-    _warn([*info.get("warnings", []), *(opt.warnings if opt is not None else ()),
-           *(f"model not adequate: {w}" for w in info.get("adequacy_warnings", []))])
-    if info.get("eliminated"):
-        el = info["elimination"]
-        typer.echo(f"backward elimination (alpha out {el['alpha_out']:g}) removed "
-                   + ", ".join(f"{e['term']} (p {e['p']:.3g})" for e in info["eliminated"]))
-    for line in model.summary_lines():
+    res = workflow.ccd(camp, out, results=results, optimize=optimize, target=target,
+                       factor_cols=tuple(factor_cols or ("A_coded", "B_coded")), n_jobs=campaign_jobs(camp, jobs),
+                       store=store, quiet=quiet, elimination=elimination, scheduler=scheduler,
+                       drop_bad_rows=drop_bad_rows, alpha_out=alpha_out, region=region)
+    _warn(res.warnings)
+    for line in res.summary_lines():
         typer.echo(line)
-    typer.echo("")
-    typer.echo("adequate: " + ("yes" if info.get("adequate") else
-                               f"no ({len(info.get('adequacy_warnings', []))} reason(s), see the warnings)"))
-    if opt is not None:
-        typer.echo(f"chosen point ({opt.rule}, {opt.region.label if opt.region else 'region'}): coded "
-                   + ", ".join(f"{k} {v:.4g}" for k, v in opt.coded.items())
-                   + (("; actual " + ", ".join(f"{k} {fmt_num(v)}" for k, v in opt.actual.items()))
-                      if opt.actual else ""))
-        iv = "".join(f"  {name} [{fmt_num(b[0])}, {fmt_num(b[1])}]"
-                     for name, b in (("95% CI", opt.ci95), ("95% PI", opt.pi95)) if b is not None)
-        typer.echo(f"predicted {model.response} {fmt_num(opt.predicted)}{iv}")
-    if info.get("verification"):
-        v = info["verification"]
-        typer.echo(f"verification: mean {v['mean']:.4g} N (n={v['n']}), relative error "
-                   f"{100 * v['relative_error']:.2f}%")
     typer.echo(f"-> {out}/ccd/")
 
 

@@ -7,7 +7,7 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any, Mapping, Sequence
 
 from ..errors import SpecError
 from ..schema import Field, validate_table
@@ -64,6 +64,31 @@ class LoopConfig:
         cfg = cls(**kw)
         _check(cfg, FLAT, where)
         return cfg
+
+    def with_cli(self, map_items: Sequence[str] | None = None, feature: str | None = None) -> "LoopConfig":
+        """This config with ``calib loop``'s options: each ``--map COVARIATE=KEY`` over [loop].covariates (an empty
+        KEY removes a default), then ``--feature`` (one of FEATURES); None or empty leaves a key as it is."""
+        cfg = self
+        if map_items:
+            current = {c: {"key": k, "factor": f} for c, (k, f) in cfg.covariates.mapping.items()}
+            merged = CovariateMap.from_mapping({**current, **_parse_maps(map_items)}, where="--map")
+            cfg = dataclasses.replace(cfg, covariates=merged)
+        if feature:
+            if feature not in FEATURES:
+                raise SpecError(f"--feature must be one of {', '.join(FEATURES)}, got {feature!r}")
+            cfg = dataclasses.replace(cfg, feature=feature)
+        return cfg
+
+
+def _parse_maps(items: Sequence[str] | None) -> dict[str, str]:
+    """``--map COVARIATE=SPEC_KEY`` items -> {covariate: key} (the key stripped; empty removes a default)."""
+    out = {}
+    for item in items or []:
+        if "=" not in item:
+            raise SpecError(f"--map {item!r}: expected COVARIATE=SPEC_KEY, e.g. --map blade_speed_mm_min=speed_m_s")
+        cov, key = (s.strip() for s in item.split("=", 1))
+        out[cov] = key
+    return out
 
 
 def _plain_fields() -> dict[str, Field]:

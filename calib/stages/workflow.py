@@ -26,7 +26,7 @@ from ..plots import pyplot, save
 from ..run.results import RESULT_COLUMNS
 from ..run.rows import RESPONSE, simulate_rows
 from ..seeds import replicate_seed
-from ..stats import analyse_ccd_table
+from ..stats import Optimum, RSMResult, analyse_ccd_table
 from . import figures
 
 
@@ -145,18 +145,64 @@ def steepest(camp: Campaign | None, out: Path, results: Path | None = None, targ
 
 
 # ------------------------------------------------------------------ CCD
+@dataclasses.dataclass(frozen=True)
+class CcdOutcome:
+    """What the CCD stage found: the fitted surface, the chosen point (None without --optimize) and ``info`` (what
+    ccd_model.json holds: the fit, elimination, optimum, adequacy, verification, warnings)."""
+
+    model: RSMResult
+    opt: Optimum | None
+    info: dict[str, Any]
+
+    @property
+    def warnings(self) -> list[str]:
+        """The table's, the fit's and the optimisation's warnings, then each reason the model is not adequate."""
+        return [*self.info.get("warnings", []), *(self.opt.warnings if self.opt is not None else ()),
+                *(f"model not adequate: {w}" for w in self.info.get("adequacy_warnings", []))]
+
+    def to_frame(self) -> pd.DataFrame:
+        """The model's terms: coefficient, standard error, t and p (what ccd_terms.csv holds)."""
+        return self.model.to_frame()
+
+    def summary_lines(self) -> list[str]:
+        """Elimination, the ANOVA and fit statistics, adequacy, the chosen point with its intervals, verification."""
+        from ..stats.rsm import fmt_num
+
+        info, opt = self.info, self.opt
+        lines = []
+        if info.get("eliminated"):
+            lines.append(f"backward elimination (alpha out {info['elimination']['alpha_out']:g}) removed "
+                         + ", ".join(f"{e['term']} (p {e['p']:.3g})" for e in info["eliminated"]))
+        lines += [*self.model.summary_lines(), "",
+                  "adequate: " + ("yes" if info.get("adequate") else
+                                  f"no ({len(info.get('adequacy_warnings', []))} reason(s), see the warnings)")]
+        if opt is not None:
+            lines.append(f"chosen point ({opt.rule}, {opt.region.label if opt.region else 'region'}): coded "
+                         + ", ".join(f"{k} {v:.4g}" for k, v in opt.coded.items())
+                         + (("; actual " + ", ".join(f"{k} {fmt_num(v)}" for k, v in opt.actual.items()))
+                            if opt.actual else ""))
+            iv = "".join(f"  {name} [{fmt_num(b[0])}, {fmt_num(b[1])}]"
+                         for name, b in (("95% CI", opt.ci95), ("95% PI", opt.pi95)) if b is not None)
+            lines.append(f"predicted {self.model.response} {fmt_num(opt.predicted)}{iv}")
+        if info.get("verification"):
+            v = info["verification"]
+            lines.append(f"verification: mean {v['mean']:.4g} N (n={v['n']}), relative error "
+                         f"{100 * v['relative_error']:.2f}%")
+        return lines
+
+
 def ccd(camp: Campaign | None, out: Path, results: Path | None = None, optimize: bool = True,
         target: float | None = None, factor_cols: Sequence[str] = ("A_coded", "B_coded"), n_jobs: int = 0,
         store: Path | None = None, quiet: bool = False, elimination: bool | None = None,
         scheduler: str | None = None, drop_bad_rows: bool = False, alpha_out: float | None = None,
-        region: str | None = None):
+        region: str | None = None) -> CcdOutcome:
     """Rotatable CCD, full quadratic (statsmodels formula), Design-Expert's ANOVA and fit statistics, lack of fit,
     target contour, chosen point (with its 95 % confidence and prediction intervals) and the adequacy check.
 
     ``alpha_out``: elimination's alpha (default [ccd].alpha_out, 0.10); ``region``: ``"cube"``, ``"sphere"`` or
     ``"axial"`` (default the design's own).  With ``results``, a bad number in the factor or response columns (or
     text in another numeric column, the actual values) is an InputError unless ``drop_bad_rows``;
-    ``info["warnings"]`` lists the rows left out."""
+    the outcome's ``info["warnings"]`` lists the rows left out."""
     out = Path(out)
     d = out / "ccd"
     target = target if target is not None else (camp.target if camp else None)
@@ -231,15 +277,15 @@ def ccd(camp: Campaign | None, out: Path, results: Path | None = None, optimize:
         info["verification"] = {"mean": float(ok.mean()), "sd": float(ok.std(ddof=1)) if len(ok) > 1 else None,
                                 "n": int(len(ok)), "relative_error": float(abs(ok.mean() - target) / target)}
     figures.write_ccd(d, model, opt, table, facs)
+    res = CcdOutcome(model, opt, info)
     man = base_manifest(camp, "ccd")
     man.update({"model": info, "results": str(results) if results else str(d / "results.csv"),
                 "calibrated": {**fixed, **(opt.actual or {})} if opt is not None else None,
                 "adequate": info["adequate"], "adequacy_warnings": info["adequacy_warnings"],
-                "warnings": [*info["warnings"], *(opt.warnings if opt is not None else ()),
-                             *(f"model not adequate: {w}" for w in info["adequacy_warnings"])]})
+                "warnings": res.warnings})
     write_json(d / "ccd_model.json", info)
     write_json(d / "manifest.json", man)
-    return model, opt, info
+    return res
 
 
 # ------------------------------------------------------------------ verification
