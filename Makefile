@@ -3,7 +3,7 @@ VENV := .venv/bin
 CALIB := $(VENV)/calib
 OUT ?= out
 
-.PHONY: setup engine example test test-fast bench bench-engine bench-runner bench-calibrate bench-paper bench-pack bench-run bench-convergence bench-diameter workflow paper-ci paper paper-loop paper-tables section-check quasi-static clean report-check
+.PHONY: setup engine example test check test-fast bench bench-engine bench-runner bench-calibrate bench-paper bench-pack bench-run bench-convergence bench-diameter workflow paper-ci paper paper-loop paper-tables section-check quasi-static clean report-check
 
 setup:
 	@bash scripts/setup.sh
@@ -17,6 +17,11 @@ example: setup
 
 ## The whole test suite on the real engine.
 test: setup
+	$(VENV)/python -m pytest -q
+
+## The type check (mypy, settings in pyproject.toml [tool.mypy]), then the whole test suite as `make test`; CI runs this.
+check: setup
+	$(VENV)/python -m mypy
 	$(VENV)/python -m pytest -q
 
 test-fast: setup

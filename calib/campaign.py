@@ -13,7 +13,7 @@ from __future__ import annotations
 import difflib
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any, Mapping, cast
 
 from . import spec as specmod
 from .design.factors import Factor
@@ -146,7 +146,7 @@ def from_mapping(data: Mapping[str, Any], path: Path) -> Campaign:
         if unknown:
             raise SpecError(f"{where}[[factor]] #{i + 1}: unknown key {sorted(unknown)[0]!r}; known: "
                             f"{', '.join(sorted(FACTOR_KEYS))}")
-        name = ft.get("name")
+        name = cast(str, ft.get("name"))  # a model key (str) once checked below
         if name not in specmod.FLAT:
             near = difflib.get_close_matches(str(name), list(specmod.FLAT), n=1)
             hint = f"did you mean {near[0]!r}? " if near else ""

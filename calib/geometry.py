@@ -147,6 +147,8 @@ def support_blocks(
         raise SpecError(f"top_z_mm={top_z_mm!r} is invalid; it must be finite")
     if g == 0:
         raise SpecError("gap_mm=0 makes the two supports touch; give the gap between them in mm (> 0)")
+    all_pts: list[np.ndarray]
+    all_cells: list[np.ndarray]
     all_pts, all_cells = [], []
     for x0, x1 in ((-g / 2 - L, -g / 2), (g / 2, g / 2 + L)):
         profile = [(x0, top - H), (x1, top - H), (x1, top), (x0, top)]

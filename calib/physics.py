@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Mapping
+from typing import Any, Mapping
 
 import numpy as np
 
@@ -152,10 +152,10 @@ def particle_modes(p: Mapping[str, float], counts: tuple[int, int, int]) -> dict
     return {name: ((k[name] * norm)[sl, sl], (c[name] * norm)[sl, sl]) for name, sl in keep.items()}
 
 
-def stiffest_mode(p: Mapping[str, float]) -> dict[str, float | str]:
+def stiffest_mode(p: Mapping[str, float]) -> dict[str, Any]:
     """The mode of PARTICLES with the smallest stable_dt: its limit, undamped frequency and damping ratio along
     the direction that goes unstable (w^2 = u.K.u, z = u.C.u / 2w)."""
-    best: dict[str, float | str] = {}
+    best: dict[str, Any] = {}
     for particle, counts in PARTICLES.items():
         for mode, (k, c) in particle_modes(p, counts).items():
             dt = stable_dt(k, c)

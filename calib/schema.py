@@ -11,7 +11,7 @@ import difflib
 import json
 import math
 from collections.abc import Callable, Iterable, Mapping
-from typing import Any, NamedTuple
+from typing import Any, NamedTuple, cast
 
 from .errors import SpecError
 
@@ -76,7 +76,7 @@ def _example(value: Any) -> str | None:
         return json.dumps(value)
     if isinstance(value, (list, tuple)):
         items = [_example(v) for v in value]
-        return None if None in items else "[" + ", ".join(items) + "]"
+        return None if None in items else "[" + ", ".join(cast("list[str]", items)) + "]"  # no None: checked
     return repr(value)
 
 

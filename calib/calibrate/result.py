@@ -3,7 +3,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any, Mapping, cast
 
 import numpy as np
 import pandas as pd
@@ -85,13 +85,15 @@ class CalibrationResult:
 
     def predict(self, actual) -> tuple[np.ndarray, np.ndarray]:
         """Predicted seed-averaged F_max (N) and its sd (N) at actual values (DataFrame or dict)."""
-        mu, sd = self.surrogate.predict(self._coded(actual))
-        f = self.surrogate.untransform(mu)
+        sur = cast(Surrogate, self.surrogate)  # set by Search.result()
+        mu, sd = sur.predict(self._coded(actual))
+        f = sur.untransform(mu)
         return f, (f * sd if self.log_response else sd)
 
     def is_consistent(self, actual) -> np.ndarray:
         """True where the parameter values (DataFrame or dict, actual units) are consistent with the target."""
-        return consistent_mask(self.surrogate, self._coded(actual), self.target, self.confidence, self.measured_sd)
+        return consistent_mask(cast(Surrogate, self.surrogate), self._coded(actual), self.target, self.confidence,
+                               self.measured_sd)
 
     def to_frame(self) -> pd.DataFrame:
         """Every run, one row each (what calibrate.csv holds)."""

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import logging
 from dataclasses import dataclass
-from typing import Any, Sequence
+from typing import Any, Sequence, cast
 
 import numpy as np
 import pandas as pd
@@ -62,6 +62,7 @@ class Search:
         self.surrogate: Surrogate | None = None
         self.batch_index = 0
         self.best: tuple[np.ndarray, bool] | None = None   # the latest best point, and whether it was run
+        self.chosen: np.ndarray | None
         self.stopped, self.chosen = STOP_BUDGET, None
 
     # ---- the runs
@@ -131,7 +132,7 @@ class Search:
                               f"space-filling")
             return Batch(self.batch_index + 1, list(lhs(self.d, k, self.gen)), ["space-filling"] * k,
                          self._nan_preds(k))
-        x_best, evaluated = self.best
+        x_best, evaluated = cast("tuple[np.ndarray, bool]", self.best)  # update() sets it with the surrogate
         failed = [coded_row(r, s.factors) for r in self.runs if r["status"] == "failed"]
         run_pts = self.evaluated_points() if s.one_packing else []  # one packing: never propose a run again
         picks, roles = acq.propose(sur, self.band, self.cand, x_best, evaluated, k, failed + run_pts, s.one_packing)
@@ -185,7 +186,7 @@ class Search:
         info = acq.describe(sur, self.band, s.factors, x_best)
         at = self.runs_at(x_best) if evaluated else []
         mean_at = float(np.mean(at)) if at else None
-        err_at = abs(mean_at - s.target) / s.target if at else None
+        err_at = abs(cast(float, mean_at) - s.target) / s.target if at else None
         entry = {"batch": self.batch_index, "runs_used": used, "best": info, "best_evaluated": evaluated,
                  "best_runs": len(at), "best_simulated_mean_N": mean_at, "best_relative_error": err_at,
                  "noise_sd": sur.noise_sd, "kernel": sur.kernel_text}

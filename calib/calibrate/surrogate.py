@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import math
 import warnings
+from typing import Any
 
 import numpy as np
 from scipy import optimize, stats
@@ -48,6 +49,8 @@ class Surrogate:
     maximum a posteriori under a weak log-normal prior on the noise sd (median ``noise_median``): with a handful of
     runs the marginal likelihood alone happily interpolates the seed scatter (noise -> 0, an overconfident GP).
     """
+
+    gp: Any  # the fitted sklearn GaussianProcessRegressor
 
     def __init__(self, X: np.ndarray, y: np.ndarray, log: bool, random_state: int, n_restarts: int = 2,
                  noise_median: float | None = NOISE_PRIOR_REL_SD, noise_log_sd: float = NOISE_PRIOR_LOG_SD,

@@ -67,6 +67,7 @@ def spec_keys() -> dict[str, tuple[float, str, str]]:
 
 def combine(params: Mapping[str, Any]) -> Applied:
     """All effects that are on, composed: multipliers multiply, bond options merge."""
+    opts: dict[str, float]
     kmul, smul, opts = 1.0, 1.0, {}
     for eff in registry().values():
         if eff.is_on(params):

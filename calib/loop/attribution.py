@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any, Mapping, Sequence
+from typing import Any, Mapping, Sequence, cast
 
 import numpy as np
 import pandas as pd
@@ -276,7 +276,8 @@ def attribute(r: np.ndarray, v: np.ndarray, df: float, J: np.ndarray | None, sig
         gg = float(gp @ gp)
         scale = float(np.sqrt((W * g[keep]) @ (W * g[keep])))
         if (notes or {}).get(name):
-            scores.append(CandidateScore(name, plan.strength, 0.0, 0.0, plan.off, note=notes[name], kind=plan.kind))
+            scores.append(CandidateScore(name, plan.strength, 0.0, 0.0, plan.off,  # notes is set: .get(name) above
+                                         note=cast(Mapping[str, str], notes)[name], kind=plan.kind))
             continue
         if d <= 0 or gg <= (1e-6 * scale) ** 2 or gg == 0:
             scores.append(CandidateScore(name, plan.strength, 0.0, 0.0, plan.off, signature_norm=math.sqrt(gg),
@@ -307,8 +308,8 @@ def attribute(r: np.ndarray, v: np.ndarray, df: float, J: np.ndarray | None, sig
     final = []
     for s, a in zip(scores, adj):
         sign_ok = s.beta > 0 or (s.beta < 0 and plans[s.name].two_sided)
-        sel = bool(s.testable and sign_ok and math.isfinite(a) and a < alpha)
-        final.append(CandidateScore(**{**s.__dict__, "p_holm": float(a), "selectable": sel}))
+        selectable = bool(s.testable and sign_ok and math.isfinite(a) and a < alpha)
+        final.append(CandidateScore(**{**s.__dict__, "p_holm": float(a), "selectable": selectable}))
     final.sort(key=lambda s: (-s.explained_fraction if math.isfinite(s.explained_fraction) else 0.0, s.name))
     chosen = None
     sel = [s for s in final if s.selectable]

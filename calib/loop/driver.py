@@ -79,6 +79,7 @@ def drive(camp, measured: Path | str | Measured | None, out: Path, config: LoopC
                  Journal(notes))
     bl = _baseline(setup, run)
     nuis = _nuisance(camp, setup)
+    plans: dict[str, Candidate]
     attribution, plans, J, jrel, rec = None, {}, None, None, None
     if bl.primary_tests.structured or cfg.attribute_always:
         J, jrel = _sensitivity(setup, run, bl, nuis)
@@ -373,6 +374,7 @@ def _strength_response(setup: Setup, run: Runner, bl: Baseline, plan: Candidate,
     """The simulated feature at every condition against the effect's strength: off (the baseline), moderate (its
     signature) and each extra strength (paired to the baseline seeds)."""
     cfg, sbar = setup.cfg, bl.primary.simulated
+    table: Any  # a DataFrame; None only when extra is empty, and then unread
     table = run("strength", [({"strength": float(s)}, plan.values(s)) for s in extra], setup.sig_seeds) \
         if extra else None
     grid, values = [plan.off, plan.moderate], [sbar, sbar + g_mod]

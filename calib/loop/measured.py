@@ -125,7 +125,7 @@ class CurveFeatures:
         return {k: getattr(self, k) for k in FEATURES}
 
 
-def curve_features(x: Sequence[float], f: Sequence[float], where: str = "curve",
+def curve_features(x: Sequence[float] | np.ndarray, f: Sequence[float] | np.ndarray, where: str = "curve",
                    window: tuple[float, float] = (0.1, 0.6), peak_drop: float = 0.05,
                    require_peak: bool = True) -> CurveFeatures:
     """F_max, x at F_max, initial stiffness and energy of one force-displacement curve (see module docstring)."""
@@ -150,7 +150,8 @@ def curve_features(x: Sequence[float], f: Sequence[float], where: str = "curve",
     stiff = math.nan
     if i1 - i0 >= 1 and x[i1] > x[i0]:
         stiff = float(np.polyfit(x[i0:i1 + 1], f[i0:i1 + 1], 1)[0])
-    energy = float(np.trapezoid(f, x)) if hasattr(np, "trapezoid") else float(np.trapz(f, x))
+    energy = float(np.trapezoid(f, x)) if hasattr(np, "trapezoid") else \
+        float(np.trapz(f, x))  # type: ignore[attr-defined]  # numpy < 2 fallback, gone from numpy 2 stubs
     return CurveFeatures(fmax, float(x[i]), stiff, energy, bool(peak))
 
 

@@ -58,6 +58,7 @@ def _new_seeds(seeds: Sequence[int], used: set[int], k: int) -> list[int]:
     """The next k replicate seeds (calib.seeds.replicate_seed) not yet used at a condition; ``used`` is updated."""
     from ..seeds import replicate_seed
 
+    out: list[int]
     out, j = [], 0
     while len(out) < k:
         s = replicate_seed(seeds, j)

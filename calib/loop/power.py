@@ -272,7 +272,7 @@ class Detectability:
 def _power_tests(res: Residuals, tests: CovariateTests, alpha: float, keep: np.ndarray):
     """(test, pattern, q, alpha_t, lambda_g(v), span) for each tested covariate, and for one condition's miss."""
     k = len(tests.tested)
-    out = []
+    out: list[tuple[str, str, int, float, Callable[..., float], float]] = []
     for t in tests.tested:
         x = res.covariates[t.covariate].to_numpy()[keep]
         X = design_matrix(x, t.kind)

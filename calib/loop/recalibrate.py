@@ -84,8 +84,8 @@ def fit(y: np.ndarray, v: np.ndarray, resp: StrengthResponse, jrel: np.ndarray |
     w = 1 / np.asarray(v, float)
     mask = np.isfinite(y) & np.isfinite(w) if mask is None else mask & np.isfinite(y) & np.isfinite(w)
     if strength is not None:
-        d, pred, sse = _delta(y, w, resp.predict(strength), jrel, mask)
-        return Fit(float(strength), d, pred, sse)
+        d, pred, e = _delta(y, w, resp.predict(strength), jrel, mask)
+        return Fit(float(strength), d, pred, e)
     a, b = resp.bounds
 
     def sse(s: float) -> float:

@@ -301,7 +301,7 @@ def covariate_test(res: Residuals, covariate: str, kind: str) -> CovariateTest:
     v = res.noise.v[keep]
     levels = len(set(x.tolist()))
     method = "OLS slope" if kind == "numeric" else "one-way ANOVA"
-    base = dict(feature=res.feature, covariate=covariate, kind=kind, method=method, levels=levels)
+    base: dict[str, Any] = dict(feature=res.feature, covariate=covariate, kind=kind, method=method, levels=levels)
     if levels < 2:
         return CovariateTest(**base, note=f"one value ({x[0] if len(x) else 'none'}): not tested")
     X = design_matrix(x, kind)
@@ -362,7 +362,7 @@ class CovariateTests:
         return axes
 
 
-def holm(p: Sequence[float]) -> np.ndarray:
+def holm(p: Sequence[float] | np.ndarray) -> np.ndarray:
     """Holm-adjusted p-values (statsmodels multipletests); NaN entries stay NaN and are not counted."""
     from statsmodels.stats.multitest import multipletests
 

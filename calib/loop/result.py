@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any, Mapping, cast
 
 import numpy as np
 import pandas as pd
@@ -93,7 +93,7 @@ class LoopResult:
                            "recalibrated_parameters": list(self.nuisance),
                            "effect": self.plans[self.chosen].to_dict() if self.chosen else None,
                            "after": (None if rec is None else
-                                     {**dict(self.plans[self.chosen].on_values), **dict(rec.parameters)}),
+                                     {**dict(self.plans[cast(str, self.chosen)].on_values), **dict(rec.parameters)}),
                            "strength_grid": list(rec.grid) if rec else None},
             "error_before": self.error_before,
             "error_after": rec.error_after() if rec else None,

@@ -4,7 +4,7 @@ from __future__ import annotations
 import json
 import math
 from pathlib import Path
-from typing import Callable
+from typing import Any, Callable
 
 import pandas as pd
 
@@ -24,7 +24,7 @@ def engine_simulator(camp, out: Path, n_jobs: int = 0, store: Path | None = None
         table = simulate_rows(camp, rows, stage, Path(out), {}, n_jobs, store, quiet, scheduler)
         feats = []
         for _, r in table.iterrows():
-            row = {k: math.nan for k in FEATURES[1:]}
+            row: dict[str, Any] = {k: math.nan for k in FEATURES[1:]}
             row["has_peak"] = None
             if r["status"] != "failed" and isinstance(r["run_dir"], str):
                 rd = Path(r["run_dir"])

@@ -58,7 +58,7 @@ def outcomes(jobs: Sequence[Job], fresh: dict[str, dict], stored: dict[str, dict
 def run_jobs(
     jobs: Sequence[Job],
     root: Path,
-    n_jobs: int = os.cpu_count(),
+    n_jobs: int | None = os.cpu_count(),
     scheduler: str | None = None,
     quiet: bool = False,
     retry_failed: bool = True,

@@ -20,7 +20,7 @@ import traceback
 from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor, wait
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Mapping, Sequence
+from typing import Any, Callable, Mapping, Sequence, cast
 
 from calib.errors import CalibError, EngineError
 from calib.run import store
@@ -296,7 +296,7 @@ def execute(
     if reason is not None:
         return {**base, "status": "failed", "reason": reason, "returncode": result.returncode,
                 "log_tail": log_tail(log_path), **extra}
-    return {**clean, **base}
+    return {**cast("dict[str, Any]", clean), **base}  # set: check_output gave no reason
 
 
 def run_in_store(

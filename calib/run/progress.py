@@ -6,10 +6,13 @@ The bar counts only runs that need the engine, so reused runs do not distort the
 from __future__ import annotations
 
 import sys
-from typing import Any, Mapping, TextIO
+from typing import TYPE_CHECKING, Any, Mapping, TextIO, cast
 
 from calib.run import store
 from calib.job import Job
+
+if TYPE_CHECKING:
+    from rich.progress import Progress, TaskID
 
 
 def describe(job: Job) -> str:
@@ -27,8 +30,8 @@ class CampaignProgress:
         self.stream = stream
         self.counts = {"done": 0, "reused": reused, "failed": failed_kept}
         self.finished_n = 0
-        self._progress = None
-        self._task = None
+        self._progress: Progress | None = None
+        self._task: TaskID | None = None
 
     def _out(self) -> TextIO:
         return self.stream if self.stream is not None else sys.stderr
@@ -86,4 +89,4 @@ class CampaignProgress:
                 self._progress.console.print(
                     f"[red]failed[/red] {escape(describe(job))}: {escape(str(record.get('reason', '')))} "
                     f"[dim]({folder}/log.txt)[/dim]")
-            self._progress.update(self._task, advance=1, counts=self._counts_text())
+            self._progress.update(cast("TaskID", self._task), advance=1, counts=self._counts_text())  # set with bar

@@ -69,6 +69,7 @@ def make_report(jobs: Sequence[Job], outcomes: Sequence[tuple[str, Mapping[str, 
     import pandas as pd
 
     label_keys = check_labels(jobs)
+    extras: dict[str, None]  # an ordered set of extra column names
     rows, summaries, extras = [], [], {}
     for job, (status, record) in zip(jobs, outcomes):
         row: dict[str, Any] = {"stage": job.stage}

@@ -28,7 +28,7 @@ def default_store() -> Path:
 
 
 def simulate_rows(camp: Campaign, rows: pd.DataFrame, stage: str, out: Path, fixed: Mapping[str, Any],
-                  n_jobs: int, store: Path, quiet: bool, scheduler: str | None = None) -> pd.DataFrame:
+                  n_jobs: int, store: Path | None, quiet: bool, scheduler: str | None = None) -> pd.DataFrame:
     """Run one simulation per row (model + fixed + the row's parameter columns + seed); results joined to rows.
 
     The runner's record goes to OUT/<stage>/results.csv; failed runs are listed in ``attrs["warnings"]``."""

@@ -12,7 +12,7 @@ import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any, Mapping, Sequence, cast
 
 import pandas as pd
 
@@ -142,7 +142,8 @@ def table(caption: str, columns: Sequence[tuple[str, str]], rows: Sequence[Seque
     cells = [[c if isinstance(c, str) else num(c, whole=whole[j]) for j, c in enumerate(r)] for r in rows]
     if numeric is None:
         numeric = [i > 0 for i in range(len(columns))]
-    return Table(caption, [tuple(c) for c in columns], cells, list(numeric), list(highlight), note)
+    return Table(caption, [cast("tuple[str, str]", tuple(c)) for c in columns], cells, list(numeric),
+                 list(highlight), note)
 
 
 def _read_json(path: Path) -> dict:
@@ -249,7 +250,7 @@ def _steepest(out: Path, man: dict) -> Section:
     rows = man.get("table", [])
     best = man.get("best_step")
     steps = man.get("ccd_steps", [])
-    brow = next((r for r in rows if r.get("step") == best), {})
+    brow: dict[str, Any] = next((r for r in rows if r.get("step") == best), {})
     decision = (f"Step {best} ({_setting({n: brow.get(n) for n in names})}) comes closest to the target "
                 f"{num(target)} {runit} (mean {num(brow.get('mean'))} {runit}, relative error "
                 f"{num(brow.get('rel_error_pct'))} %)")
@@ -293,8 +294,8 @@ def _anova_rows(out: Path, model: dict) -> tuple[list[dict], str]:
         return a.to_dict(orient="records"), "Type III (partial) sums of squares"
     if model.get("anova"):
         return [{**r, "p": r.get("p", r.get("PR(>F)"))} for r in model["anova"]], "Type III (partial) sums of squares"
-    rows = [{"source": "Model", "sum_sq": None, "df": model.get("df_model"), "mean_sq": None,
-             "F": model.get("model_F"), "p": model.get("model_p")}]
+    rows: list[dict[str, Any]] = [{"source": "Model", "sum_sq": None, "df": model.get("df_model"), "mean_sq": None,
+                                   "F": model.get("model_F"), "p": model.get("model_p")}]
     resid = None
     for r in model.get("anova_type2", []):
         ms = r["sum_sq"] / r["df"] if _finite(r.get("sum_sq")) and r.get("df") else None
@@ -322,7 +323,7 @@ def _anova_rows(out: Path, model: dict) -> tuple[list[dict], str]:
     return rows, "Type II sums of squares"
 
 
-def _coding(design: pd.DataFrame | None, model: dict) -> list:
+def _coding(design: pd.DataFrame | None, model: dict) -> list | None:
     """Factors of the coded columns (inferred from the design's actual-value columns), or None."""
     if design is None:
         return None
@@ -347,6 +348,8 @@ def _ccd(out: Path, man: dict) -> Section:
     adequacy = _warnings(man.get("adequacy_warnings"), model.get("adequacy_warnings"))
 
     # decision
+    mp: Any  # p-values or None: _finite() guards the comparisons
+    lp: Any
     mp, lp = model.get("model_p"), model.get("lack_of_fit_p")
     dec = [f"The quadratic model of {_response(resp)} is "
            + (("significant" if mp < 0.05 else "not significant") + f" (F = {num(model.get('model_F'))}, "
@@ -380,7 +383,8 @@ def _ccd(out: Path, man: dict) -> Section:
 
     # coding
     if facs:
-        alpha = max(float(design[c].abs().max()) for c in model.get("factor_cols", []))
+        alpha = max(float(cast(pd.DataFrame, design)[c].abs().max())  # facs: design is set
+                    for c in model.get("factor_cols", []))
         from ..design.factors import coded_to_actual
 
         sec.tables.append(table(

@@ -5,7 +5,7 @@ import json
 import os
 import shutil
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any, Mapping, cast
 
 import numpy as np
 import pandas as pd
@@ -28,7 +28,7 @@ def run_spec(spec: specmod.RunSpec, out: Path, store: Path | None = None, quiet:
     if row["status"] == "failed":
         raise EngineError(f"engine run failed: {row['reason']} (log: {row['run_dir']}/log.txt)")
     run_dir = Path(row["run_dir"])
-    summary = dict(report.summaries[0])
+    summary = dict(cast("dict[str, Any]", report.summaries[0]))  # set: the run did not fail
     summary.update({"engine": {**engine.versions(Path(job.argv[0])), "engine_id": job.engine_id},
                     "run_dir": str(run_dir), "status": row["status"]})
     tmp = out.parent / f".{out.name}.tmp-{os.getpid()}"

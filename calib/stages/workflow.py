@@ -9,7 +9,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any, Sequence, cast
 
 import numpy as np
 import pandas as pd
@@ -53,7 +53,8 @@ def single_factor(camp: Campaign | None, out: Path, results: Path | None = None,
             raise SpecError("single-factor: the campaign has no [[factor]] tables; add the factors to screen")
         factors = camp.factors
         st = camp.stage("single_factor")
-        rows = one_at_a_time(factors, {f.name: f.base for f in factors}, n_levels=st["levels"], seeds=camp.seeds)
+        rows = one_at_a_time(factors, {f.name: cast(float, f.base) for f in factors},  # campaign factors: base set
+                             n_levels=st["levels"], seeds=camp.seeds)
         table = simulate_rows(camp, rows, "single_factor", out, {}, n_jobs, store, quiet, scheduler)
     alpha = camp.stage("single_factor")["alpha"] if camp else 0.05
     res = analyse_single_factor(table, factors, response=RESPONSE,
@@ -115,7 +116,7 @@ def steepest(camp: Campaign | None, out: Path, results: Path | None = None, targ
         facs = [camp.factor(n) for n in names]
         if screen:
             fixed = {k: v for k, v in screen.get("fixed", {}).items() if k not in names}
-        base = {f.name: f.base for f in facs}
+        base = {f.name: cast(float, f.base) for f in facs}  # campaign factors always have a base
         if st["direction"]:
             direction = direction_from_screening(direction=st["direction"], step=st["step"])
         else:
@@ -221,9 +222,9 @@ def ccd(camp: Campaign | None, out: Path, results: Path | None = None, optimize:
     if optimize and target is None:
         raise SpecError("ccd --optimize needs a target: give --target F (N), or target_f_max_N in the campaign's "
                         "[campaign]")
-    if optimize and not (math.isfinite(float(target)) and float(target) > 0):
-        raise SpecError(f"ccd: --target must be a positive, finite F_max in N, got {float(target):g}; give e.g. "
-                        "--target 199")
+    if optimize and not (math.isfinite(float(cast(float, target))) and float(cast(float, target)) > 0):  # set: above
+        raise SpecError(f"ccd: --target must be a positive, finite F_max in N, got {float(cast(float, target)):g}; "
+                        "give e.g. --target 199")
     if results is not None:
         table, notes = _read_results(results, [*factor_cols, RESPONSE], numeric=[*factor_cols, RESPONSE],
                                      numeric_like="text", drop_bad_rows=drop_bad_rows)

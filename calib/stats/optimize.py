@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any, Sequence
+from typing import Any, Sequence, cast
 
 import numpy as np
 import pandas as pd
@@ -34,9 +34,10 @@ RULES = ("nearest_center",)
 def _bounds(model, bounds_coded) -> np.ndarray:
     k = model.k
     if np.isscalar(bounds_coded):
-        a = float(bounds_coded)
+        a = float(cast(float, bounds_coded))  # a number: np.isscalar also admits str/bytes
         if not a > 0:
-            raise SpecError(f"coded bounds must be > 0, got {bounds_coded}")
+            raise SpecError(
+                f"coded bounds must be > 0, got {bounds_coded}")  # type: ignore[str-bytes-safe]  # a number here
         return np.array([[-a, a]] * k)
     b = np.asarray(bounds_coded, dtype=float)
     if b.shape != (k, 2) or not np.all(b[:, 0] < b[:, 1]):
@@ -270,7 +271,7 @@ def _polish(model, target: float, x: np.ndarray, reg: Region) -> np.ndarray:
 
     sol = root(kkt, np.r_[x, lam0], method="hybr")
     xn = np.asarray(sol.x[:k])
-    if (sol.success and np.linalg.norm(xn - x) < 1e-3 * max(1.0, np.linalg.norm(x))
+    if (sol.success and np.linalg.norm(xn - x) < 1e-3 * max(1.0, cast(float, np.linalg.norm(x)))
             and reg.contains(xn, tol=0.0)[0]
             and abs(model.predict(xn)[0] - target) <= abs(model.predict(x)[0] - target) + 1e-12):
         return xn

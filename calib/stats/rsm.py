@@ -179,8 +179,8 @@ class RSMResult:
         """d(prediction)/d(coded x) at each point, shape (n, k) — exact polynomial derivative."""
         X = self._as_array(coded)
         G = np.zeros_like(X)
-        for b, t in zip(self.params[1:], self.terms):
-            t = np.asarray(t)
+        for b, term in zip(self.params[1:], self.terms):
+            t = np.asarray(term)
             for j in range(self.k):
                 if t[j] == 0:
                     continue
