@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any, Mapping, Sequence, cast
+from typing import Any, Mapping, Sequence
 
 import numpy as np
 import pandas as pd
@@ -238,72 +238,93 @@ class Attribution:
         return ax
 
 
-def attribute(r: np.ndarray, v: np.ndarray, df: float, J: np.ndarray | None, signatures: Mapping[str, np.ndarray],
-              plans: Mapping[str, Candidate], signature_var: np.ndarray, structured: bool = True,
-              alpha: float = 0.05, ambiguity_margin: float = 0.1,
-              notes: Mapping[str, str] | None = None) -> Attribution:
-    """Rank the candidates by the fraction of the projected residual their projected signature explains;
-    ``notes`` give the candidates that were not simulated (inert) a score of 0 and the reason."""
-    from scipy import stats
+@dataclass(frozen=True)
+class _Space:
+    """The residual beyond re-calibration in whitened units, what every candidate's signature is scored in:
+    W, M and d of :func:`projector`, r_p and |r_p|^2, the noise df and the signatures' mean whitened noise."""
 
+    W: np.ndarray
+    M: np.ndarray
+    d: int
+    rp: np.ndarray
+    q: float
+    df: float
+    sig_noise: float
+
+
+def _usable(r: np.ndarray, v: np.ndarray, J: np.ndarray | None, signatures: Mapping[str, np.ndarray]) -> np.ndarray:
+    """The conditions that enter the attribution: finite residual, signatures and sensitivities, positive noise."""
     keep = np.isfinite(r) & (v > 0)
     for g in signatures.values():
         keep &= np.isfinite(g)
     if J is not None and J.size:
         keep &= np.all(np.isfinite(J), axis=1)
-    statements: list[str] = []
-    if (~keep).any():
-        statements.append(f"{int((~keep).sum())} condition(s) left out of the attribution (failed runs or no noise)")
-    r, v, sv = r[keep], v[keep], signature_var[keep]
-    Jk = J[keep] if J is not None and J.size else None
-    W, M, d = projector(v, Jk)
-    rp = M @ (W * r)
-    q = float(rp @ rp)
+    return keep
+
+
+def _beyond(q: float, d: int, df: float) -> tuple[float, float]:
+    """F and p of the residual beyond re-calibration, |r_p|^2 / d on (d, df) (chi-square on d when df is infinite)."""
+    from scipy import stats
+
     beyond_F = q / d if d > 0 else math.nan
     beyond_p = float(stats.f.sf(beyond_F, d, df)) if d > 0 and math.isfinite(df) else \
         (float(stats.chi2.sf(q, d)) if d > 0 else math.nan)
+    return beyond_F, beyond_p
+
+
+def _dimension_statements(d: int) -> list[str]:
+    """Why candidates cannot be told apart when re-calibration leaves no or one residual dimension."""
     if d <= 0:
-        statements.append("no residual dimension is left after re-calibration (as many calibrated parameters as "
-                          "conditions): nothing to attribute")
-    elif d == 1:
-        statements.append("one residual dimension is left after re-calibration: every candidate with a signature "
-                          "explains it fully, so candidates cannot be discriminated (add conditions)")
-    scores = []
-    sig_noise = float(np.mean(W ** 2 * sv)) if len(sv) else math.nan
-    for name, g in signatures.items():
-        plan = plans[name]
-        gp = M @ (W * g[keep])
-        gg = float(gp @ gp)
-        scale = float(np.sqrt((W * g[keep]) @ (W * g[keep])))
-        if (notes or {}).get(name):
-            scores.append(CandidateScore(name, plan.strength, 0.0, 0.0, plan.off,  # notes is set: .get(name) above
-                                         note=cast(Mapping[str, str], notes)[name], kind=plan.kind))
-            continue
-        if d <= 0 or gg <= (1e-6 * scale) ** 2 or gg == 0:
-            scores.append(CandidateScore(name, plan.strength, 0.0, 0.0, plan.off, signature_norm=math.sqrt(gg),
-                                         note="its signature is absorbed by re-calibrating the calibrated "
-                                              "parameters (no pattern of its own across these conditions)",
-                                         kind=plan.kind))
-            continue
-        sig_p = float(stats.chi2.sf(gg / sig_noise, d)) if sig_noise > 0 else 0.0
-        rg = float(gp @ rp)
-        ef = rg ** 2 / (gg * q) if q > 0 else 0.0
-        beta = rg / gg
-        F = ef * q
-        p = float(stats.f.sf(F, 1, df)) if math.isfinite(df) else float(stats.chi2.sf(F, 1))
-        est = plan.strength_at(beta)
-        testable = sig_p < alpha
-        note = ""
-        if not testable:
-            note = f"signature not distinct from replicate noise (p {sig_p:.2g})"
-        elif beta <= 0 and not plan.two_sided:
-            note = "the residual asks for the reverse of this effect (strength on the wrong side of off)"
-        else:
-            lo, hi = plan.domain
-            if not min(lo, hi) <= est <= max(lo, hi):
-                note = f"linear estimate {plan.strength} = {est:.4g} is beyond the declared range {lo:g}..{hi:g}"
-        scores.append(CandidateScore(name, plan.strength, ef, beta, est, F, 1.0, df, p, math.nan, sig_p,
-                                     math.sqrt(gg), testable, False, note, plan.kind))
+        return ["no residual dimension is left after re-calibration (as many calibrated parameters as "
+                "conditions): nothing to attribute"]
+    if d == 1:
+        return ["one residual dimension is left after re-calibration: every candidate with a signature "
+                "explains it fully, so candidates cannot be discriminated (add conditions)"]
+    return []
+
+
+def _obstacle(plan: Candidate, testable: bool, sig_p: float, beta: float, est: float) -> str:
+    """Why a scored candidate may not be chosen (untestable, wrong sign, beyond its range); empty if none."""
+    if not testable:
+        return f"signature not distinct from replicate noise (p {sig_p:.2g})"
+    if beta <= 0 and not plan.two_sided:
+        return "the residual asks for the reverse of this effect (strength on the wrong side of off)"
+    lo, hi = plan.domain
+    if not min(lo, hi) <= est <= max(lo, hi):
+        return f"linear estimate {plan.strength} = {est:.4g} is beyond the declared range {lo:g}..{hi:g}"
+    return ""
+
+
+def _score(name: str, plan: Candidate, g: np.ndarray, space: _Space, alpha: float, note: str | None) -> CandidateScore:
+    """One candidate's projected signature ``g`` (kept conditions) against the projected residual; ``note``: the
+    reason it was not simulated (score 0)."""
+    from scipy import stats
+
+    if note:
+        return CandidateScore(name, plan.strength, 0.0, 0.0, plan.off, note=note, kind=plan.kind)
+    gp = space.M @ (space.W * g)
+    gg = float(gp @ gp)
+    scale = float(np.sqrt((space.W * g) @ (space.W * g)))
+    if space.d <= 0 or gg <= (1e-6 * scale) ** 2 or gg == 0:
+        return CandidateScore(name, plan.strength, 0.0, 0.0, plan.off, signature_norm=math.sqrt(gg),
+                              note="its signature is absorbed by re-calibrating the calibrated "
+                                   "parameters (no pattern of its own across these conditions)",
+                              kind=plan.kind)
+    sig_p = float(stats.chi2.sf(gg / space.sig_noise, space.d)) if space.sig_noise > 0 else 0.0
+    rg = float(gp @ space.rp)
+    q, df = space.q, space.df
+    ef = rg ** 2 / (gg * q) if q > 0 else 0.0
+    beta = rg / gg
+    F = ef * q
+    p = float(stats.f.sf(F, 1, df)) if math.isfinite(df) else float(stats.chi2.sf(F, 1))
+    est = plan.strength_at(beta)
+    testable = sig_p < alpha
+    return CandidateScore(name, plan.strength, ef, beta, est, F, 1.0, df, p, math.nan, sig_p, math.sqrt(gg),
+                          testable, False, _obstacle(plan, testable, sig_p, beta, est), plan.kind)
+
+
+def _rank(scores: Sequence[CandidateScore], plans: Mapping[str, Candidate], alpha: float) -> list[CandidateScore]:
+    """Holm-adjust the testable candidates' p-values, mark the selectable ones and sort by explained fraction."""
     adj = holm([s.p_value if s.testable else math.nan for s in scores])
     final = []
     for s, a in zip(scores, adj):
@@ -311,26 +332,54 @@ def attribute(r: np.ndarray, v: np.ndarray, df: float, J: np.ndarray | None, sig
         selectable = bool(s.testable and sign_ok and math.isfinite(a) and a < alpha)
         final.append(CandidateScore(**{**s.__dict__, "p_holm": float(a), "selectable": selectable}))
     final.sort(key=lambda s: (-s.explained_fraction if math.isfinite(s.explained_fraction) else 0.0, s.name))
-    chosen = None
-    sel = [s for s in final if s.selectable]
+    return final
+
+
+def _choose(ranked: Sequence[CandidateScore], structured: bool, beyond_p: float, alpha: float,
+            ambiguity_margin: float) -> tuple[str | None, str]:
+    """The chosen candidate (None when the residual is not structured, none is selectable or the best two explain
+    alike) and the sentence that says why."""
+    sel = [s for s in ranked if s.selectable]
     if not structured:
-        statements.append("the residual is not significantly structured (covariate tests): no effect is added")
-    elif not sel:
+        return None, "the residual is not significantly structured (covariate tests): no effect is added"
+    if not sel:
         if math.isfinite(beyond_p) and beyond_p >= alpha:
-            statements.append(f"the structured residual is absorbed by re-calibrating the calibrated parameters "
-                              f"(beyond re-calibration p {beyond_p:.3g}): no effect is needed")
-        else:
-            statements.append("no candidate explains the structured residual: the missing physics is not in the "
-                              "effect library (or not at these conditions)")
-    elif len(sel) > 1 and sel[1].explained_fraction >= sel[0].explained_fraction - ambiguity_margin:
-        statements.append(f"ambiguous: {sel[0].name} (EF {sel[0].explained_fraction:.3f}) and {sel[1].name} (EF "
-                          f"{sel[1].explained_fraction:.3f}) explain the residual alike; add conditions that separate "
-                          f"them. None chosen")
-    else:
-        chosen = sel[0].name
-        statements.append(f"{chosen} explains {100 * sel[0].explained_fraction:.1f} % of the residual beyond "
-                          f"re-calibration (F {sel[0].F:.3g}, p {sel[0].p_value:.3g}, Holm {sel[0].p_holm:.3g})")
-    return Attribution(tuple(final), chosen, d, beyond_F, beyond_p, tuple(statements),
+            return None, (f"the structured residual is absorbed by re-calibrating the calibrated parameters "
+                          f"(beyond re-calibration p {beyond_p:.3g}): no effect is needed")
+        return None, ("no candidate explains the structured residual: the missing physics is not in the "
+                      "effect library (or not at these conditions)")
+    if len(sel) > 1 and sel[1].explained_fraction >= sel[0].explained_fraction - ambiguity_margin:
+        return None, (f"ambiguous: {sel[0].name} (EF {sel[0].explained_fraction:.3f}) and {sel[1].name} (EF "
+                      f"{sel[1].explained_fraction:.3f}) explain the residual alike; add conditions that separate "
+                      f"them. None chosen")
+    best = sel[0]
+    return best.name, (f"{best.name} explains {100 * best.explained_fraction:.1f} % of the residual beyond "
+                       f"re-calibration (F {best.F:.3g}, p {best.p_value:.3g}, Holm {best.p_holm:.3g})")
+
+
+def attribute(r: np.ndarray, v: np.ndarray, df: float, J: np.ndarray | None, signatures: Mapping[str, np.ndarray],
+              plans: Mapping[str, Candidate], signature_var: np.ndarray, structured: bool = True,
+              alpha: float = 0.05, ambiguity_margin: float = 0.1,
+              notes: Mapping[str, str] | None = None) -> Attribution:
+    """Rank the candidates by the fraction of the projected residual their projected signature explains;
+    ``notes`` give the candidates that were not simulated (inert) a score of 0 and the reason."""
+    keep = _usable(r, v, J, signatures)
+    statements: list[str] = []
+    if (~keep).any():
+        statements.append(f"{int((~keep).sum())} condition(s) left out of the attribution (failed runs or no noise)")
+    r, v, sv = r[keep], v[keep], signature_var[keep]
+    W, M, d = projector(v, J[keep] if J is not None and J.size else None)
+    rp = M @ (W * r)
+    q = float(rp @ rp)
+    beyond_F, beyond_p = _beyond(q, d, df)
+    statements += _dimension_statements(d)
+    space = _Space(W, M, d, rp, q, df, float(np.mean(W ** 2 * sv)) if len(sv) else math.nan)
+    scores = [_score(name, plans[name], g[keep], space, alpha, (notes or {}).get(name))
+              for name, g in signatures.items()]
+    ranked = _rank(scores, plans, alpha)
+    chosen, why = _choose(ranked, structured, beyond_p, alpha, ambiguity_margin)
+    statements.append(why)
+    return Attribution(tuple(ranked), chosen, d, beyond_F, beyond_p, tuple(statements),
                        {k: np.asarray(g) for k, g in signatures.items()}, rp)
 
 

@@ -335,19 +335,11 @@ def _coding(design: pd.DataFrame | None, model: dict) -> list | None:
         return None
 
 
-def _ccd(out: Path, man: dict) -> Section:
-    d = out / "ccd"
-    model = _read_json(d / "ccd_model.json") if (d / "ccd_model.json").is_file() else dict(man.get("model") or {})
+def _ccd_decision(model: dict, opt: dict | None, adequacy: Sequence[str]) -> str:
+    """The CCD's decision sentence: the model's and lack of fit's significance, where the target is met, and
+    whether the model passes the adequacy check."""
     resp = model.get("response", "f_max_N")
     runit = unit_of(resp)
-    sq = f"{runit}²" if runit else ""
-    letters = model.get("letters", {})              # {"A": "A_coded", ...}
-    design = _csv(d / "ccd_design.csv")
-    facs = _coding(design, model)
-    opt = model.get("optimum") or man.get("model", {}).get("optimum")
-    adequacy = _warnings(man.get("adequacy_warnings"), model.get("adequacy_warnings"))
-
-    # decision
     mp: Any  # p-values or None: _finite() guards the comparisons
     lp: Any
     mp, lp = model.get("model_p"), model.get("lack_of_fit_p")
@@ -364,38 +356,45 @@ def _ccd(out: Path, man: dict) -> Section:
                    + ", ".join(f"{k} = {num(v)}" for k, v in opt.get("coded", {}).items()))
     decision = "; ".join(dec)
     if adequacy:
-        decision += " — but the model fails the adequacy check (warnings below)" + (
+        return decision + " — but the model fails the adequacy check (warnings below)" + (
             ", so test this point before trusting it." if opt else ".")
-    else:
-        decision += "."
-    sec = Section("ccd", "", decision)
+    return decision + "."
 
-    # facts
-    sec.facts.append(("Model", f"{_response(resp)} ({runit}) = " + _equation(model) if model.get("terms") else NA))
-    sec.facts.append(("Runs", f"{model.get('n_runs', NA)} ({model.get('df_model', NA)} model df, "
-                              f"{model.get('df_resid', NA)} residual df)"))
+
+def _ccd_facts(model: dict) -> list[tuple[str, str]]:
+    """The model's equation, its runs and degrees of freedom, and the backward elimination."""
+    resp = model.get("response", "f_max_N")
+    facts = [("Model", f"{_response(resp)} ({unit_of(resp)}) = " + _equation(model) if model.get("terms") else NA),
+             ("Runs", f"{model.get('n_runs', NA)} ({model.get('df_model', NA)} model df, "
+                      f"{model.get('df_resid', NA)} residual df)")]
     el = model.get("elimination") or {}
     if el:
-        sec.facts.append(("Backward elimination", f"on, α out {num(el.get('alpha_out'))}" if el.get("on") else "off"))
+        facts.append(("Backward elimination", f"on, α out {num(el.get('alpha_out'))}" if el.get("on") else "off"))
     if model.get("eliminated"):
-        sec.facts.append(("Eliminated (backward, hierarchical)",
-                          ", ".join(f"{e['term']} (p = {pval(e.get('p'))})" for e in model["eliminated"])))
+        facts.append(("Eliminated (backward, hierarchical)",
+                      ", ".join(f"{e['term']} (p = {pval(e.get('p'))})" for e in model["eliminated"])))
+    return facts
 
-    # coding
-    if facs:
-        alpha = max(float(cast(pd.DataFrame, design)[c].abs().max())  # facs: design is set
-                    for c in model.get("factor_cols", []))
-        from ..design.factors import coded_to_actual
 
-        sec.tables.append(table(
-            "Factors and their coding",
-            [("Factor", ""), ("Name", ""), ("Unit", ""), ("Scale", ""), (f"−α ({num(alpha)})", ""), ("−1", ""),
-             ("0", ""), ("+1", ""), (f"+α ({num(alpha)})", "")],
-            [[L, f.name, unit_of(f.name) or "–", f.scale, *[coded_to_actual(c, f) for c in (-alpha, -1, 0, 1, alpha)]]
-             for L, f in zip(letters, facs)],
-            numeric=[False, False, False, False, True, True, True, True, True]))
+def _coding_table(design: pd.DataFrame, facs: Sequence, model: dict) -> Table:
+    """Each factor's actual values at the coded levels −α, −1, 0, +1 and +α (α: the design's largest |coded|)."""
+    from ..design.factors import coded_to_actual
 
-    # ANOVA
+    alpha = max(float(design[c].abs().max()) for c in model.get("factor_cols", []))
+    return table(
+        "Factors and their coding",
+        [("Factor", ""), ("Name", ""), ("Unit", ""), ("Scale", ""), (f"−α ({num(alpha)})", ""), ("−1", ""),
+         ("0", ""), ("+1", ""), (f"+α ({num(alpha)})", "")],
+        [[L, f.name, unit_of(f.name) or "–", f.scale, *[coded_to_actual(c, f) for c in (-alpha, -1, 0, 1, alpha)]]
+         for L, f in zip(model.get("letters", {}), facs)],
+        numeric=[False, False, False, False, True, True, True, True, True])
+
+
+def _anova_table(out: Path, model: dict) -> Table:
+    """Design-Expert's ANOVA table (:func:`_anova_rows`), the model's and lack of fit's significance noted."""
+    resp = model.get("response", "f_max_N")
+    runit = unit_of(resp)
+    sq = f"{runit}²" if runit else ""
     rows, kind = _anova_rows(out, model)
     cells, hl = [], []
     for r in rows:
@@ -408,25 +407,31 @@ def _ccd(out: Path, man: dict) -> Section:
                       "" if "mean_sq" in blank else r.get("mean_sq"), "" if "F" in blank else r.get("F"),
                       "" if "p" in blank else pval(r.get("p")), note])
         hl.append(src == "Model")
-    sec.tables.append(table(f"ANOVA for the quadratic model of {_response(resp)} ({kind})",
-                            [("Source", ""), ("Sum of squares", sq), ("df", ""), ("Mean square", sq),
-                             ("F-value", ""), ("p-value", ""), ("", "")], cells,
-                            numeric=[False, True, True, True, True, True, False], highlight=hl))
+    return table(f"ANOVA for the quadratic model of {_response(resp)} ({kind})",
+                 [("Source", ""), ("Sum of squares", sq), ("df", ""), ("Mean square", sq),
+                  ("F-value", ""), ("p-value", ""), ("", "")], cells,
+                 numeric=[False, True, True, True, True, True, False], highlight=hl)
 
-    # fit statistics
+
+def _fit_table(model: dict) -> Table:
+    """Std. Dev., mean, C.V., PRESS and the R² family, from ``fit_statistics`` or the model's own keys."""
+    runit = unit_of(model.get("response", "f_max_N"))
+    sq = f"{runit}²" if runit else ""
     fs = dict(model.get("fit_statistics") or {})
     for k in ("r2", "adj_r2", "pred_r2", "press"):
         fs.setdefault(k, model.get(k))
     labels = [("std_dev", "Std. Dev.", runit), ("mean", "Mean", runit), ("cv_pct", "C.V.", "%"),
               ("press", "PRESS", sq), ("r2", "R²", ""), ("adj_r2", "Adjusted R²", ""),
               ("pred_r2", "Predicted R²", ""), ("adeq_precision", "Adeq Precision", "")]
-    sec.tables.append(table("Fit statistics", [("Statistic", ""), ("Value", ""), ("Unit", "")],
-                            [[lab, fs.get(k), u or "–"] for k, lab, u in labels if k in fs],
-                            numeric=[False, True, False]))
+    return table("Fit statistics", [("Statistic", ""), ("Value", ""), ("Unit", "")],
+                 [[lab, fs.get(k), u or "–"] for k, lab, u in labels if k in fs], numeric=[False, True, False])
 
-    # coefficients
+
+def _coefficient_table(model: dict) -> Table:
+    """The coded coefficients with their standard errors, 95 % confidence intervals (t on the residual df), t and p."""
     from scipy import stats
 
+    runit = unit_of(model.get("response", "f_max_N"))
     df_r = model.get("df_resid") or 0
     t975 = float(stats.t.ppf(0.975, df_r)) if df_r > 0 else float("nan")
     crow = []
@@ -435,63 +440,93 @@ def _ccd(out: Path, man: dict) -> Section:
         lo = t["coef"] - t975 * se if _finite(se) and _finite(t975) else None
         hi = t["coef"] + t975 * se if _finite(se) and _finite(t975) else None
         crow.append([_term(t["term"]), t["coef"], se, lo, hi, t.get("t"), pval(t.get("p"))])
-    sec.tables.append(table("Coefficients in terms of coded factors",
-                            [("Term", ""), ("Estimate", runit), ("Std. error", runit), ("95 % CI low", runit),
-                             ("95 % CI high", runit), ("t-value", ""), ("p-value", "")], crow))
+    return table("Coefficients in terms of coded factors",
+                 [("Term", ""), ("Estimate", runit), ("Std. error", runit), ("95 % CI low", runit),
+                  ("95 % CI high", runit), ("t-value", ""), ("p-value", "")], crow)
 
-    # optimum
-    if opt:
-        coded, actual = opt.get("coded") or {}, opt.get("actual") or {}
-        letter = {col: L for L, col in letters.items()}
-        names = list(actual) or list(coded)
-        orow = [[letter.get(col, col), name, unit_of(name) or "–", c, actual.get(name, NA)]
-                for (col, c), name in zip(coded.items(), names)]
-        sec.tables.append(table(f"Chosen point ({str(opt.get('rule', '')).replace('_', ' ')})",
-                                [("Factor", ""), ("Name", ""), ("Unit", ""), ("Coded", ""), ("Actual", "")], orow,
-                                numeric=[False, False, False, True, True]))
-        q = [["Target", opt.get("target"), runit], ["Predicted", opt.get("predicted"), runit]]
-        for key, lab in (("ci95", "95 % confidence interval"), ("pi95", "95 % prediction interval")):
-            iv = _interval(opt.get(key))
-            if iv:
-                q.append([lab, f"{num(iv[0])} – {num(iv[1])}", runit])
-        q.append(["Distance from the centre", opt.get("distance_coded"), "coded"])
-        region = opt.get("region") or {}
-        if region.get("label") or region.get("name"):
-            q.append(["Search region", str(region.get("label") or region.get("name")), "coded"])
-        if "outside_factorial_range" in opt:
-            q.append(["Outside the factorial range (±1)", "yes" if opt["outside_factorial_range"] else "no", "–"])
-        q.append(["Optimiser converged", "yes" if opt.get("success") else "no", "–"])
-        v = model.get("verification")
-        if v:
-            q.append([f"Verification runs (n = {v.get('n')}), mean", v.get("mean"), runit])
-            q.append(["Verification relative error", pct(v.get("relative_error")), "%"])
-        sec.tables.append(table("Prediction at the chosen point", [("Quantity", ""), ("Value", ""), ("Unit", "")],
-                                q, numeric=[False, True, False]))
 
-    # runs with diagnostics
-    diag = _csv(d / "ccd_diagnostics.csv")
+def _optimum_tables(model: dict, opt: dict) -> list[Table]:
+    """The chosen point in coded and actual units, and the prediction there (intervals, region, verification)."""
+    runit = unit_of(model.get("response", "f_max_N"))
+    coded, actual = opt.get("coded") or {}, opt.get("actual") or {}
+    letter = {col: L for L, col in model.get("letters", {}).items()}
+    names = list(actual) or list(coded)
+    orow = [[letter.get(col, col), name, unit_of(name) or "–", c, actual.get(name, NA)]
+            for (col, c), name in zip(coded.items(), names)]
+    point = table(f"Chosen point ({str(opt.get('rule', '')).replace('_', ' ')})",
+                  [("Factor", ""), ("Name", ""), ("Unit", ""), ("Coded", ""), ("Actual", "")], orow,
+                  numeric=[False, False, False, True, True])
+    q = [["Target", opt.get("target"), runit], ["Predicted", opt.get("predicted"), runit]]
+    for key, lab in (("ci95", "95 % confidence interval"), ("pi95", "95 % prediction interval")):
+        iv = _interval(opt.get(key))
+        if iv:
+            q.append([lab, f"{num(iv[0])} – {num(iv[1])}", runit])
+    q.append(["Distance from the centre", opt.get("distance_coded"), "coded"])
+    region = opt.get("region") or {}
+    if region.get("label") or region.get("name"):
+        q.append(["Search region", str(region.get("label") or region.get("name")), "coded"])
+    if "outside_factorial_range" in opt:
+        q.append(["Outside the factorial range (±1)", "yes" if opt["outside_factorial_range"] else "no", "–"])
+    q.append(["Optimiser converged", "yes" if opt.get("success") else "no", "–"])
+    v = model.get("verification")
+    if v:
+        q.append([f"Verification runs (n = {v.get('n')}), mean", v.get("mean"), runit])
+        q.append(["Verification relative error", pct(v.get("relative_error")), "%"])
+    return [point, table("Prediction at the chosen point", [("Quantity", ""), ("Value", ""), ("Unit", "")],
+                         q, numeric=[False, True, False])]
+
+
+def _runs_table(diag: pd.DataFrame | None, design: pd.DataFrame | None, model: dict) -> Table | None:
+    """The design runs with their diagnostics (ccd_diagnostics.csv), else the bare design; None without either."""
+    runit = unit_of(model.get("response", "f_max_N"))
     if diag is not None:
         fcols = list(model.get("factor_cols", []))
         acols = [c for c in diag.columns if c not in fcols and c not in (
             "run", "actual", "predicted", "residual", "leverage", "studentized_internal", "studentized_external",
             "cooks_distance")]
-        cols = [("Run", ""), *[(f"{L} (coded)", "") for L in letters], *[(c, unit_of(c)) for c in acols],
-                ("Actual", runit), ("Predicted", runit), ("Residual", runit), ("Leverage", ""),
-                ("Ext. studentized residual", ""), ("Cook's distance", "")]
+        cols = [("Run", ""), *[(f"{L} (coded)", "") for L in model.get("letters", {})],
+                *[(c, unit_of(c)) for c in acols], ("Actual", runit), ("Predicted", runit), ("Residual", runit),
+                ("Leverage", ""), ("Ext. studentized residual", ""), ("Cook's distance", "")]
         rows_ = [[r["run"], *[r[c] for c in fcols], *[r[c] for c in acols], r["actual"], r["predicted"],
                   r["residual"], r["leverage"], r["studentized_external"], r["cooks_distance"]]
                  for r in diag.to_dict(orient="records")]
-        sec.tables.append(table("Design runs and diagnostics", cols, rows_))
-    elif design is not None:
-        sec.tables.append(table("Design runs", [(c, unit_of(c)) for c in design.columns],
-                                design.astype(object).where(design.notna(), "–").values.tolist(),
-                                numeric=[pd.api.types.is_numeric_dtype(design[c]) for c in design.columns]))
-    sec.figures = _figures(out, "ccd", [("ccd_contour.png", "Target contour (coded units).")])
-    if not opt:  # no target: the contour shows the surface and the design points only
-        for f in sec.figures:
+        return table("Design runs and diagnostics", cols, rows_)
+    if design is not None:
+        return table("Design runs", [(c, unit_of(c)) for c in design.columns],
+                     design.astype(object).where(design.notna(), "–").values.tolist(),
+                     numeric=[pd.api.types.is_numeric_dtype(design[c]) for c in design.columns])
+    return None
+
+
+def _ccd_figures(out: Path, opt: dict | None) -> list[Figure]:
+    """The CCD's figures; without a target the actual-units contour shows the surface and design points only."""
+    figs = _figures(out, "ccd", [("ccd_contour.png", "Target contour (coded units).")])
+    if not opt:
+        for f in figs:
             if f.src.endswith("ccd_contour_actual.png"):
                 f.caption = ("Contours of the predicted response over the two factors in actual units (labelled "
                              "levels); dots: the design points (numbers: replicates).")
+    return figs
+
+
+def _ccd(out: Path, man: dict) -> Section:
+    """The CCD section from ccd_model.json (else the manifest's model), ccd_design.csv and ccd_diagnostics.csv."""
+    d = out / "ccd"
+    model = _read_json(d / "ccd_model.json") if (d / "ccd_model.json").is_file() else dict(man.get("model") or {})
+    design = _csv(d / "ccd_design.csv")
+    facs = _coding(design, model)
+    opt = model.get("optimum") or man.get("model", {}).get("optimum")
+    adequacy = _warnings(man.get("adequacy_warnings"), model.get("adequacy_warnings"))
+    sec = Section("ccd", "", _ccd_decision(model, opt, adequacy), facts=_ccd_facts(model))
+    if facs:
+        sec.tables.append(_coding_table(cast(pd.DataFrame, design), facs, model))  # facs: design is set
+    sec.tables += [_anova_table(out, model), _fit_table(model), _coefficient_table(model)]
+    if opt:
+        sec.tables += _optimum_tables(model, opt)
+    runs = _runs_table(_csv(d / "ccd_diagnostics.csv"), design, model)
+    if runs is not None:
+        sec.tables.append(runs)
+    sec.figures = _ccd_figures(out, opt)
     sec.warnings = _warnings(adequacy, man.get("warnings"), model.get("warnings"), (opt or {}).get("warnings"))
     return sec
 

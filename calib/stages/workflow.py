@@ -9,7 +9,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from pathlib import Path
-from typing import Any, Sequence, cast
+from typing import Any, Mapping, Sequence, cast
 
 import numpy as np
 import pandas as pd
@@ -192,6 +192,89 @@ class CcdOutcome:
         return lines
 
 
+def _ccd_settings(camp: Campaign | None, optimize: bool, target: float | None, elimination: bool | None,
+                  alpha_out: float | None, region: str | None) -> tuple[float | None, bool, float]:
+    """Target, elimination and its alpha out from the arguments, else the campaign's [ccd]; SpecError when one is
+    out of range (before anything is read or simulated)."""
+    target = target if target is not None else (camp.target if camp else None)
+    elim = elimination if elimination is not None else (camp.stage("ccd")["elimination"] if camp else False)
+    alpha = alpha_out if alpha_out is not None else (camp.stage("ccd")["alpha_out"] if camp else 0.10)
+    if not (math.isfinite(float(alpha)) and 0 < float(alpha) < 1):
+        raise SpecError(f"ccd: --alpha-out must be between 0 and 1, got {float(alpha):g}; give e.g. --alpha-out "
+                        "0.10 (Design-Expert's default for backward elimination)")
+    if region is not None and region not in ccdmod.REGIONS:
+        raise SpecError(f"ccd: --region {region!r} is unknown; use "
+                        + ", ".join(f"{k} ({v})" for k, v in ccdmod.REGIONS.items())
+                        + ", or leave it out for the design's own region")
+    if optimize and target is None:
+        raise SpecError("ccd --optimize needs a target: give --target F (N), or target_f_max_N in the campaign's "
+                        "[campaign]")
+    if optimize and not (math.isfinite(float(cast(float, target))) and float(cast(float, target)) > 0):  # set: above
+        raise SpecError(f"ccd: --target must be a positive, finite F_max in N, got {float(cast(float, target)):g}; "
+                        "give e.g. --target 199")
+    return target, elim, alpha
+
+
+def _ccd_factors(camp: Campaign, out: Path) -> tuple[list[Factor], dict[str, Any]]:
+    """The CCD's factors and the parameters held fixed: [ccd].factors, else the steepest ascent's levels."""
+    st = camp.stage("ccd")
+    if st["factors"]:
+        return [camp.factor(n) for n in st["factors"]], {}
+    sm = read_manifest(out, "steepest")
+    facs = [Factor(n, lv["low"], lv["high"], base=lv["center"],
+                   scale=camp.factor(n).scale if st["scale"] == "auto" else st["scale"])
+            for n, lv in sm["ccd_levels"].items()]
+    return facs, dict(sm.get("fixed", {}))
+
+
+def _ccd_design(camp: Campaign, facs: Sequence[Factor]) -> pd.DataFrame:
+    """The rotatable design's rows with their seeds: the first seed, each centre replicate its own."""
+    design = ccdmod.ccd_design(facs, n_center=camp.stage("ccd")["n_center"])
+    seeds = camp.seeds
+    centre = design["point_type"] == "center"
+    design["seed"] = seeds[0]
+    design.loc[centre, "seed"] = [replicate_seed(seeds, i) for i in range(centre.sum())]
+    return design
+
+
+def _ccd_info(model: RSMResult, opt: Optimum | None, notes: Sequence[str], elim: bool, alpha: float,
+              fixed: dict[str, Any]) -> dict[str, Any]:
+    """What ccd_model.json holds (before verification): the fit, warnings, elimination, optimum and adequacy."""
+    info = model.to_dict()
+    info["warnings"] = [*notes, *info["warnings"]]
+    info["elimination"] = {"on": bool(elim), "alpha_out": float(alpha)}
+    info["optimum"] = opt.to_dict() if opt is not None else None
+    info["fixed"] = fixed
+    info["adequacy_warnings"] = model.adequacy()
+    info["adequate"] = not info["adequacy_warnings"]
+    return info
+
+
+def _ccd_verification(camp: Campaign, point: Mapping[str, float], target: float, out: Path, fixed: dict[str, Any],
+                      n_jobs: int, store: Path | None, quiet: bool, scheduler: str | None) -> dict[str, Any]:
+    """Simulate [ccd].verify_replicates runs at the chosen point (actual values): their mean, SD, count and
+    relative error against the target."""
+    reps = camp.stage("ccd")["verify_replicates"]
+    rows = pd.DataFrame([{**point, "seed": s} for s in (camp.seeds * reps)[:reps]])
+    ver = simulate_rows(camp, rows, "ccd_verify", out, fixed, n_jobs, store, quiet, scheduler)
+    ok = ver[ver["status"] != "failed"][RESPONSE]
+    return {"mean": float(ok.mean()), "sd": float(ok.std(ddof=1)) if len(ok) > 1 else None,
+            "n": int(len(ok)), "relative_error": float(abs(ok.mean() - target) / target)}
+
+
+def _write_ccd(d: Path, table: pd.DataFrame, model: RSMResult, opt: Optimum | None) -> None:
+    """ccd_design.csv, ccd_terms.csv, ccd_anova.csv and, with a target contour, ccd_contour.png."""
+    d.mkdir(parents=True, exist_ok=True)
+    write_csv_atomic(table, d / "ccd_design.csv")
+    write_csv_atomic(model.to_frame().reset_index(), d / "ccd_terms.csv")
+    write_csv_atomic(model.anova().reset_index(), d / "ccd_anova.csv")
+    if opt is not None and opt.contour is not None:
+        plt = pyplot()
+        fig, ax = plt.subplots(figsize=(5.5, 4.5))
+        opt.plot(ax)
+        save(fig, d / "ccd_contour.png")
+
+
 def ccd(camp: Campaign | None, out: Path, results: Path | None = None, optimize: bool = True,
         target: float | None = None, factor_cols: Sequence[str] = ("A_coded", "B_coded"), n_jobs: int = 0,
         store: Path | None = None, quiet: bool = False, elimination: bool | None = None,
@@ -206,77 +289,27 @@ def ccd(camp: Campaign | None, out: Path, results: Path | None = None, optimize:
     the outcome's ``info["warnings"]`` lists the rows left out."""
     out = Path(out)
     d = out / "ccd"
-    target = target if target is not None else (camp.target if camp else None)
-    elim = elimination if elimination is not None else (camp.stage("ccd")["elimination"] if camp else False)
-    alpha = alpha_out if alpha_out is not None else (camp.stage("ccd")["alpha_out"] if camp else 0.10)
-    if not (math.isfinite(float(alpha)) and 0 < float(alpha) < 1):
-        raise SpecError(f"ccd: --alpha-out must be between 0 and 1, got {float(alpha):g}; give e.g. --alpha-out "
-                        "0.10 (Design-Expert's default for backward elimination)")
-    if region is not None and region not in ccdmod.REGIONS:
-        raise SpecError(f"ccd: --region {region!r} is unknown; use "
-                        + ", ".join(f"{k} ({v})" for k, v in ccdmod.REGIONS.items())
-                        + ", or leave it out for the design's own region")
+    target, elim, alpha = _ccd_settings(camp, optimize, target, elimination, alpha_out, region)
     fixed: dict[str, Any] = {}
     facs: list[Factor] | None = None
     notes: list[str] = []
-    if optimize and target is None:
-        raise SpecError("ccd --optimize needs a target: give --target F (N), or target_f_max_N in the campaign's "
-                        "[campaign]")
-    if optimize and not (math.isfinite(float(cast(float, target))) and float(cast(float, target)) > 0):  # set: above
-        raise SpecError(f"ccd: --target must be a positive, finite F_max in N, got {float(cast(float, target)):g}; "
-                        "give e.g. --target 199")
     if results is not None:
         table, notes = _read_results(results, [*factor_cols, RESPONSE], numeric=[*factor_cols, RESPONSE],
                                      numeric_like="text", drop_bad_rows=drop_bad_rows)
-        model, opt = analyse_ccd_table(table, factor_cols=tuple(factor_cols), response=RESPONSE,
-                                       target=target if optimize else None, elimination=elim, alpha=alpha,
-                                       region=region)
-        design = table
     else:
         if camp is None:
             raise SpecError("ccd needs the campaign SPEC (or --results)")
-        st = camp.stage("ccd")
-        if st["factors"]:
-            facs = [camp.factor(n) for n in st["factors"]]
-        else:
-            sm = read_manifest(out, "steepest")
-            facs = [Factor(n, lv["low"], lv["high"], base=lv["center"],
-                           scale=camp.factor(n).scale if st["scale"] == "auto" else st["scale"])
-                    for n, lv in sm["ccd_levels"].items()]
-            fixed = dict(sm.get("fixed", {}))
-        design = ccdmod.ccd_design(facs, n_center=st["n_center"])
-        seeds = camp.seeds
-        centre = design["point_type"] == "center"
-        design["seed"] = seeds[0]
-        design.loc[centre, "seed"] = [replicate_seed(seeds, i) for i in range(centre.sum())]
-        table = simulate_rows(camp, design, "ccd", out, fixed, n_jobs, store, quiet, scheduler)
+        facs, fixed = _ccd_factors(camp, out)
+        table = simulate_rows(camp, _ccd_design(camp, facs), "ccd", out, fixed, n_jobs, store, quiet, scheduler)
         factor_cols = [f"{f.name}_coded" for f in facs]
-        model, opt = analyse_ccd_table(table, factor_cols=tuple(factor_cols), response=RESPONSE,
-                                       target=target if optimize else None, elimination=elim, factors=facs,
-                                       alpha=alpha, region=region)
-    d.mkdir(parents=True, exist_ok=True)
-    write_csv_atomic(table, d / "ccd_design.csv")
-    write_csv_atomic(model.to_frame().reset_index(), d / "ccd_terms.csv")
-    write_csv_atomic(model.anova().reset_index(), d / "ccd_anova.csv")
-    info = model.to_dict()
-    info["warnings"] = [*notes, *info["warnings"]]
-    info["elimination"] = {"on": bool(elim), "alpha_out": float(alpha)}
-    info["optimum"] = opt.to_dict() if opt is not None else None
-    info["fixed"] = fixed
-    info["adequacy_warnings"] = model.adequacy()
-    info["adequate"] = not info["adequacy_warnings"]
-    if opt is not None and opt.contour is not None:
-        plt = pyplot()
-        fig, ax = plt.subplots(figsize=(5.5, 4.5))
-        opt.plot(ax)
-        save(fig, d / "ccd_contour.png")
+    model, opt = analyse_ccd_table(table, factor_cols=tuple(factor_cols), response=RESPONSE,
+                                   target=target if optimize else None, elimination=elim, factors=facs,
+                                   alpha=alpha, region=region)
+    _write_ccd(d, table, model, opt)
+    info = _ccd_info(model, opt, notes, elim, alpha, fixed)
     if optimize and opt is not None and camp is not None and results is None and opt.actual:
-        reps = camp.stage("ccd")["verify_replicates"]
-        rows = pd.DataFrame([{**opt.actual, "seed": s} for s in (camp.seeds * reps)[:reps]])
-        ver = simulate_rows(camp, rows, "ccd_verify", out, fixed, n_jobs, store, quiet, scheduler)
-        ok = ver[ver["status"] != "failed"][RESPONSE]
-        info["verification"] = {"mean": float(ok.mean()), "sd": float(ok.std(ddof=1)) if len(ok) > 1 else None,
-                                "n": int(len(ok)), "relative_error": float(abs(ok.mean() - target) / target)}
+        info["verification"] = _ccd_verification(camp, opt.actual, cast(float, target), out, fixed, n_jobs, store,
+                                                  quiet, scheduler)  # optimize: target is set
     figures.write_ccd(d, model, opt, table, facs)
     res = CcdOutcome(model, opt, info)
     man = base_manifest(camp, "ccd")
