@@ -13,12 +13,12 @@ from __future__ import annotations
 import difflib
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Mapping, cast
+from typing import Any, Mapping
 
 from . import spec as specmod
 from .design.factors import Factor
 from .errors import SpecError
-from .schema import Field, validate_table
+from .schema import REQUIRED, Field, validate_table
 
 # section -> key -> Field(default, kind, description), checked by calib.schema.validate_table ("number": kept as
 # written, an integer stays one; "list"/"table": their items are checked below or by the stage)
@@ -55,7 +55,15 @@ STAGE_SCHEMA: dict[str, dict[str, Field]] = {
         "replicates": Field(3, "int", "runs (seeds) at each measured condition"),
     },
 }
-FACTOR_KEYS = {"name", "low", "high", "scale", "base"}
+# the keys of one [[factor]] table, in the order its unknown-key message lists them; low and high are required too,
+# checked below with the factor's name in the message; the checks across keys are from_mapping's
+FACTOR_FIELDS: dict[str, Field] = {
+    "base": Field(None, "real", "the value held while other factors vary (default: the model's)"),
+    "high": Field(None, "real", "the top of the range"),
+    "low": Field(None, "real", "the bottom of the range (> 0 on a log scale)"),
+    "name": Field(REQUIRED, "str", "the run-spec key the factor varies, e.g. pb_ten"),
+    "scale": Field("log", "str", "log or linear"),
+}
 # sections only a campaign has ([loop] belongs to `calib loop`, calib.loop.load validates it)
 CAMPAIGN_SECTIONS = frozenset({*STAGE_SCHEMA, "factor", "loop"})
 
@@ -139,27 +147,21 @@ def from_mapping(data: Mapping[str, Any], path: Path) -> Campaign:
         raise SpecError(f"{where}[ccd].alpha_out must be between 0 and 1, got {settings['ccd']['alpha_out']}; give "
                         f"e.g. alpha_out = 0.10 (Design-Expert's default for backward elimination)")
     factors = []
-    for i, ft in enumerate(data.get("factor", [])):
-        if not isinstance(ft, Mapping):
-            raise SpecError(f"{where}[[factor]] #{i + 1} must be a table")
-        unknown = set(ft) - FACTOR_KEYS
-        if unknown:
-            raise SpecError(f"{where}[[factor]] #{i + 1}: unknown key {sorted(unknown)[0]!r}; known: "
-                            f"{', '.join(sorted(FACTOR_KEYS))}")
-        name = cast(str, ft.get("name"))  # a model key (str) once checked below
+    for i, table in enumerate(data.get("factor", [])):
+        ft = validate_table(table, FACTOR_FIELDS, f"{where}[[factor]] #{i + 1}", fill_defaults=True)
+        name = ft["name"]
         if name not in specmod.FLAT:
             near = difflib.get_close_matches(str(name), list(specmod.FLAT), n=1)
             hint = f"did you mean {near[0]!r}? " if near else ""
             raise SpecError(f"{where}[[factor]] #{i + 1}: name {name!r} is not a model parameter; {hint}use a key "
                             f"of the model sections (e.g. pb_ten, ball_facet_kn; docs/physics.md)")
-        try:
-            lo, hi = float(ft["low"]), float(ft["high"])
-        except (KeyError, TypeError, ValueError):
-            raise SpecError(f"{where}[[factor]] {name}: give numeric low and high") from None
+        lo, hi = ft["low"], ft["high"]
+        if lo is None or hi is None:
+            raise SpecError(f"{where}[[factor]] {name}: give numeric low and high")
         if not lo < hi:
             raise SpecError(f"{where}[[factor]] {name}: low ({lo}) must be below high ({hi}); swap them or widen "
                             f"the range")
-        scale = ft.get("scale", "log")
+        scale = ft["scale"]
         if scale not in ("log", "linear"):
             raise SpecError(f"{where}[[factor]] {name}: scale must be 'log' or 'linear', got {scale!r}")
         if scale == "log" and lo <= 0:
@@ -167,7 +169,7 @@ def from_mapping(data: Mapping[str, Any], path: Path) -> Campaign:
                             f"scale = \"linear\"")
         model.with_values({name: lo}, where)  # the range must be valid model values
         model.with_values({name: hi}, where)
-        base = float(ft.get("base", model.params[name]))
+        base = float(model.params[name]) if ft["base"] is None else ft["base"]
         factors.append(Factor(name, lo, hi, scale=scale, base=base))
     names = [f.name for f in factors]
     twice = sorted({n for n in names if names.count(n) > 1})

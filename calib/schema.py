@@ -2,7 +2,8 @@
 the plain keys of a campaign's [loop] are each a table of Fields, checked by validate_table.
 
 Pure (the standard library and calib.errors): every error is a SpecError of one line naming the key, what it must be,
-what it got and, where the default makes one, an example. Checks across keys stay with the callers.
+what it got and, where the default makes one, an example. A field whose default is REQUIRED must be given. Checks
+across keys stay with the callers.
 """
 from __future__ import annotations
 
@@ -14,6 +15,16 @@ from collections.abc import Callable, Iterable, Mapping
 from typing import Any, NamedTuple, cast
 
 from .errors import SpecError
+
+
+class _Required:
+    """The type of REQUIRED: a default meaning "no default, the key must be given"."""
+
+    def __repr__(self) -> str:
+        return "REQUIRED"
+
+
+REQUIRED: Any = _Required()  # Field(REQUIRED, kind, description): a missing key is a SpecError
 
 
 class Field(NamedTuple):
@@ -67,8 +78,10 @@ _RANGES: dict[str, tuple[Callable[[float], bool], str]] = {
 
 
 def _example(value: Any) -> str | None:
-    """``value`` as a TOML value for an error's example, or None if it makes no example (None, empty, a table)."""
-    if value is None or isinstance(value, Mapping) or (isinstance(value, (str, list, tuple)) and not value):
+    """``value`` as a TOML value for an error's example, or None if it makes no example (None, REQUIRED, empty, a
+    table)."""
+    if value is None or value is REQUIRED or isinstance(value, Mapping) or (
+            isinstance(value, (str, list, tuple)) and not value):
         return None
     if isinstance(value, bool):
         return "true" if value else "false"
@@ -109,10 +122,17 @@ def _unknown(key: str, known: list[str], where: str, section: str | None) -> Spe
     return SpecError(f"{where}unknown key [{section}].{key}; {hint}known keys in [{section}]: {', '.join(known)}")
 
 
+def _missing(key: str, field: Field, where: str, section: str | None) -> SpecError:
+    if section is None:
+        return SpecError(f"{where}: missing key {key!r} ({field.description})")
+    return SpecError(f"{where}missing key [{section}].{key} ({field.description})")
+
+
 def validate_table(table: Any, fields: Mapping[str, Field], where: str = "", section: str | None = None, *,
                    more_known: Iterable[str] = (), fill_defaults: bool = False) -> dict[str, Any]:
     """The keys of one TOML table, each checked against its Field and stored as its kind says; an unknown key, a
-    value of the wrong kind or out of its range is a SpecError (the first, in the table's order).
+    value of the wrong kind or out of its range is a SpecError (the first, in the table's order), and then a missing
+    REQUIRED field (the first, in the fields' order).
 
     ``where`` starts every message. With ``section`` (a top-level table, ``where`` the file, e.g. "c.toml: ") a key
     is named ``c.toml: [section].key``; without, ``where`` names the table itself (e.g. "c.toml: [loop]") and a key
@@ -130,9 +150,12 @@ def validate_table(table: Any, fields: Mapping[str, Field], where: str = "", sec
             out[key] = check_value(fields[key], key, value, f"{loc}.{key}")
         elif key not in others:
             raise _unknown(key, [*fields, *others], where, section)
+    for key, f in fields.items():
+        if f.default is REQUIRED and key not in out:
+            raise _missing(key, f, where, section)
     if fill_defaults:
         return {k: out[k] if k in out else copy.deepcopy(f.default) for k, f in fields.items()}
     return out
 
 
-__all__ = ["KINDS", "Field", "check_value", "validate_table"]
+__all__ = ["KINDS", "REQUIRED", "Field", "check_value", "validate_table"]

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import ast
+import dataclasses
 import math
 import sys
 from pathlib import Path
@@ -10,7 +11,7 @@ import pytest
 
 from calib import campaign, loop, spec
 from calib.errors import SpecError
-from calib.schema import KINDS, Field, validate_table
+from calib.schema import KINDS, REQUIRED, Field, validate_table
 
 ROOT = Path(__file__).resolve().parents[1]
 DEFAULT = {"real": 1.5, "pos": 1.0, "nonneg": 0.0, "ratio": 0.5, "frac": 0.2, "number": 199.0, "int": -2, "int0": 0,
@@ -137,3 +138,51 @@ def test_schema_depends_on_the_standard_library_and_errors_only():
     mods |= {"." * n.level + n.module if n.level else n.module.split(".")[0]
              for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)}
     assert {m for m in mods if m not in sys.stdlib_module_names and m != "__future__"} == {".errors"}
+
+
+NEEDS = {"name": Field(REQUIRED, "str", "the factor's run-spec key"), "low": Field(None, "real", "the range's bottom")}
+
+
+def test_a_required_field_must_be_given():
+    assert validate_table({"name": "pb_ten"}, NEEDS, "c.toml: [[factor]] #1") == {"name": "pb_ten"}
+    assert validate_table({"name": "pb_ten"}, NEEDS, "", "s", fill_defaults=True) == {"name": "pb_ten", "low": None}
+    with pytest.raises(SpecError) as e:
+        validate_table({"low": 1}, NEEDS, "c.toml: [[factor]] #1")
+    assert str(e.value) == "c.toml: [[factor]] #1: missing key 'name' (the factor's run-spec key)"
+    with pytest.raises(SpecError) as e:
+        validate_table({}, NEEDS, "c.toml: ", "sec", fill_defaults=True)
+    assert str(e.value) == "c.toml: missing key [sec].name (the factor's run-spec key)"
+    with pytest.raises(SpecError, match=r"unknown key 'nme'; did you mean 'name'\?"):  # the table's keys come first
+        validate_table({"nme": "pb_ten"}, NEEDS, "c.toml: [[factor]] #1")
+    with pytest.raises(SpecError) as e:  # REQUIRED makes no example
+        validate_table({"name": 5}, NEEDS, "c.toml: [[factor]] #1")
+    assert str(e.value) == "c.toml: [[factor]] #1.name must be a string, got 5"
+    assert repr(REQUIRED) == "REQUIRED"
+
+
+def test_factor_and_measured_tables_are_schemas(tmp_path):
+    """[[factor]] and [loop].measured are checked by validate_table too, in the words of the other tables."""
+    from calib.loop.measured import MEASURED_FIELDS, MeasuredConfig
+
+    assert list(campaign.FACTOR_FIELDS) == sorted(campaign.FACTOR_FIELDS)  # "known: base, high, low, name, scale"
+    assert campaign.FACTOR_FIELDS["name"].default is REQUIRED
+    defaults = {f.name: f.default for f in dataclasses.fields(MeasuredConfig) if f.name != "resolution"}
+    assert list(MEASURED_FIELDS) == ["path", *defaults]  # resolution is [loop.resolution]
+    assert all(MEASURED_FIELDS[k].default == d and MEASURED_FIELDS[k].kind in KINDS for k, d in defaults.items())
+    text = (ROOT / "campaigns" / "tiny_campaign.toml").read_text()
+    p = tmp_path / "c.toml"
+    p.write_text(text.replace('name = "pb_ten"\n', "", 1))
+    with pytest.raises(SpecError, match=r"c\.toml: \[\[factor\]\] #1: missing key 'name' \(the run-spec key"):
+        campaign.load(p)
+    p.write_text(text.replace("low = 1e4", "low = '1e4'"))
+    with pytest.raises(SpecError, match=r"c\.toml: \[\[factor\]\] #1\.low must be a number, got '1e4'$"):
+        campaign.load(p)
+    with pytest.raises(SpecError) as e:
+        loop.LoopConfig.from_mapping({"measured": {"skiprows": -1}}, where="l.toml: [loop]")
+    assert str(e.value) == ("l.toml: [loop].measured.skiprows must be a whole number >= 0, got -1; give a whole "
+                            "number >= 0, e.g. skiprows = 0")
+    with pytest.raises(SpecError, match=r"^l\.toml: \[loop\]\.measured: unknown key 'curve_patern'; did you mean "
+                                        r"'curve_pattern'\? known: path, specimen_col, "):
+        loop.LoopConfig.from_mapping({"measured": {"curve_patern": "x"}}, where="l.toml: [loop]")
+    assert MeasuredConfig.from_mapping({"path": "m.csv", "skiprows": 2, "covariates": ["d"]}) == \
+        MeasuredConfig(skiprows=2, covariates=("d",))

@@ -34,6 +34,7 @@ import numpy as np
 import pandas as pd
 
 from ..errors import InputError, SpecError
+from ..schema import Field, validate_table
 
 FEATURES = ("f_max_N", "displacement_at_f_max_mm", "stiffness_N_mm", "energy_mJ")
 LABELS = {"f_max_N": "F_max (N)", "displacement_at_f_max_mm": "displacement at F_max (mm)",
@@ -70,39 +71,18 @@ class MeasuredConfig:
 
     @classmethod
     def from_mapping(cls, data: Mapping[str, Any] | None, where: str = "[loop.measured]") -> "MeasuredConfig":
-        data = dict(data or {})
-        data.pop("path", None)
-        known = {f.name: f for f in fields(cls) if f.name != "resolution"}  # resolution: [loop.resolution]
-        unknown = sorted(set(data) - set(known))
-        if unknown:
-            raise SpecError(f"{where}: unknown key {unknown[0]!r}; known: {', '.join(['path', *known])}")
-        kw: dict[str, Any] = {}
-        for key, val in data.items():
-            default = known[key].default
-            if key in ("covariates",):
-                if not isinstance(val, list) or not all(isinstance(v, str) for v in val):
-                    raise SpecError(f"{where}.{key} must be a list of column names")
-                val = tuple(val)
-            elif key == "stiffness_window":
-                if (not isinstance(val, list) or len(val) != 2 or not all(isinstance(v, (int, float)) for v in val)
-                        or not 0 <= val[0] < val[1] <= 1):
-                    raise SpecError(f"{where}.stiffness_window must be [lo, hi] with 0 <= lo < hi <= 1")
-                val = (float(val[0]), float(val[1]))
-            elif key == "assumed_cv":
-                if isinstance(val, bool) or not isinstance(val, (int, float)) or not val > 0:
-                    raise SpecError(f"{where}.assumed_cv must be a positive number (e.g. 0.1 for 10 %)")
-                val = float(val)
-            elif isinstance(default, str):
-                if not isinstance(val, str):
-                    raise SpecError(f"{where}.{key} must be a string, got {val!r}")
-            elif isinstance(default, int):
-                if isinstance(val, bool) or not isinstance(val, int) or val < 0:
-                    raise SpecError(f"{where}.{key} must be a whole number >= 0, got {val!r}")
-            elif isinstance(val, bool) or not isinstance(val, (int, float)):
-                raise SpecError(f"{where}.{key} must be a number, got {val!r}")
-            else:
-                val = float(val)
-            kw[key] = val
+        """The parsed ``[loop.measured]`` table (its path dropped: LoopConfig's), validated; ``where`` starts every
+        error message."""
+        kw = validate_table(dict(data or {}), MEASURED_FIELDS, where)
+        kw.pop("path", None)
+        if "stiffness_window" in kw:
+            val = kw["stiffness_window"]
+            if (len(val) != 2 or not all(isinstance(v, (int, float)) for v in val)
+                    or not 0 <= val[0] < val[1] <= 1):
+                raise SpecError(f"{where}.stiffness_window must be [lo, hi] with 0 <= lo < hi <= 1")
+            kw["stiffness_window"] = (float(val[0]), float(val[1]))
+        if "assumed_cv" in kw and not kw["assumed_cv"] > 0:
+            raise SpecError(f"{where}.assumed_cv must be a positive number (e.g. 0.1 for 10 %)")
         cfg = cls(**kw)
         if cfg.on_no_peak not in ("error", "exclude"):
             raise SpecError(f"{where}.on_no_peak must be 'error' or 'exclude', got {cfg.on_no_peak!r}")
@@ -111,6 +91,34 @@ class MeasuredConfig:
         if not 0 < cfg.confidence < 1:
             raise SpecError(f"{where}.confidence must be between 0 and 1")
         return cfg
+
+
+def _measured_fields() -> dict[str, Field]:
+    """The keys of [loop.measured] (path, then MeasuredConfig's fields but resolution: [loop.resolution]), at
+    MeasuredConfig's defaults; the checks across keys and of ranges are from_mapping's."""
+    default = {f.name: f.default for f in fields(MeasuredConfig)}
+    return {key: Field(default.get(key, ""), kind, doc) for key, kind, doc in (
+        ("path", "str", "the specimen folder or summary table (LoopConfig.measured_path)"),
+        ("specimen_col", "str", "specimens.csv: the specimen id column"),
+        ("condition_col", "str", "specimens.csv: the optional condition column"),
+        ("file_col", "str", "specimens.csv: the optional curve file column"),
+        ("curve_pattern", "str", "the curve file of a specimen without a file column"),
+        ("displacement_col", "str", "a curve's displacement column (mm)"),
+        ("force_col", "str", "a curve's force column (N)"),
+        ("skiprows", "int0", "lines skipped before a curve's header"),
+        ("stiffness_window", "list", "[lo, hi]: the initial rise, as fractions of F_max (0 <= lo < hi <= 1)"),
+        ("peak_drop", "real", "the fall after F_max that makes a peak, as a fraction of F_max (0..1)"),
+        ("on_no_peak", "str", "a curve without a peak: error or exclude"),
+        ("mean_col", "str", "summary table: the mean F_max column"),
+        ("sd_col", "str", "summary table: the optional sd column"),
+        ("n_col", "str", "summary table: the optional n column"),
+        ("covariates", "names", "summary table: the covariate columns (default: every other column)"),
+        ("assumed_cv", "real", "the coefficient of variation assumed where no sd is given (> 0)"),
+        ("confidence", "real", "the confidence level of the intervals (0..1)"),
+    )}
+
+
+MEASURED_FIELDS = _measured_fields()
 
 
 @dataclass(frozen=True)
