@@ -5,7 +5,9 @@ to keep behaviour (a refactor, a moved module) is shown to keep it.
   ccd_model.json, every number to 1e-9 relative;
 - a loop on the synthetic simulator of tests/test_loop_fakes.py (a moisture effect over three conditions): the chosen
   effect, the re-calibrated parameters and the errors before and after;
-- the tiny straw (campaigns/tiny.toml, packing 1) on the real engine: F_max, bonds broken, the displacement at F_max.
+- the tiny straw (campaigns/tiny.toml, packing 1) on the real engine: F_max and the displacement at F_max within
+  1 %, bonds broken within 3 %, the cut complete. Not to the last digit: the bond kernel is built with
+  -march=native, so another CPU may round differently, and a brittle cut amplifies that.
 """
 from __future__ import annotations
 
@@ -87,5 +89,8 @@ def test_tiny_straw_on_the_engine(tmp_path):
     rep = run_jobs([build_job(load_with_overrides(ROOT / "campaigns" / "tiny.toml", None))], tmp_path / "store",
                    n_jobs=1, quiet=True)
     s = rep.summaries[0]
-    got = {k: s[k] for k in ("f_max_N", "bonds_broken", "displacement_at_f_max_mm", "cut_complete")}
-    assert same(got, json.loads((GOLDEN / "tiny_run.json").read_text())) == []
+    gold = json.loads((GOLDEN / "tiny_run.json").read_text())
+    assert s["cut_complete"] is gold["cut_complete"] is True
+    assert s["f_max_N"] == pytest.approx(gold["f_max_N"], rel=0.01)
+    assert s["displacement_at_f_max_mm"] == pytest.approx(gold["displacement_at_f_max_mm"], rel=0.01)
+    assert s["bonds_broken"] == pytest.approx(gold["bonds_broken"], rel=0.03)
