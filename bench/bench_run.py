@@ -27,9 +27,8 @@ if str(REPO) not in sys.path:
 from bench.quasi_static import mean_ci  # noqa: E402
 from calib import simulate, spec  # noqa: E402
 from calib.io import write_csv_atomic  # noqa: E402
-from calib.stages.run import load_model  # noqa: E402
 from calib.run import run_jobs  # noqa: E402
-from calib.stages.run import default_store  # noqa: E402
+from calib.stages.run import default_store, load_with_overrides  # noqa: E402
 
 
 def cases(s: spec.RunSpec, new: dict, seeds: list[int], diameters: list[float]) -> list[tuple[str, float, int, dict]]:
@@ -67,7 +66,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--out", type=Path, default=None)
     args = ap.parse_args(argv)
-    s = load_model(Path(args.spec)).with_values(spec.parse_set(args.sets))
+    s = load_with_overrides(Path(args.spec), args.sets)
     new = spec.parse_set(args.new or ["speed_m_s=0.4", "facet_shear_damping=0"])
     try:
         seeds = [int(x) for x in args.seeds.split(",")]

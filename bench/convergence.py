@@ -27,7 +27,7 @@ if str(REPO) not in sys.path:
 from calib import simulate, spec  # noqa: E402
 from calib.io import write_csv_atomic, write_json  # noqa: E402
 from calib.run import run_jobs  # noqa: E402
-from calib.stages.run import default_store, load_model  # noqa: E402
+from calib.stages.run import default_store, load_with_overrides  # noqa: E402
 
 
 def as_moduli(p) -> dict[str, float]:
@@ -54,7 +54,7 @@ def main(argv: list[str] | None = None) -> int:
         sizes = [float(x) for x in args.dp.split(",")]
     except ValueError:
         ap.error("--dp is a comma-separated list of particle diameters in mm")
-    base = load_model(Path(args.spec)).with_values(spec.parse_set(args.set))
+    base = load_with_overrides(Path(args.spec), args.set)
     moduli = as_moduli(base.params)
     kn_keys = {k for _, ks, _ in spec.MODULI.values() for k in ks}
     stripped = spec.RunSpec({**base.params, **moduli}, base.base_dir)  # stiffnesses now follow the moduli
