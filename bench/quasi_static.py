@@ -25,10 +25,10 @@ REPO = Path(__file__).resolve().parents[1]
 if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
 
-from calib import simulate, spec  # noqa: E402
+from calib import simulate  # noqa: E402
 from calib.io import write_csv_atomic, write_json  # noqa: E402
 from calib.run import run_jobs  # noqa: E402
-from calib.stages.run import default_store  # noqa: E402
+from calib.stages.run import default_store, load_with_overrides  # noqa: E402
 
 CRITERION = 0.03
 
@@ -108,9 +108,7 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     if args.halvings < 1:
         ap.error("--halvings must be >= 1")
-    s = spec.load(Path(args.spec))
-    if args.sets:
-        s = s.with_values(spec.parse_set(args.sets))
+    s = load_with_overrides(Path(args.spec), args.sets)
     v = args.speed or s.params["speed_m_s"]
     try:
         seeds = [int(x) for x in args.seeds.split(",")] if args.seeds else [int(s.params["seed"])]
@@ -137,4 +135,6 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from calib.cli import script_main
+
+    sys.exit(script_main(main))

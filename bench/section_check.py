@@ -22,7 +22,7 @@ if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
 
 from bench.quasi_static import CRITERION, paired_runs, verdict_text, verdicts  # noqa: E402
-from calib import spec  # noqa: E402
+from calib.stages.run import load_with_overrides  # noqa: E402
 from calib.io import write_csv_atomic, write_json  # noqa: E402
 
 
@@ -35,9 +35,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--set", action="append", default=[], dest="sets", metavar="KEY=VALUE")
     ap.add_argument("--out", type=Path, default=None)
     args = ap.parse_args(argv)
-    s = spec.load(Path(args.spec))
-    if args.sets:
-        s = s.with_values(spec.parse_set(args.sets))
+    s = load_with_overrides(Path(args.spec), args.sets)
     try:
         sections = [float(x) for x in args.sections.split(",")]
         seeds = [int(x) for x in args.seeds.split(",")]
@@ -71,4 +69,6 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from calib.cli import script_main
+
+    sys.exit(script_main(main))

@@ -1,6 +1,8 @@
 """Paths of the command line that could fail silently: each must give one clean error line (no traceback), keep
 every row of data, and never do nothing with exit 0. In-process (typer's CliRunner on calib.cli.app), no engine."""
 import json
+import subprocess
+import sys
 from pathlib import Path
 
 import pandas as pd
@@ -210,3 +212,22 @@ def test_run_on_a_campaign_still_validates_it(tmp_path):
 def test_run_help_says_spec_or_campaign():
     res = calib(["run", "--help"])
     assert res.code == 0 and "run-spec TOML, or a campaign TOML" in " ".join(res.stdout.split())
+
+
+# ------------------------------------------------------------------ bench scripts
+def test_bench_scripts_give_one_line_for_a_user_error(capsys):
+    from calib.cli import script_main
+    from calib.errors import EngineError, SpecError
+
+    def bad_spec():
+        raise SpecError("x.toml: [bond].pb_ten must be a number, got 'a'; give e.g. 5e6")
+
+    assert script_main(bad_spec) == 2
+    assert capsys.readouterr().err == "error: x.toml: [bond].pb_ten must be a number, got 'a'; give e.g. 5e6\n"
+    assert script_main(lambda: (_ for _ in ()).throw(EngineError("no engine"))) == 3
+    assert script_main(lambda: 0) == 0 and script_main(lambda: None) == 0
+    with pytest.raises(ZeroDivisionError):  # a bug keeps its traceback
+        script_main(lambda: 1 / 0)
+    res = subprocess.run([sys.executable, str(ROOT / "bench" / "bench_run.py"), "--spec", str(ROOT / "nope.toml")],
+                         capture_output=True, text=True)
+    assert res.returncode == 2 and "nope.toml" in res.stderr and "Traceback" not in res.stderr

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import sys
+from typing import Callable
 
 import typer
 
@@ -27,6 +28,19 @@ def failure(exc: BaseException) -> tuple[str, int] | None:
     if isinstance(exc, Exception) and callable(message):
         return f"error: {message()} (see calib --help)", getattr(exc, "exit_code", 2) or 2
     return None
+
+
+def script_main(fn: Callable[[], int | None]) -> int:
+    """A bench script's entry point: ``fn()``'s exit code, or the one line and code of ``failure`` for a user error
+    (a bug keeps its traceback)."""
+    try:
+        return int(fn() or 0)
+    except (Exception, KeyboardInterrupt) as exc:
+        report = failure(exc)
+        if report is None:
+            raise
+        print(report[0], file=sys.stderr)
+        return report[1]
 
 
 def main() -> None:
