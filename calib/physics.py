@@ -57,6 +57,18 @@ def gamma_per_mass(beta: float, k: float, m_eff: float) -> float:
     return 2.0 * beta * math.sqrt(k / m_eff)
 
 
+def contact_gammas(p: Mapping[str, Any], m: float) -> dict[str, float]:
+    """The contact dashpots per unit mass the deck gives LIGGGHTS (gamman/gammat), for particles of mass m: the
+    critical-damping ratios beta_n, beta_s on the pair's reduced mass (m/2 ball-ball, m ball-facet), the facet's
+    shear dashpot scaled by facet_shear_damping."""
+    return {
+        "gn_bb": gamma_per_mass(p["beta_n"], p["ball_ball_kn"], m / 2),
+        "gs_bb": gamma_per_mass(p["beta_s"], p["ball_ball_ks"], m / 2),
+        "gn_bf": gamma_per_mass(p["beta_n"], p["ball_facet_kn"], m),
+        "gs_bf": p["facet_shear_damping"] * gamma_per_mass(p["beta_s"], p["ball_facet_ks"], m),
+    }
+
+
 def shear_mode_mass(m1: float, r1: float, m2: float = math.inf, r2: float = 0.0) -> float:
     """Mass of a shear spring's mode between two free solid spheres (m2 = inf: a fixed facet):
     1/m_mode = 1/m1 + r1^2/I1 + 1/m2 + r2^2/I2 with I = 2/5 m r^2 (m/3.5 on a facet, m/7 for equal spheres)."""
@@ -108,11 +120,11 @@ def particle_springs(p: Mapping[str, float]) -> tuple[Spring, Spring, Spring, tu
     the dashpots the deck gives them: gamma * m_eff, gamma per the mean particle's m_eff (simulate.deck_variables),
     and the bond's 2 beta sqrt(m_eff k); plus the bond's bending and twisting springs (N m / rad)."""
     m, r = smallest_particle(p)
-    m_mean = particle_mass(p["particle_diameter_mm"] * 1e-3, p["density"])
-    g, bn, bs = gamma_per_mass, p["beta_n"], p["beta_s"]
+    gam = contact_gammas(p, particle_mass(p["particle_diameter_mm"] * 1e-3, p["density"]))
+    bn, bs = p["beta_n"], p["beta_s"]
     kn_f, ks_f, kn_c, ks_c = p["ball_facet_kn"], p["ball_facet_ks"], p["ball_ball_kn"], p["ball_ball_ks"]
-    facet = Spring(kn_f, ks_f, g(bn, kn_f, m_mean) * m, p["facet_shear_damping"] * g(bs, ks_f, m_mean) * m)
-    contact = Spring(kn_c, ks_c, g(bn, kn_c, m_mean / 2) * m / 2, g(bs, ks_c, m_mean / 2) * m / 2)
+    facet = Spring(kn_f, ks_f, gam["gn_bf"] * m, gam["gs_bf"] * m)
+    contact = Spring(kn_c, ks_c, gam["gn_bb"] * m / 2, gam["gs_bb"] * m / 2)
     geo = BondGeometry.of(r, r, p["pb_rmul"])
     kn_b, ks_b = p["pb_kn"] * geo.area, p["pb_ks"] * geo.area
     bond = Spring(kn_b, ks_b, 2 * bn * math.sqrt(m / 2 * kn_b), 2 * bs * math.sqrt(m / 2 * ks_b))

@@ -143,14 +143,11 @@ def deck_variables(p: Mapping[str, Any], packing: Packing, blade_half_width_mm: 
     nsteps = int(math.ceil(travel / (p["speed_m_s"] * dt)))
     every = max(1, nsteps // p["samples"])
     post_sever = int(math.ceil(p["post_sever_mm"] * 1e-3 / (p["speed_m_s"] * dt))) if p["post_sever_mm"] else 0
-    g = physics.gamma_per_mass
     return {
         "skin": p["neighbor_skin"] * p["particle_diameter_mm"] * 1e-3,
         "kn_bb": p["ball_ball_kn"], "kn_bf": p["ball_facet_kn"], "ks_bb": p["ball_ball_ks"],
         "ks_bf": p["ball_facet_ks"],
-        "gn_bb": g(p["beta_n"], p["ball_ball_kn"], m / 2), "gn_bf": g(p["beta_n"], p["ball_facet_kn"], m),
-        "gs_bb": g(p["beta_s"], p["ball_ball_ks"], m / 2),
-        "gs_bf": p["facet_shear_damping"] * g(p["beta_s"], p["ball_facet_ks"], m),
+        **physics.contact_gammas(p, m),
         "mu_bb": p["mu_ball_ball"], "mu": p["mu"], "dt": dt, "speed": p["speed_m_s"],
         "half_length": sim_length_mm(p) * 1e-3 / 2, "clamp_m": p["clamp_mm"] * 1e-3,
         "bond_gap": p["gap"] * p["particle_diameter_mm"] * 1e-3, "pb_rmul": p["pb_rmul"], "pb_kn": q["pb_kn"],
