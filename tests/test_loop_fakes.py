@@ -32,8 +32,9 @@ def fake_f_max(p: Mapping[str, Any], seed: int, noise: float = 0.03) -> float:
 
 
 def fake_simulator(model: Mapping[str, Any], noise: float = 0.03, calls: list | None = None,
-                   fail: Callable[[Mapping[str, Any]], bool] | None = None):
-    """simulate(rows, stage) for run_loop: the fake F_max of each row (model values + the row's keys)."""
+                   fail: Callable[[Mapping[str, Any]], bool] | None = None, seen: list | None = None):
+    """simulate(rows, stage) for run_loop: the fake F_max of each row (model values + the row's keys); ``calls``
+    gets (stage, number of rows) per call, ``seen`` (stage, the rows)."""
 
     def simulate(rows: pd.DataFrame, stage: str) -> pd.DataFrame:
         out = []
@@ -44,6 +45,8 @@ def fake_simulator(model: Mapping[str, Any], noise: float = 0.03, calls: list | 
                         "status": "failed" if bad else "ok"})
         if calls is not None:
             calls.append((stage, len(rows)))
+        if seen is not None:
+            seen.append((stage, rows.copy()))
         return pd.concat([rows.reset_index(drop=True), pd.DataFrame(out)], axis=1)
 
     return simulate

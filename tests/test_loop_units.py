@@ -548,12 +548,20 @@ def test_unresolved_covariate_is_not_tested_nor_simulated_apart_and_not_drawn(tm
 
 # ------------------------------------------------------------------ size and empirical effects in the loop
 def test_loop_finds_a_size_effect(tmp_path, tiny):
-    _, _, model = tiny
+    camp, cfg, model = tiny
+
     def truth(c):
         return fake_f_max({**model, **c, "size_strength_exp": 1.0, "size_ref_mm": 6.0}, 7, noise=0)
 
-    _, j = _run(tmp_path, tiny, [{"diameter_mm": d} for d in (5.0, 6.0, 7.0, 8.0)], truth)
+    seen = []
+    d = make_specimens(tmp_path / "measured", [{"diameter_mm": d} for d in (5.0, 6.0, 7.0, 8.0)], truth)
+    loop.run_loop(camp, d, tmp_path / "out", cfg, simulate=fake_simulator(model, seen=seen))
+    j = json.loads((tmp_path / "out" / "loop" / "loop.json").read_text())
     assert j["structured"] and j["chosen"] == "size" and j["chosen_kind"] == "physical"
+    # at the reference diameter (the model's, 6 mm) the size effect changes no bond: those runs are not made
+    size_runs = [rows for stage, rows in seen if stage == "signature/size" or stage.startswith("strength/")]
+    assert len(size_runs) >= 2 and all(sorted(set(r["diameter_mm"])) == [5.0, 7.0, 8.0] for r in size_runs)
+    assert any(s.startswith("signature/size: not simulated at diameter_mm=6") for s in j["statements"])
     assert j["parameters"]["after"]["size_strength_exp"] == pytest.approx(1.0, abs=0.1)
     assert j["parameters"]["after"]["size_ref_mm"] == 6.0
     assert j["error_after"]["rmse"] < 0.2 * j["error_before"]["rmse"]

@@ -147,12 +147,19 @@ def candidates(model: Mapping[str, Any], names: Sequence[str] | None = None,
     return out
 
 
-def inert(plan: Candidate, conditions: Sequence[Mapping[str, Any]]) -> bool:
-    """True when switching the candidate on at its moderate strength changes no bond at any condition (the
-    effects' combined multipliers and bond options are the same as without it): its signature is exactly 0."""
+def neutral(plan: Candidate, conditions: Sequence[Mapping[str, Any]], strength: float | None = None) -> np.ndarray:
+    """Per condition: True when switching the candidate on (at ``strength``, default its moderate one) changes no
+    bond there (the effects' combined multipliers and bond options are the same as without it), e.g. the size
+    effect at its reference diameter: the run would repeat the baseline's, and its change is exactly 0."""
     from .. import effects
 
-    return all(effects.combine({**c, **plan.values(plan.moderate)}) == effects.combine(c) for c in conditions)
+    s = plan.moderate if strength is None else strength
+    return np.array([effects.combine({**c, **plan.values(s)}) == effects.combine(c) for c in conditions], bool)
+
+
+def inert(plan: Candidate, conditions: Sequence[Mapping[str, Any]]) -> bool:
+    """True when the candidate at its moderate strength is neutral at every condition: its signature is 0."""
+    return bool(neutral(plan, conditions).all())
 
 
 def paired_difference(on: pd.DataFrame, off: pd.DataFrame, feature: str,
@@ -383,5 +390,5 @@ def attribute(r: np.ndarray, v: np.ndarray, df: float, J: np.ndarray | None, sig
                        {k: np.asarray(g) for k, g in signatures.items()}, rp)
 
 
-__all__ = ["DEFAULT_STRENGTH", "Candidate", "candidate", "candidates", "moderate_value", "inert", "paired_difference",
+__all__ = ["DEFAULT_STRENGTH", "Candidate", "candidate", "candidates", "moderate_value", "inert", "neutral", "paired_difference",
            "projector", "CandidateScore", "Attribution", "attribute"]

@@ -18,7 +18,8 @@ import pandas as pd
 
 from ..errors import SpecError, StatsError
 from . import recalibrate as _recalibrate, residuals as _residuals
-from .attribution import Attribution, Candidate, attribute, candidate, candidates, inert, paired_difference
+from .attribution import (Attribution, Candidate, attribute, candidate, candidates, inert, neutral,
+                          paired_difference)
 from .config import LoopConfig
 from .measured import FEATURES, Measured, load_measured
 from .packings import add_packings
@@ -261,17 +262,14 @@ def _signatures(setup: Setup, run: Runner, bl: Baseline,
                 plans: Mapping[str, Candidate]) -> tuple[dict[str, np.ndarray], dict[str, str]]:
     """(signature of each candidate at its moderate strength, {inert candidate: why}); inert candidates change no
     bond at any condition and are not simulated (signature 0)."""
-    cfg, base, fixed = setup.cfg, run.base, run.fixed
-    conds = [{**base, **fixed, **cv} for cv in run.conditions]
+    conds = [{**run.base, **run.fixed, **cv} for cv in run.conditions]
     idle = {n: "no effect at these conditions: switched on, it changes no bond at any condition (e.g. every "
                "condition at its reference); not simulated" for n, p in plans.items() if inert(p, conds)}
     live = {n: p for n, p in plans.items() if n not in idle}
     signatures = {n: np.zeros(len(setup.labels)) for n in idle}
-    if live:
-        sig = run("signature", [({"candidate": n}, p.values(p.moderate)) for n, p in live.items()], setup.sig_seeds)
-        signatures.update({n: paired_difference(sig[sig["candidate"] == n], bl.table, cfg.feature, setup.labels)
-                           for n in live})
-    elif not plans:
+    for n, p in live.items():
+        signatures[n] = _paired_run(setup, run, bl, f"signature/{n}", {"candidate": n}, p, p.moderate)
+    if not plans:
         run.journal.statements.append("no candidate effects (all already on in the model, or none listed)")
     return {n: signatures[n] for n in plans}, idle
 
@@ -373,17 +371,30 @@ def _strength_response(setup: Setup, run: Runner, bl: Baseline, plan: Candidate,
                        extra: Sequence[float]) -> StrengthResponse:
     """The simulated feature at every condition against the effect's strength: off (the baseline), moderate (its
     signature) and each extra strength (paired to the baseline seeds)."""
-    cfg, sbar = setup.cfg, bl.primary.simulated
-    table: Any  # a DataFrame; None only when extra is empty, and then unread
-    table = run("strength", [({"strength": float(s)}, plan.values(s)) for s in extra], setup.sig_seeds) \
-        if extra else None
+    sbar = bl.primary.simulated
     grid, values = [plan.off, plan.moderate], [sbar, sbar + g_mod]
     for s in extra:
-        d = paired_difference(table[np.isclose(table["strength"].astype(float), s)], bl.table, cfg.feature,
-                              setup.labels)
         grid.append(float(s))
-        values.append(sbar + d)
+        values.append(sbar + _paired_run(setup, run, bl, f"strength/{s:g}", {"strength": float(s)}, plan, s))
     return StrengthResponse(tuple(grid), np.vstack(values))
+
+
+def _paired_run(setup: Setup, run: Runner, bl: Baseline, name: str, tag: dict[str, Any], plan: Candidate,
+                strength: float) -> np.ndarray:
+    """The candidate at ``strength`` on the signature seeds, as its change from the baseline per condition (paired
+    seeds); not simulated where it is neutral (e.g. the size effect at its reference diameter): 0 there."""
+    conds = [{**run.base, **run.fixed, **cv} for cv in run.conditions]
+    skip = neutral(plan, conds, strength)
+    if skip.all():
+        return np.zeros(len(skip))
+    if skip.any():
+        where = ", ".join(lab for lab, k in zip(setup.labels, skip) if k)
+        run.journal.statements.append(f"{name}: not simulated at {where}, where it changes no bond (the baseline "
+                                      f"runs stand for it; change 0)")
+    seeds = {i: setup.sig_seeds for i in range(len(setup.labels)) if not skip[i]}
+    table = run(name.split("/")[0], [(tag, plan.values(strength))], seeds, name=name)
+    d = paired_difference(table, bl.table, setup.cfg.feature, setup.labels)
+    return np.where(skip, 0.0, d)
 
 
 def _confirmed(setup: Setup, run: Runner, bl: Baseline, plan: Candidate, rec: Recalibration,
