@@ -287,8 +287,7 @@ def _attribute_empirical(setup: Setup, run: Runner, bl: Baseline, J: np.ndarray 
     cov, plan = emp
     xs = setup.meas.conditions[cov].astype(float).to_numpy()
     run = dataclasses.replace(run, conditions=[{**cv, "empirical_x": float(x)} for cv, x in zip(run.conditions, xs)])
-    et = run("empirical", [({"candidate": plan.name}, plan.values(plan.moderate))], setup.sig_seeds)
-    g = paired_difference(et, bl.table, cfg.feature, setup.labels)
+    g = _paired_run(setup, run, bl, "empirical", {"candidate": plan.name}, plan, plan.moderate)
     ea = attribute(primary.r, primary.noise.v, primary.noise.df, J, {plan.name: g}, {plan.name: plan}, sig_var,
                    bl.primary_tests.structured, cfg.alpha, cfg.ambiguity_margin)
     score = ea.candidates[0]
