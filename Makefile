@@ -94,9 +94,9 @@ paper-ci:
 paper:
 	$(MAKE) workflow CAMPAIGN=campaigns/zheng2021_campaign.toml WF=$(OUT)/paper
 
-## The loop on the paper's Table 8 (docs/loop.md section 6): calibrate at 15 mm, then the loop (about 1.5 h on 2 cores).
+## The loop on the paper's Table 8 (docs/loop.md section 6): the model calibrated at 15 mm on carved packings, 8 packings
+## per diameter, attribution, the chosen effect re-calibrated (about 100 runs, 2 h on 2 cores).
 paper-loop: setup
-	$(CALIB) calibrate campaigns/loop_paper.toml --out $(OUT)/paper-loop --budget 10 --n-init 4 --quiet
 	$(CALIB) loop campaigns/loop_paper.toml --out $(OUT)/paper-loop --quiet
 
 paper-tables: setup
