@@ -390,5 +390,5 @@ def attribute(r: np.ndarray, v: np.ndarray, df: float, J: np.ndarray | None, sig
                        {k: np.asarray(g) for k, g in signatures.items()}, rp)
 
 
-__all__ = ["DEFAULT_STRENGTH", "Candidate", "candidate", "candidates", "moderate_value", "inert", "neutral", "paired_difference",
-           "projector", "CandidateScore", "Attribution", "attribute"]
+__all__ = ["DEFAULT_STRENGTH", "Candidate", "candidate", "candidates", "moderate_value", "inert", "neutral",
+           "paired_difference", "projector", "CandidateScore", "Attribution", "attribute"]
