@@ -100,7 +100,8 @@ def block_count(g: BlockGeometry) -> int:
 
 class _Overlap:
     """E(x) = sum (r_i + r_j - |x_ij|)^2 / 2 over overlapping pairs (minimum image) and its gradient; the pair list
-    is rebuilt (with a skin of 0.3 d_max) whenever a particle has moved more than half the skin."""
+    is rebuilt (with a skin of 0.3 d_max) whenever a particle has moved more than half the skin. While a list
+    stands no pair can change its periodic image, so each pair's image shift is fixed when the list is built."""
 
     def __init__(self, radius: np.ndarray, box: np.ndarray):
         self.radius, self.box = radius, box
@@ -109,27 +110,30 @@ class _Overlap:
         self.max_overlap = math.inf
 
     def _pairs(self, x: np.ndarray) -> None:
-        moved = (x - self.ref + self.box / 2) % self.box - self.box / 2 if self.ref is not None else None
-        if moved is None or np.abs(moved).max() > self.skin / 2:
-            tree = cKDTree(x % self.box, boxsize=self.box)
-            self.pairs = tree.query_pairs(2 * float(self.radius.max()) + self.skin, output_type="ndarray")
-            self.rsum = self.radius[self.pairs[:, 0]] + self.radius[self.pairs[:, 1]]
-            self.ref = x.copy()
+        if self.ref is not None and np.abs(x - self.ref).max() <= self.skin / 2:
+            return
+        tree = cKDTree(x % self.box, boxsize=self.box)
+        pairs = tree.query_pairs(2 * float(self.radius.max()) + self.skin, output_type="ndarray")
+        self.i, self.j = pairs[:, 0], pairs[:, 1]
+        self.shift = -self.box * np.round((x[self.j] - x[self.i]) / self.box)
+        self.rsum = self.radius[self.i] + self.radius[self.j]
+        self.ref = x.copy()
 
     def __call__(self, v: np.ndarray) -> tuple[float, np.ndarray]:
         x = v.reshape(-1, 3)
         self._pairs(x)
-        i, j = self.pairs[:, 0], self.pairs[:, 1]
-        d = x[j] - x[i]
-        d -= self.box * np.round(d / self.box)
+        d = x[self.j] - x[self.i]
+        d += self.shift
         r = np.sqrt(np.einsum("ij,ij->i", d, d))
         ov = self.rsum - r
-        m = ov > 0
-        ov, d, r, i, j = ov[m], d[m], r[m], i[m], j[m]
+        m = np.flatnonzero(ov > 0)
+        ov, d, r, i, j = ov[m], d[m], r[m], self.i[m], self.j[m]
         self.max_overlap = float(ov.max()) if len(ov) else 0.0
         f = (ov / r)[:, None] * d  # dE/dx_i = +f, dE/dx_j = -f
         n = len(x)
-        grad = np.column_stack([np.bincount(i, f[:, c], n) - np.bincount(j, f[:, c], n) for c in range(3)])
+        grad = np.empty((n, 3))
+        for c in range(3):
+            grad[:, c] = np.bincount(i, f[:, c], n) - np.bincount(j, f[:, c], n)
         return 0.5 * float(ov @ ov), grad.ravel()
 
 

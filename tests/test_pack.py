@@ -118,3 +118,35 @@ def test_packings_of_a_campaign_are_computed_in_parallel_and_equal_serial(tiny_s
     assert len(list((tmp_path / "par" / "packings").glob("block-*/block.json"))) == 2
     for a, b in zip(par, ser):
         assert np.array_equal(a.x, b.x) and a.info == b.info
+
+
+def _brute_overlap(x, radius, box):
+    """E and dE/dx by a loop over every pair at its minimum image."""
+    e, grad = 0.0, np.zeros_like(x)
+    for a, b in itertools.combinations(range(len(x)), 2):
+        d = x[b] - x[a]
+        d -= box * np.round(d / box)
+        r = np.linalg.norm(d)
+        ov = radius[a] + radius[b] - r
+        if ov > 0:
+            e += ov ** 2 / 2
+            grad[a] += ov / r * d
+            grad[b] -= ov / r * d
+    return e, grad
+
+
+def test_block_overlap_energy_matches_a_pairwise_loop_through_list_rebuilds():
+    """The block minimiser's energy and gradient (pair list with skin, fixed image shifts) equal a brute-force
+    minimum-image sum, across the periodic boundary and after moves that force the list to be rebuilt."""
+    rng = np.random.default_rng(7)
+    box = np.array([5e-3, 4e-3, 4e-3])
+    radius = rng.choice([0.45e-3, 0.5e-3, 0.55e-3], 150)
+    x = rng.random((150, 3)) * box
+    energy = block._Overlap(radius, box)
+    for step in range(4):
+        e, g = energy(x.ravel())
+        e_ref, g_ref = _brute_overlap(x, radius, box)
+        assert e == pytest.approx(e_ref, rel=1e-12) and e_ref > 0
+        assert np.allclose(g.reshape(-1, 3), g_ref, rtol=1e-10, atol=1e-18)
+        assert energy.max_overlap > 0
+        x = x + rng.normal(0, 0.2e-3 * step, x.shape)  # step 0 keeps the list; larger moves rebuild it
