@@ -214,6 +214,9 @@ def test_candidate_plans_and_moderate_values(tiny):
     # the fractional rind instead of the thickness: the thickness is not switched on as well
     fr = att.candidates(model, ["rind"], {"rind": {"on": {"rind_fraction": 0.1}}})[0]
     assert fr.on_values == {"rind_fraction": 0.1}
+    # a measured rind thickness (a mapped covariate) is the data's, per condition: the candidate leaves it alone
+    meas = att.candidates(model, ["rind"], measured={"rind_thickness_mm", "diameter_mm"})[0]
+    assert meas.on_values == {} and meas.values(5.0) == {"rind_strength_mul": 5.0}
     with pytest.raises(SpecError, match="'empirical' is not a candidate"):
         att.candidates(model, names=["empirical"])
     assert "moisture" not in {c.name for c in att.candidates({**model, "moisture_strength_slope": -0.01})}

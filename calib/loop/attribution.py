@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any, Mapping, Sequence
+from typing import Any, Collection, Mapping, Sequence
 
 import numpy as np
 import pandas as pd
@@ -94,9 +94,11 @@ class Candidate:
 
 
 def candidate(effect, model: Mapping[str, Any], strength: str | None = None, moderate: float | None = None,
-              on: Mapping[str, float] | None = None) -> Candidate:
+              on: Mapping[str, float] | None = None, measured: Collection[str] = ()) -> Candidate:
     """The candidate plan of one calib.effects Effect: its anchors (reference parameters) at the model's value of
-    their spec key, so the calibrated condition is unchanged; every other parameter keeps the model's value."""
+    their spec key, so the calibrated condition is unchanged; every other parameter keeps the model's value. A
+    switch that the measured conditions set (``measured``: e.g. a measured rind_thickness_mm) is theirs, per
+    condition: the candidate does not set it."""
     strength = strength or DEFAULT_STRENGTH.get(effect.name, effect.switches[0])
     if strength not in effect.parameters:
         raise SpecError(f"[loop.effect.{effect.name}].strength {strength!r} is not a parameter of the effect "
@@ -106,7 +108,7 @@ def candidate(effect, model: Mapping[str, Any], strength: str | None = None, mod
     on = dict(on or {})
     on_values: dict[str, float] = {ref: float(model[key]) for ref, key in effect.anchors.items()
                                    if ref != strength and key in model}
-    if strength not in effect.switches and not any(sw in on for sw in effect.switches):
+    if strength not in effect.switches and not any(sw in on or sw in measured for sw in effect.switches):
         sw = effect.switches[0]  # e.g. rind: the multiplier acts only inside a shell of some thickness
         on_values[sw] = moderate_value(*effect.parameters[sw])
     for key, val in on.items():
@@ -123,8 +125,10 @@ def candidate(effect, model: Mapping[str, Any], strength: str | None = None, mod
 
 
 def candidates(model: Mapping[str, Any], names: Sequence[str] | None = None,
-               overrides: Mapping[str, Mapping[str, Any]] | None = None) -> list[Candidate]:
-    """Candidate plans for the physical effects of calib.effects.registry() (all of them unless ``names``)."""
+               overrides: Mapping[str, Mapping[str, Any]] | None = None,
+               measured: Collection[str] = ()) -> list[Candidate]:
+    """Candidate plans for the physical effects of calib.effects.registry() (all of them unless ``names``);
+    ``measured``: the spec keys the measured conditions set."""
     from .. import effects
 
     reg = effects.registry()
@@ -143,7 +147,7 @@ def candidates(model: Mapping[str, Any], names: Sequence[str] | None = None,
         if n in active:
             continue  # already in the model: not a candidate
         o = dict((overrides or {}).get(n, {}))
-        out.append(candidate(reg[n], model, o.get("strength"), o.get("moderate"), o.get("on")))
+        out.append(candidate(reg[n], model, o.get("strength"), o.get("moderate"), o.get("on"), measured))
     return out
 
 

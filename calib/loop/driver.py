@@ -246,7 +246,8 @@ def _attribute(setup: Setup, run: Runner, bl: Baseline,
     """Every candidate effect's signature, scored against the residual; the empirical effect when no physical
     one can be selected. Returns the Runner to simulate on (with empirical_x when the empirical one was tried)."""
     cfg, primary = setup.cfg, bl.primary
-    plans = {c.name: c for c in candidates(setup.base, cfg.effects or None, cfg.effect_overrides)}
+    measured_keys = {k for cv in run.conditions for k in cv}
+    plans = {c.name: c for c in candidates(setup.base, cfg.effects or None, cfg.effect_overrides, measured_keys)}
     signatures, idle = _signatures(setup, run, bl, plans)
     cv_s = primary.noise.cv_s if math.isfinite(primary.noise.cv_s) else 0.0
     sig_var = 2 * cv_s ** 2 * primary.simulated ** 2 / len(setup.sig_seeds)

@@ -1,7 +1,8 @@
 """Residuals of the calibrated model at every measured condition, and tests of their structure.
 
-Covariates map to spec keys (``CovariateMap``): diameter_mm -> diameter_mm, moisture_pct -> moisture_pct and
-blade_speed_mm_min -> loading_rate_mm_min (the measured loading rate, which the rate effect uses) by default;
+Covariates map to spec keys (``CovariateMap``) by default: diameter_mm -> diameter_mm, moisture_pct -> moisture_pct,
+blade_speed_mm_min -> loading_rate_mm_min (the measured loading rate, which the rate effect uses), and a measured
+rind_thickness_mm -> rind_thickness_mm (the rind effect's shell, which its candidate then leaves to the data);
 blade_speed_mm_min -> speed_m_s (x 1/60000) only when the user asks, because the DEM blade speed is not the test
 speed (it is raised to keep runs short, within the quasi-static range). A covariate that varies below its resolution
 (calib.loop.measured) is simulated at its mean over the conditions and is not tested.
@@ -35,7 +36,7 @@ from ..errors import InputError, SpecError
 from .measured import LABELS, Measured
 
 DEFAULT_MAP = {"diameter_mm": ("diameter_mm", 1.0), "moisture_pct": ("moisture_pct", 1.0),
-               "blade_speed_mm_min": ("loading_rate_mm_min", 1.0)}
+               "blade_speed_mm_min": ("loading_rate_mm_min", 1.0), "rind_thickness_mm": ("rind_thickness_mm", 1.0)}
 KNOWN_FACTORS = {("blade_speed_mm_min", "speed_m_s"): 1.0 / 60000.0}
 
 
