@@ -18,7 +18,7 @@ fixture rests on the specimen's own lowest and highest points (`Packing.z_extent
 The cell side and period are whole numbers of dp (c = floor(d/dp + 1/2) + 1 >= d/dp + 1/2, P likewise from L), so
 straws whose diameters differ by caliper jitter share blocks (and, for one seed, the same particles: common random numbers). A block is computed once
 and cached under $CALIB_CACHE/packings/<key>/ (the key hashes the method, the block's geometry and index, and the
-numpy/scipy versions that compute it).
+numpy/scipy versions and the BLAS kernels that compute it).
 """
 from __future__ import annotations
 
@@ -78,9 +78,22 @@ class BlockGeometry:
     def key(self) -> str:
         text = json.dumps({"method": METHOD, "fraction": BLOCK_FRACTION, "cells": CELLS, "dp": self.dp,
                            "spread": self.spread, "cell_dp": self.cell_dp, "period_dp": self.period_dp,
-                           "index": self.index, "numpy": np.__version__, "scipy": scipy.__version__},
+                           "index": self.index, "numpy": np.__version__, "scipy": scipy.__version__,
+                           "blas": blas_kernels()},
                           sort_keys=True)
         return "block-" + hashlib.sha256(text.encode()).hexdigest()[:20]
+
+
+@lru_cache(maxsize=1)
+def blas_kernels() -> tuple[str, ...]:
+    """The BLAS libraries numpy and scipy loaded, with their kernel: the kernel orders BLAS's sums, and so which
+    block the minimisation reaches (calib/__init__.py fixes OpenBLAS's)."""
+    from threadpoolctl import threadpool_info
+
+    import scipy.optimize  # noqa: F401  (loads scipy's BLAS)
+
+    return tuple(sorted({f"{i.get('internal_api')}-{i.get('version')}-{i.get('architecture')}"
+                         for i in threadpool_info() if i.get("user_api") == "blas"}))
 
 
 def block_radii(g: BlockGeometry, n: int, rng: np.random.Generator) -> np.ndarray:

@@ -593,3 +593,27 @@ def test_structure_no_library_effect_explains_is_fitted_empirically(tmp_path, ti
     calls.clear()
     _, j2 = _run(tmp_path / "off", tiny, conds, truth, cfg=off, calls=calls)
     assert j2["chosen"] is None and "empirical" not in {s for s, _ in calls}
+
+
+def test_a_weak_signature_is_probed_again_at_the_end_of_its_range(tmp_path, tiny):
+    """With 15 % packing scatter and one signature seed, the rate effect's signature at its moderate strength (0.075)
+    does not stand out of the replicate noise; calib simulates it again at 0.3, the end of its declared range, where
+    it does, and chooses it."""
+    camp, cfg, model = tiny
+    conds = [{"diameter_mm": 6.0, "blade_speed_mm_min": v} for v in (6.0, 60.0, 600.0)]
+    truth = lambda c: fake_f_max({**model, "loading_rate_mm_min": c["blade_speed_mm_min"],  # noqa: E731
+                                  "rate_exponent": 0.15}, 7, noise=0)
+    d = make_specimens(tmp_path / "measured", conds, truth)
+    seen: list = []
+    loop.run_loop(camp, d, tmp_path / "out", cfg, simulate=fake_simulator(model, noise=0.15, seen=seen))
+    j = json.loads((tmp_path / "out" / "loop" / "loop.json").read_text())
+    stages = [s for s, _ in seen]
+    assert "signature/rate" in stages and "signature/rate/far" in stages
+    far = next(rows for s, rows in seen if s == "signature/rate/far")
+    assert set(far["rate_exponent"]) == {0.3}
+    assert any("rate: its signature at rate_exponent = 0.075 was not distinct from replicate noise" in s
+               and "simulated again at 0.3" in s for s in j["statements"])
+    rate = next(c for c in j["candidates"] if c["name"] == "rate")
+    assert rate["testable"] and j["chosen"] == "rate" and j["parameters"]["effect"]["moderate"] == 0.3
+    # one signature packing: its paired change carries that packing's level (15 % scatter), so the fit is ~0.19
+    assert 0.12 < j["parameters"]["after"]["rate_exponent"] < 0.22

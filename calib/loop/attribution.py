@@ -88,6 +88,12 @@ class Candidate:
             return (self.low, self.off)
         return (self.low, self.high)
 
+    @property
+    def far(self) -> float:
+        """The end of the declared range on the moderate strength's side of off: the strongest probe."""
+        lo, hi = self.domain
+        return max(lo, hi) if self.moderate > self.off else min(lo, hi)
+
     def to_dict(self) -> dict[str, Any]:
         return {"name": self.name, "kind": self.kind, "strength": self.strength, "off": self.off,
                 "range": [self.low, self.high], "moderate": self.moderate, "on_values": dict(self.on_values)}
@@ -168,13 +174,20 @@ def inert(plan: Candidate, conditions: Sequence[Mapping[str, Any]]) -> bool:
 
 def paired_difference(on: pd.DataFrame, off: pd.DataFrame, feature: str,
                       conditions: Sequence[str]) -> np.ndarray:
-    """Per condition: mean over common seeds of on - off (common random numbers); unpaired means otherwise."""
+    """Per condition: the change from ``off`` to ``on`` at the level of off's mean, s_off * mean_k(on_k / off_k - 1)
+    over the seeds both have (common random numbers); the difference of the means where they share none.
+
+    Relative, because the effects scale bond stiffness and strength and a packing's F_max scales with them: a
+    packing 15 % stronger than the mean changes 15 % more, so the paired ratio, not the paired difference, is what
+    carries from the signature seeds to the mean."""
     out = np.full(len(conditions), math.nan)
     for i, c in enumerate(conditions):
         a = on[(on["condition"] == c) & (on["status"] != "failed")].set_index("seed")[feature]
         b = off[(off["condition"] == c) & (off["status"] != "failed")].set_index("seed")[feature]
         common = a.index.intersection(b.index)
-        if len(common):
+        if len(common) and (b[common] > 0).all():
+            out[i] = float(b.mean() * (a[common] / b[common] - 1).mean())
+        elif len(common):
             out[i] = float((a[common] - b[common]).mean())
         elif len(a) and len(b):
             out[i] = float(a.mean() - b.mean())

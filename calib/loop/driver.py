@@ -18,7 +18,7 @@ import pandas as pd
 
 from ..errors import SpecError, StatsError
 from . import recalibrate as _recalibrate, residuals as _residuals
-from .attribution import (Attribution, Candidate, attribute, candidate, candidates, inert, neutral,
+from .attribution import (Attribution, Candidate, CandidateScore, attribute, candidate, candidates, inert, neutral,
                           paired_difference)
 from .config import LoopConfig
 from .measured import FEATURES, Measured, load_measured
@@ -251,8 +251,17 @@ def _attribute(setup: Setup, run: Runner, bl: Baseline,
     signatures, idle = _signatures(setup, run, bl, plans)
     cv_s = primary.noise.cv_s if math.isfinite(primary.noise.cv_s) else 0.0
     sig_var = 2 * cv_s ** 2 * primary.simulated ** 2 / len(setup.sig_seeds)
-    attribution = attribute(primary.r, primary.noise.v, primary.noise.df, J, signatures, plans, sig_var,
-                            bl.primary_tests.structured, cfg.alpha, cfg.ambiguity_margin, idle)
+
+    def score() -> Attribution:
+        return attribute(primary.r, primary.noise.v, primary.noise.df, J, signatures, plans, sig_var,
+                         bl.primary_tests.structured, cfg.alpha, cfg.ambiguity_margin, idle)
+
+    attribution = score()
+    if bl.primary_tests.structured:
+        weak = [c for c in attribution.candidates if _too_weak(c, plans[c.name])]
+        for c in weak:
+            plans[c.name], signatures[c.name] = _probe_far(setup, run, bl, plans[c.name], c)
+        attribution = score() if weak else attribution
     run.journal.statements.extend(attribution.statements)
     if bl.primary_tests.structured and cfg.empirical and not any(c.selectable for c in attribution.candidates):
         return _attribute_empirical(setup, run, bl, J, sig_var, attribution, plans)
@@ -275,6 +284,26 @@ def _signatures(setup: Setup, run: Runner, bl: Baseline,
     return {n: signatures[n] for n in plans}, idle
 
 
+def _too_weak(score: CandidateScore, plan: Candidate) -> bool:
+    """A simulated signature (not absorbed by re-calibration) that did not stand out of the replicate noise at the
+    moderate strength, where a stronger probe inside the declared range is left."""
+    return (math.isfinite(score.signature_p) and not score.testable and score.signature_norm > 0
+            and not math.isclose(plan.far, plan.moderate))
+
+
+def _probe_far(setup: Setup, run: Runner, bl: Baseline, plan: Candidate, score: CandidateScore,
+               name: str | None = None) -> tuple[Candidate, np.ndarray]:
+    """The candidate simulated again at the far end of its declared range, which becomes its probe strength: a
+    signature too small for the replicate noise at the moderate strength is measured where it is largest (the
+    paired noise stays the same)."""
+    far = dataclasses.replace(plan, moderate=plan.far)
+    g = _paired_run(setup, run, bl, name or f"signature/{plan.name}/far", {"candidate": plan.name}, far, far.moderate)
+    run.journal.statements.append(
+        f"{plan.name}: its signature at {plan.strength} = {plan.moderate:g} was not distinct from replicate noise "
+        f"(p {score.signature_p:.2g}); simulated again at {far.moderate:g}, the end of its declared range")
+    return far, g
+
+
 def _attribute_empirical(setup: Setup, run: Runner, bl: Baseline, J: np.ndarray | None, sig_var: np.ndarray,
                          attribution: Attribution,
                          plans: dict[str, Candidate]) -> tuple[Attribution, dict[str, Candidate], Runner]:
@@ -291,6 +320,10 @@ def _attribute_empirical(setup: Setup, run: Runner, bl: Baseline, J: np.ndarray 
     g = _paired_run(setup, run, bl, "empirical", {"candidate": plan.name}, plan, plan.moderate)
     ea = attribute(primary.r, primary.noise.v, primary.noise.df, J, {plan.name: g}, {plan.name: plan}, sig_var,
                    bl.primary_tests.structured, cfg.alpha, cfg.ambiguity_margin)
+    if _too_weak(ea.candidates[0], plan):
+        plan, g = _probe_far(setup, run, bl, plan, ea.candidates[0], "empirical/far")
+        ea = attribute(primary.r, primary.noise.v, primary.noise.df, J, {plan.name: g}, {plan.name: plan}, sig_var,
+                       bl.primary_tests.structured, cfg.alpha, cfg.ambiguity_margin)
     score = ea.candidates[0]
     what = _empirical_statement(cov, plan, score, ea.chosen)
     run.journal.statements.append(what)

@@ -1,0 +1,158 @@
+"""The loop on lab-like twins (real engine, tiny straw of campaigns/loop_tiny.toml): every specimen its own packing.
+
+A lab-like twin is made the way a lab makes data: each specimen is its own straw (its own packing seed, never one of
+the seeds calib simulates with), its caliper diameter jitters around the nominal 6 mm (sd 0.02 mm, read to 0.01 mm),
+and its whole curve carries a lognormal 3 % instrument scatter on top of the packing-to-packing scatter (about 9 %).
+The engine makes the data with an effect calib is not told about; calib gets the specimen files and the model
+without the effect, adds packings on demand (a budget of 3 per condition), and must:
+- moisture (moisture_strength_slope -0.06 /% at 10 / 17 / 30 %): choose moisture;
+- rate (rate_exponent 0.2 at 6 / 60 / 600 mm/min, the blade_speed_mm_min column): choose rate;
+- rind (strength x 6 in a shell of the measured rind_thickness_mm, 0.6 / 1.2 / 2.4 mm): choose rind;
+- internode (strength x 1.6 / 1.25 / 1.0 / 0.8 at internodes 1-4, a covariate no library effect follows): say the
+  residual is structured along internode and no library effect explains it, and fit the empirical effect;
+- scatter only: choose none and state what it could have detected;
+and, where it chooses, the error of the confirmation runs must fall below the error before.
+
+Engine cost per twin (3 conditions; internode 4): 3 x 4 truth runs + 3 x 3 baseline + 9 packings + 3 sensitivity +
+signatures + strengths + confirmations, about 45 tiny runs; the five twins about 230. Set CALIB_LOOP_TEST_STORE to
+keep the runs between sessions.
+"""
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+from pathlib import Path
+from typing import Any, Mapping
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from calib import loop, seeds
+from calib.loop.measured import write_specimens
+from calib.simulate import force_table
+
+ROOT = Path(__file__).resolve().parents[1]
+SPEC = ROOT / "campaigns" / "loop_tiny.toml"
+N_SPECIMENS = 4
+CURVE_SCATTER = 0.03
+CALIPER_SD_MM = 0.02
+BUDGET = 3  # packings on demand per condition
+pytestmark = pytest.mark.engine
+
+# name: (covariate column, its values, the spec values of each condition's truth, specimen seed base)
+TWINS: dict[str, tuple[str, tuple[float, ...], Any, int]] = {
+    "moisture": ("moisture_pct", (10.0, 17.0, 30.0),
+                 lambda x: {"moisture_pct": x, "moisture_strength_slope": -0.06}, 100),
+    "rate": ("blade_speed_mm_min", (6.0, 60.0, 600.0), lambda x: {"loading_rate_mm_min": x, "rate_exponent": 0.2},
+             200),
+    "rind": ("rind_thickness_mm", (0.6, 1.2, 2.4), lambda x: {"rind_thickness_mm": x, "rind_strength_mul": 6.0},
+             500),
+    "internode": ("internode", (1.0, 2.0, 3.0, 4.0),
+                  lambda x: {"pb_strength_mul": {1.0: 1.6, 2.0: 1.25, 3.0: 1.0, 4.0: 0.8}[x]}, 300),
+    "none": ("moisture_pct", (10.0, 17.0, 30.0), lambda x: {"moisture_pct": x}, 400),
+}
+
+
+def lab_twin(camp, name: str, folder: Path, store: Path) -> tuple[Path, int]:
+    """The specimen folder of twin `name` (made with the engine) and the number of truth runs it took."""
+    col, values, truth, base = TWINS[name]
+    g = seeds.rng(base, f"twin-{name}")
+    rows, meta = [], []
+    for ci, x in enumerate(values):
+        for j in range(N_SPECIMENS):
+            d = round(6.0 + CALIPER_SD_MM * float(g.standard_normal()), 2)
+            rows.append({"seed": base + N_SPECIMENS * ci + j + 1, "diameter_mm": d, **truth(x)})
+            meta.append({"specimen": f"{name}-{ci + 1}-{j + 1}", "diameter_mm": d, "moisture_pct": 17.2,
+                         "blade_speed_mm_min": 60.0, "variety": "tiny", col: x,
+                         "scale": float(np.exp(CURVE_SCATTER * g.standard_normal()))})
+    from calib.stages.workflow import simulate_rows
+
+    runs = simulate_rows(camp, pd.DataFrame(rows), f"truth-{name}", folder / "truth", {}, 2, store, True)
+    assert (runs["status"] != "failed").all(), runs["reason"].tolist()
+    curves = {}
+    for m, (_, r) in zip(meta, runs.iterrows()):
+        rd = Path(r["run_dir"])
+        ft = force_table(rd, json.loads((rd / "params.json").read_text()))
+        ft = ft[ft["displacement_mm"] >= 0][["displacement_mm", "force_N"]].reset_index(drop=True)
+        curves[m["specimen"]] = ft.assign(force_N=ft["force_N"] * m["scale"])
+    table = pd.DataFrame(meta).drop(columns="scale")
+    return write_specimens(folder / "measured", table, curves), len(rows)
+
+
+@pytest.fixture(scope="module")
+def twin(tmp_path_factory):
+    """twin(name) -> (LoopResult, loop.json, truth runs), each twin made and looped once per session."""
+    from calib.stages.run import default_store
+
+    store = Path(os.environ.get("CALIB_LOOP_TEST_STORE") or default_store())
+    camp, cfg = loop.load(SPEC)
+    cfg = dataclasses.replace(cfg, packing_budget=None, max_packings=len(cfg.seeds) + BUDGET)
+    done: dict[str, tuple[Any, Mapping[str, Any], int]] = {}
+
+    def get(name: str):
+        if name not in done:
+            tmp = tmp_path_factory.mktemp(f"twin_{name}")
+            data, n_truth = lab_twin(camp, name, tmp, store)
+            res = loop.run_loop(camp, data, tmp / "out", cfg, n_jobs=2, store=store, quiet=True)
+            done[name] = (res, json.loads((tmp / "out" / "loop" / "loop.json").read_text()), n_truth)
+        return done[name]
+
+    return get
+
+
+def _confirmed_error_falls(j: Mapping[str, Any]) -> None:
+    before, confirmed = j["error_before"], j["error_after"]["simulated"]
+    assert confirmed["rmse"] < 0.6 * before["rmse"]
+    assert max(abs(c["relative_error"]) for c in confirmed["per_condition"]) < \
+        max(abs(c["relative_error"]) for c in before["per_condition"])
+
+
+def _packings_added(j: Mapping[str, Any], n_conditions: int) -> None:
+    pk = j["packings"]
+    assert pk["runs"] > 0 and pk["runs"] <= BUDGET * n_conditions
+    assert pk["stopped"] in ("met", "max_packings")
+
+
+def test_lab_twin_moisture_is_found(twin):
+    _, j, _ = twin("moisture")
+    assert j["structured"] is True and j["chosen"] == "moisture"
+    assert -0.2 <= j["parameters"]["after"]["moisture_strength_slope"] < 0
+    _packings_added(j, 3)
+    _confirmed_error_falls(j)
+    st = " ".join(j["statements"])
+    assert "diameter_mm" in st and "not tested" in st  # caliper jitter below the resolution
+
+
+def test_lab_twin_rate_follows_the_test_speed(twin):
+    _, j, _ = twin("rate")
+    assert j["structured"] is True and j["chosen"] == "rate"
+    assert 0 < j["parameters"]["after"]["rate_exponent"] <= 0.3
+    assert "is the loading rate loading_rate_mm_min" in " ".join(j["statements"])
+    _confirmed_error_falls(j)
+
+
+def test_lab_twin_rind_is_found_from_the_measured_thickness(twin):
+    _, j, _ = twin("rind")
+    assert j["structured"] is True and j["chosen"] == "rind"
+    assert 1 < j["parameters"]["after"]["rind_strength_mul"] <= 20
+    assert "rind_thickness_mm" not in j["parameters"]["effect"]["on_values"]  # the shell is the measured one
+    _confirmed_error_falls(j)
+
+
+def test_lab_twin_unrepresentable_effect_is_fitted_empirically(twin):
+    _, j, _ = twin("internode")
+    assert j["structured"] is True
+    t = next(t for t in j["covariate_tests"] if t["feature"] == "f_max_N" and t["covariate"] == "internode")
+    assert t["p_holm"] < 0.05 and t["slope"] < 0  # later internodes weaker than simulated
+    assert j["chosen_kind"] == "empirical" and j["chosen"] == "empirical"
+    assert not any(c["selectable"] for c in j["candidates"] if c["name"] != "empirical")
+    assert any("structured along internode and no library effect explains it" in s for s in j["statements"])
+    _confirmed_error_falls(j)
+
+
+def test_lab_twin_scatter_only_selects_none(twin):
+    _, j, _ = twin("none")
+    assert j["structured"] is False and j["chosen"] is None and j["candidates"] == []
+    assert j["power"] and "would be missed" in " ".join(j["statements"])
