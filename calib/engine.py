@@ -10,7 +10,10 @@ import hashlib
 import os
 import shutil
 import subprocess
+import tempfile
+from contextlib import contextmanager
 from pathlib import Path
+from typing import Iterator
 
 from .errors import EngineError
 
@@ -29,6 +32,17 @@ def liggghts_exe() -> Path:
     if not exe or not Path(exe).exists():
         raise EngineError(f"LIGGGHTS not found (no 'liggghts' on PATH, CALIB_LIGGGHTS unset): {INSTALL_HINT}")
     return Path(exe)
+
+
+@contextmanager
+def private_mpi_session() -> Iterator[dict[str, str]]:
+    """The environment for one engine process, with an Open MPI session directory of its own.
+
+    Every LIGGGHTS process is an MPI singleton; by default they all create /tmp/ompi.<host>.<uid>, and Open MPI 4
+    fails MPI_Init ("A call to mkdir was unable to create the desired directory ... File exists") when two create it
+    at the same moment (open-mpi/ompi#8510). A private orte_tmpdir_base removes the shared directory."""
+    with tempfile.TemporaryDirectory(prefix="calib-mpi-") as d:
+        yield {**os.environ, "OMPI_MCA_orte_tmpdir_base": d}
 
 
 def _source_hash(extra_flags: tuple[str, ...] = ()) -> str:

@@ -263,11 +263,11 @@ def grow_settle_packing(p: Mapping[str, Any], cache: Path | None = None) -> Pack
         write_stl(box(-params["box_r"], params["box_r"], -params["box_r"], params["box_r"], params["height"],
                       params["height"] + params["margin"] / 5), tmp / "lid.stl")
         t0 = time.time()
-        with open(tmp / "log.txt", "w") as log:
+        with open(tmp / "log.txt", "w") as log, engine.private_mpi_session() as env:
             try:
                 res = subprocess.run([str(engine.liggghts_exe()), "-in", "pack.in"], cwd=tmp, stdout=log,
                                      stderr=subprocess.STDOUT, timeout=float(p["timeout_s"]),
-                                     preexec_fn=_die_with_parent)
+                                     preexec_fn=_die_with_parent, env=env)
             except subprocess.TimeoutExpired:
                 raise EngineError(f"packing took longer than [run].timeout_s = {p['timeout_s']} s "
                                   f"(in {tmp}): raise timeout_s or use pack_method = \"carve\"") from None

@@ -105,8 +105,9 @@ def twin(tmp_path_factory):
 def _confirmed_error_falls(j: Mapping[str, Any]) -> None:
     before, confirmed = j["error_before"], j["error_after"]["simulated"]
     assert confirmed["rmse"] < 0.6 * before["rmse"]
-    assert max(abs(c["relative_error"]) for c in confirmed["per_condition"]) < \
-        max(abs(c["relative_error"]) for c in before["per_condition"])
+    after = [abs(c["relative_error"]) for c in confirmed["per_condition"] if c["relative_error"] is not None]
+    assert len(after) == len(confirmed["per_condition"]), "a confirmation run failed"
+    assert max(after) < max(abs(c["relative_error"]) for c in before["per_condition"])
 
 
 def _packings_added(j: Mapping[str, Any], n_conditions: int) -> None:

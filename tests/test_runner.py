@@ -385,3 +385,19 @@ def test_progress_bar_mode_runs(tmp_path, inv, capfd):
     assert report.counts == {"done": 1, "reused": 0, "failed": 1}
     err = capfd.readouterr().err
     assert "failed" in err and "exit code 3" in err
+
+
+def test_each_engine_gets_its_own_mpi_session_directory_removed_after_it(tmp_path):
+    """Open MPI 4 singletons that start together race to create one /tmp/ompi.<host>.<uid> (MPI_Init fails with
+    'File exists'); each engine is given a private orte_tmpdir_base instead, gone once the engine has ended."""
+    from calib.run.local import run_engine
+
+    script = 'test -d "$OMPI_MCA_orte_tmpdir_base" && echo "$OMPI_MCA_orte_tmpdir_base"'
+    seen = []
+    for k in range(2):
+        log = tmp_path / f"log{k}.txt"
+        res = run_engine(["sh", "-c", script], tmp_path, log, timeout_s=30)
+        assert res.returncode == 0, log.read_text()
+        seen.append(log.read_text().strip())
+    assert seen[0] != seen[1] and all(Path(d).name.startswith("calib-mpi-") for d in seen)
+    assert not any(Path(d).exists() for d in seen)

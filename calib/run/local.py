@@ -22,6 +22,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Mapping, Sequence, cast
 
+from calib.engine import private_mpi_session
 from calib.errors import CalibError, EngineError
 from calib.run import store
 from calib.job import Job, load_parser
@@ -138,12 +139,12 @@ def run_engine(
 ) -> EngineResult:
     """Run one engine with stdout+stderr into ``log_path``; raise Cancelled if the campaign stopped it."""
     canceller = canceller or Canceller()
-    with open(log_path, "wb") as log:
+    with open(log_path, "wb") as log, private_mpi_session() as env:
 
         def spawn() -> subprocess.Popen:
             return subprocess.Popen(
                 list(argv), cwd=cwd, stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT,
-                start_new_session=True,
+                start_new_session=True, env=env,
             )
 
         t0 = time.monotonic()
