@@ -2,7 +2,8 @@
 
 A lab-like twin is made the way a lab makes data: each specimen is its own straw (its own packing seed, never one of
 the seeds calib simulates with), its caliper diameter jitters around the nominal 6 mm (sd 0.02 mm, read to 0.01 mm),
-and its whole curve carries a lognormal 3 % instrument scatter on top of the packing-to-packing scatter (about 9 %).
+and its whole curve carries a lognormal 3 % instrument scatter on top of the packing-to-packing scatter (the pooled
+specimen cv came out 17-28 %, the tiny straw's F_max being skewed).
 The engine makes the data with an effect calib is not told about; calib gets the specimen files and the model
 without the effect, adds packings on demand (a budget of 3 per condition), and must:
 - moisture (moisture_strength_slope -0.06 /% at 10 / 17 / 30 %): choose moisture;
@@ -10,12 +11,13 @@ without the effect, adds packings on demand (a budget of 3 per condition), and m
 - rind (strength x 6 in a shell of the measured rind_thickness_mm, 0.6 / 1.2 / 2.4 mm): choose rind;
 - internode (strength x 1.6 / 1.25 / 1.0 / 0.8 at internodes 1-4, a covariate no library effect follows): say the
   residual is structured along internode and no library effect explains it, and fit the empirical effect;
-- scatter only: choose none and state what it could have detected;
+- scatter only: choose none and state what it could have detected (or, if a covariate test comes out significant
+  by chance, why nothing was chosen);
 and, where it chooses, the error of the confirmation runs must fall below the error before.
 
-Engine cost per twin (3 conditions; internode 4): 3 x 4 truth runs + 3 x 3 baseline + 9 packings + 3 sensitivity +
-signatures + strengths + confirmations, about 45 tiny runs; the five twins about 230. Set CALIB_LOOP_TEST_STORE to
-keep the runs between sessions.
+Engine cost, measured on 2026-12-21 on this 2-core machine (`pytest tests/test_loop_twins.py`, 6 specimens per
+condition): 18-24 truth runs and 17-48 loop runs per twin, about 250 runs and 19 minutes for the five. Set
+CALIB_LOOP_TEST_STORE to keep the runs between sessions.
 """
 from __future__ import annotations
 
@@ -35,7 +37,7 @@ from calib.simulate import force_table
 
 ROOT = Path(__file__).resolve().parents[1]
 SPEC = ROOT / "campaigns" / "loop_tiny.toml"
-N_SPECIMENS = 4
+N_SPECIMENS = 6
 CURVE_SCATTER = 0.03
 CALIPER_SD_MM = 0.02
 BUDGET = 3  # packings on demand per condition
@@ -154,6 +156,12 @@ def test_lab_twin_unrepresentable_effect_is_fitted_empirically(twin):
 
 
 def test_lab_twin_scatter_only_selects_none(twin):
+    """No effect is added. A covariate test may come out significant by chance (alpha of null data sets); then the
+    statements must say why nothing was chosen."""
     _, j, _ = twin("none")
-    assert j["structured"] is False and j["chosen"] is None and j["candidates"] == []
-    assert j["power"] and "would be missed" in " ".join(j["statements"])
+    assert j["chosen"] is None and j["chosen_kind"] is None and j["error_after"] is None
+    st = " ".join(j["statements"])
+    if j["structured"]:
+        assert "no effect is needed" in st or "does not explain it either" in st
+    else:
+        assert j["candidates"] == [] and j["power"] and "would be missed" in st

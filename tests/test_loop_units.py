@@ -510,12 +510,30 @@ def test_a_covariate_below_its_resolution_does_not_split_conditions(tmp_path):
     assert u["mean"] == pytest.approx(float(means.mean()))
     assert set(m.unresolved) == {"diameter_mm"}  # moisture resolved, blade speed single-valued
     assert f"not tested: diameter_mm varies by {spread:.2g} mm < resolution 0.1 mm" in " ".join(m.statements)
-    fine, _ = _jittered(tmp_path / "fine", resolution={"diameter_mm": 0.001})
+    fine, _ = _jittered(tmp_path / "fine", resolution={"diameter_mm": 0.0005})
     assert len(fine.conditions) == 12 and not fine.unresolved  # every caliper reading its own condition
     p = tmp_path / "t.csv"
     p.write_text("diameter_mm,moisture_pct,f_max_N\n15.02,10,150\n14.99,20,160\n15.0,30,170\n")
     s = ms.read_summary(p)
     assert s.unresolved["diameter_mm"]["spread"] == pytest.approx(0.03) and "moisture_pct" not in s.unresolved
+
+
+def test_caliper_jitter_wider_than_the_resolution_is_still_one_level(tmp_path):
+    """Levels by single linkage at the resolution: 16 caliper readings spanning 0.11 mm (> 0.1 mm) with no gap above
+    0.1 mm are one level and split no condition; the designed covariate (internode) still splits."""
+    x = pd.Series([6.06, 5.95, 6.0, 6.02, 13.04, 12.96, 15.0, 15.1])
+    assert ms.levels(x, 0.1).round(6).tolist() == [6.0075] * 4 + [13.0, 13.0, 15.0, 15.1]
+    assert ms.levels(x, 0.0).tolist() == x.tolist()
+    d = np.round(np.linspace(5.95, 6.06, 16), 2)
+    rows, curves = [], {}
+    for k, dk in enumerate(d):
+        node = 1 + k % 2
+        sid = f"n{node}s{k}"
+        rows.append({"specimen": sid, "diameter_mm": dk, "internode": node})
+        curves[sid] = triangle(0.3 * (1.3 if node == 1 else 1.0) * (1 + 0.01 * (k % 3)))
+    m = ms.read_specimens(ms.write_specimens(tmp_path / "nodes", pd.DataFrame(rows), curves))
+    assert sorted(m.conditions["internode"]) == [1.0, 2.0] and (m.conditions["n"] == 8).all()
+    assert "diameter_mm" in m.unresolved
 
 
 def test_unresolved_covariate_is_not_tested_nor_simulated_apart_and_not_drawn(tmp_path, tiny):

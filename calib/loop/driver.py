@@ -326,6 +326,9 @@ def _attribute_empirical(setup: Setup, run: Runner, bl: Baseline, J: np.ndarray 
                        bl.primary_tests.structured, cfg.alpha, cfg.ambiguity_margin)
     score = ea.candidates[0]
     what = _empirical_statement(cov, plan, score, ea.chosen)
+    if ea.chosen and math.isfinite(attribution.beyond_p) and attribution.beyond_p >= cfg.alpha:
+        what += (f"; the omnibus test beyond re-calibration (all directions, p {attribution.beyond_p:.3g}) is not "
+                 f"significant, this one-direction test along {cov} is")
     run.journal.statements.append(what)
     attribution = dataclasses.replace(
         attribution, candidates=(*attribution.candidates, score), chosen=ea.chosen,

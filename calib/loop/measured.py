@@ -15,9 +15,11 @@ otherwise (still rising at the end of the record: not cut) it is an error, or ex
 Per condition: mean, sd, n and the t-based confidence interval mean +- t_{(1+c)/2, n-1} sd / sqrt(n).
 
 Each numeric covariate has a resolution (``DEFAULT_RESOLUTION``: diameter 0.1 mm, moisture 1 %; any other
-covariate: any change; [loop.resolution] overrides): a covariate whose spread max - min is above 0 but below it
-(e.g. caliper jitter about a nominal diameter) does not vary. It does not split specimens into conditions, is not
-tested for structure and is simulated at its mean over the conditions (``Measured.unresolved``).
+covariate: any change; [loop.resolution] overrides). Specimens fall into levels of a covariate: sorted, a new level
+starts wherever the gap to the next smaller value reaches the resolution (``levels``), so caliper jitter about a
+nominal diameter is one level and splits no condition. A covariate whose spread over the conditions' means is above
+0 but below its resolution does not vary: it is not tested for structure and is simulated at its mean over the
+conditions (``Measured.unresolved``).
 
 A summary table (one row per condition: covariates, mean F_max, optional sd and n, like the paper's Table 8) is
 accepted too; it carries F_max only.
@@ -299,6 +301,18 @@ def spread_below_resolution(values: pd.DataFrame, covariates: Sequence[str], kin
     return out
 
 
+def levels(x: pd.Series, resolution: float) -> pd.Series:
+    """Each value's level, labelled by the level's mean: the values sorted, a new level wherever the gap to the next
+    smaller value reaches the resolution (single linkage; 1e-9 relative slack for rounding). Caliper readings
+    5.95 .. 6.06 mm at 0.1 mm, no two neighbours 0.1 mm apart, are one level; 5.9, 6.0, 6.1 mm are three."""
+    v = x.astype(float)
+    if resolution <= 0:
+        return v
+    order = v.sort_values()
+    level = (order.diff() >= resolution * (1 - 1e-9)).cumsum()
+    return order.groupby(level).transform("mean").reindex(v.index)
+
+
 def _condition_labels(df: pd.DataFrame, by: Sequence[str]) -> list[str]:
     def fmt(v: Any) -> str:
         return f"{v:g}" if isinstance(v, (float, np.floating)) else str(v).strip()
@@ -387,9 +401,9 @@ def read_specimens(folder: Path, cfg: MeasuredConfig = MeasuredConfig()) -> Meas
     if not rows:
         raise InputError(f"{spath}: every specimen was excluded (no peak); nothing to compare")
     sp = pd.DataFrame(rows)
-    jitter = spread_below_resolution(sp, covariates, kinds, cfg.resolution)
-    by = [c for c in covariates if c not in jitter]  # a covariate below its resolution does not split conditions
-    labels = pd.Series(_condition_labels(sp, by) if by else ["all"] * len(sp), index=sp.index)
+    keyed = sp.assign(**{c: levels(sp[c], cfg.resolution.get(c, 0.0)) for c in covariates if kinds[c] == "numeric"})
+    by = [c for c in covariates if keyed[c].nunique() > 1 or sp[c].nunique() == 1]  # one level: does not split
+    labels = pd.Series(_condition_labels(keyed, by) if by else ["all"] * len(sp), index=sp.index)
     sp["condition"] = sp["condition"].where(sp["condition"].notna(), labels) if "condition" in sp else labels
     cond = aggregate(sp, covariates, kinds, FEATURES, cfg.confidence, str(spath))
     unresolved = spread_below_resolution(cond, covariates, kinds, cfg.resolution)
@@ -508,6 +522,6 @@ def write_specimens(folder: Path, specimens: pd.DataFrame, curves: Mapping[str, 
     return folder
 
 
-__all__ = ["FEATURES", "LABELS", "DEFAULT_RESOLUTION", "spread_below_resolution", "unit_of", "MeasuredConfig",
-           "CurveFeatures", "curve_features", "read_curve", "read_specimens",
+__all__ = ["FEATURES", "LABELS", "DEFAULT_RESOLUTION", "levels", "spread_below_resolution", "unit_of",
+           "MeasuredConfig", "CurveFeatures", "curve_features", "read_curve", "read_specimens",
            "read_summary", "load_measured", "Measured", "aggregate", "ci_t", "NoPeakError", "write_specimens"]
