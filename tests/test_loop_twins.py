@@ -41,7 +41,7 @@ N_SPECIMENS = 6
 CURVE_SCATTER = 0.03
 CALIPER_SD_MM = 0.02
 BUDGET = 3  # packings on demand per condition
-pytestmark = pytest.mark.engine
+pytestmark = [pytest.mark.engine, pytest.mark.slow]
 
 # name: (covariate column, its values, the spec values of each condition's truth, specimen seed base)
 TWINS: dict[str, tuple[str, tuple[float, ...], Any, int]] = {
