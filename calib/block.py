@@ -88,9 +88,7 @@ class BlockGeometry:
 def blas_kernels() -> tuple[str, ...]:
     """The BLAS libraries numpy and scipy loaded, with their kernel: the kernel orders BLAS's sums, and so which
     block the minimisation reaches (calib/__init__.py fixes OpenBLAS's)."""
-    from threadpoolctl import threadpool_info
-
-    import scipy.optimize  # noqa: F401  (loads scipy's BLAS)
+    from threadpoolctl import threadpool_info  # scipy.optimize, imported above, has loaded scipy's BLAS
 
     return tuple(sorted({f"{i.get('internal_api')}-{i.get('version')}-{i.get('architecture')}"
                          for i in threadpool_info() if i.get("user_api") == "blas"}))

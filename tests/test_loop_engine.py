@@ -40,14 +40,18 @@ MAX_RUNS = 40
 pytestmark = pytest.mark.engine
 
 
+def contact_curve(run_dir: Path) -> pd.DataFrame:
+    """A run's force-displacement curve from first contact, as a testing machine records it."""
+    ft = force_table(run_dir, json.loads((run_dir / "params.json").read_text()))
+    return ft[ft["displacement_mm"] >= 0][["displacement_mm", "force_N"]].reset_index(drop=True)
+
+
 def _specimens(folder: Path, table: pd.DataFrame, stream: str) -> Path:
     """Four specimens per condition: the truth run's curve (from first contact) x lognormal scatter."""
     g = seeds.rng(TRUTH_SEED, stream)
     rows, curves = [], {}
     for ci, (_, r) in enumerate(table.iterrows()):
-        rd = Path(r["run_dir"])
-        ft = force_table(rd, json.loads((rd / "params.json").read_text()))
-        ft = ft[ft["displacement_mm"] >= 0][["displacement_mm", "force_N"]].reset_index(drop=True)
+        ft = contact_curve(Path(r["run_dir"]))
         for j in range(N_SPECIMENS):
             sid = f"m{int(r['moisture_pct'])}-{j + 1}"
             rows.append({"specimen": sid, "diameter_mm": 6.0, "moisture_pct": float(r["moisture_pct"]),

@@ -33,7 +33,7 @@ import pytest
 
 from calib import loop, seeds
 from calib.loop.measured import write_specimens
-from calib.simulate import force_table
+from tests.test_loop_engine import contact_curve
 
 ROOT = Path(__file__).resolve().parents[1]
 SPEC = ROOT / "campaigns" / "loop_tiny.toml"
@@ -75,9 +75,7 @@ def lab_twin(camp, name: str, folder: Path, store: Path) -> tuple[Path, int]:
     assert (runs["status"] != "failed").all(), runs["reason"].tolist()
     curves = {}
     for m, (_, r) in zip(meta, runs.iterrows()):
-        rd = Path(r["run_dir"])
-        ft = force_table(rd, json.loads((rd / "params.json").read_text()))
-        ft = ft[ft["displacement_mm"] >= 0][["displacement_mm", "force_N"]].reset_index(drop=True)
+        ft = contact_curve(Path(r["run_dir"]))
         curves[m["specimen"]] = ft.assign(force_N=ft["force_N"] * m["scale"])
     table = pd.DataFrame(meta).drop(columns="scale")
     return write_specimens(folder / "measured", table, curves), len(rows)

@@ -317,13 +317,16 @@ def _attribute_empirical(setup: Setup, run: Runner, bl: Baseline, J: np.ndarray 
     cov, plan = emp
     xs = setup.meas.conditions[cov].astype(float).to_numpy()
     run = dataclasses.replace(run, conditions=[{**cv, "empirical_x": float(x)} for cv, x in zip(run.conditions, xs)])
+
+    def scored(plan: Candidate, g: np.ndarray) -> Attribution:
+        return attribute(primary.r, primary.noise.v, primary.noise.df, J, {plan.name: g}, {plan.name: plan},
+                         sig_var, bl.primary_tests.structured, cfg.alpha, cfg.ambiguity_margin)
+
     g = _paired_run(setup, run, bl, "empirical", {"candidate": plan.name}, plan, plan.moderate)
-    ea = attribute(primary.r, primary.noise.v, primary.noise.df, J, {plan.name: g}, {plan.name: plan}, sig_var,
-                   bl.primary_tests.structured, cfg.alpha, cfg.ambiguity_margin)
+    ea = scored(plan, g)
     if _too_weak(ea.candidates[0], plan):
         plan, g = _probe_far(setup, run, bl, plan, ea.candidates[0], "empirical/far")
-        ea = attribute(primary.r, primary.noise.v, primary.noise.df, J, {plan.name: g}, {plan.name: plan}, sig_var,
-                       bl.primary_tests.structured, cfg.alpha, cfg.ambiguity_margin)
+        ea = scored(plan, g)
     score = ea.candidates[0]
     what = _empirical_statement(cov, plan, score, ea.chosen)
     if ea.chosen and math.isfinite(attribution.beyond_p) and attribution.beyond_p >= cfg.alpha:
