@@ -272,7 +272,7 @@ def _signatures(setup: Setup, run: Runner, bl: Baseline,
                 plans: Mapping[str, Candidate]) -> tuple[dict[str, np.ndarray], dict[str, str]]:
     """(signature of each candidate at its moderate strength, {inert candidate: why}); inert candidates change no
     bond at any condition and are not simulated (signature 0)."""
-    conds = [{**run.base, **run.fixed, **cv} for cv in run.conditions]
+    conds = run.spec_values()
     idle = {n: "no effect at these conditions: switched on, it changes no bond at any condition (e.g. every "
                "condition at its reference); not simulated" for n, p in plans.items() if inert(p, conds)}
     live = {n: p for n, p in plans.items() if n not in idle}
@@ -422,7 +422,7 @@ def _paired_run(setup: Setup, run: Runner, bl: Baseline, name: str, tag: dict[st
                 strength: float) -> np.ndarray:
     """The candidate at ``strength`` on the signature seeds, as its change from the baseline per condition (paired
     seeds); not simulated where it is neutral (e.g. the size effect at its reference diameter): 0 there."""
-    conds = [{**run.base, **run.fixed, **cv} for cv in run.conditions]
+    conds = run.spec_values()
     skip = neutral(plan, conds, strength)
     if skip.all():
         return np.zeros(len(skip))

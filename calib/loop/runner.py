@@ -35,6 +35,11 @@ class Runner:
     conditions: Sequence[Mapping[str, Any]]
     journal: Journal
 
+    def spec_values(self) -> list[dict[str, Any]]:
+        """Each condition's full spec values (the model, the calibrated values, the condition's covariates): what an
+        effect sees there."""
+        return [{**self.base, **self.fixed, **cv} for cv in self.conditions]
+
     def __call__(self, stage: str, variants: Sequence[Variant],
                  seed_list: Sequence[int] | Mapping[int, Sequence[int]], name: str | None = None) -> pd.DataFrame:
         """Every condition x seed for each variant; one simulate call per variant, so a call only carries the keys
