@@ -31,7 +31,9 @@ def simulate_rows(camp: Campaign, rows: pd.DataFrame, stage: str, out: Path, fix
                   n_jobs: int, store: Path | None, quiet: bool, scheduler: str | None = None) -> pd.DataFrame:
     """Run one simulation per row (model + fixed + the row's parameter columns + seed); results joined to rows.
 
-    The runner's record goes to OUT/<stage>/results.csv; failed runs are listed in ``attrs["warnings"]``."""
+    ``n_jobs`` engines (and packings) at once; 0 means every core. The runner's record goes to
+    OUT/<stage>/results.csv; failed runs are listed in ``attrs["warnings"]``."""
+    n_jobs = int(n_jobs or os.cpu_count() or 1)
     params = [c for c in rows.columns if c in camp.model.params and c != "seed"]
     specs = []
     for _, r in rows.iterrows():
@@ -40,11 +42,11 @@ def simulate_rows(camp: Campaign, rows: pd.DataFrame, stage: str, out: Path, fix
         values["seed"] = int(r["seed"])
         specs.append(camp.model.with_values(values, where=f"{stage}: "))
     geos = {tuple(s.params[k] for k in GEOMETRY_KEYS): s.params for s in specs}
-    packings = dict(zip(geos, make_packings(list(geos.values()), n_jobs=n_jobs or 1)))
+    packings = dict(zip(geos, make_packings(list(geos.values()), n_jobs=n_jobs)))
     jobs = [simulate.build_job(s, stage=stage, label={c: r[c] for c in rows.columns if c != "seed"},
                                packing=packings[tuple(s.params[k] for k in GEOMETRY_KEYS)])
             for s, (_, r) in zip(specs, rows.iterrows())]
-    report = run_jobs(jobs, store or default_store(), n_jobs=n_jobs or None, quiet=quiet, scheduler=scheduler)
+    report = run_jobs(jobs, store or default_store(), n_jobs=n_jobs, quiet=quiet, scheduler=scheduler)
     (out / stage).mkdir(parents=True, exist_ok=True)
     write_results(report, out / stage)
     res = report.rows
