@@ -95,7 +95,7 @@ paper:
 	$(MAKE) workflow CAMPAIGN=campaigns/zheng2021_campaign.toml WF=$(OUT)/paper
 
 ## The loop on the paper's Table 8 (docs/loop.md section 6): the model calibrated at 15 mm on carved packings, 8 packings
-## per diameter, attribution, the chosen effect re-calibrated (78 runs, about 2.5 h on 2 cores).
+## per diameter, attribution, the chosen effect re-calibrated (81 runs, about 2.5 h on 2 cores).
 paper-loop: setup
 	$(CALIB) loop campaigns/loop_paper.toml --out $(OUT)/paper-loop --quiet
 
