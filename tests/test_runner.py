@@ -403,10 +403,11 @@ def test_each_engine_gets_its_own_mpi_session_directory_removed_after_it(tmp_pat
     assert not any(Path(d).exists() for d in seen)
 
 
-def test_simulate_rows_keeps_every_core_busy_when_jobs_is_0(monkeypatch, tmp_path: Path) -> None:
-    """--jobs 0 (every verb's default) means one engine per core, for the cuts and the packings alike; it used to
-    reach run_jobs as None, which runs one engine at a time."""
+def test_jobs_0_keeps_every_core_busy_for_the_cuts_and_the_packings(monkeypatch, tmp_path: Path, inv: Path) -> None:
+    """--jobs 0 (every verb's default) means one engine per core, in run_jobs and for simulate_rows' packings; it
+    used to reach run_jobs as None, which ran one engine at a time."""
     from calib import campaign
+    from calib.run import local
     from calib.run import rows as rowsmod
 
     seen: dict[str, int] = {}
@@ -414,20 +415,24 @@ def test_simulate_rows_keeps_every_core_busy_when_jobs_is_0(monkeypatch, tmp_pat
     class Stop(Exception):
         pass
 
+    def pool(todo, root, n, on_done):
+        seen["pool"] = n
+        raise Stop
+
+    monkeypatch.setattr(os, "cpu_count", lambda: 7)
+    monkeypatch.setattr(local, "run_pool", pool)
+    for jobs, want in ((0, 7), (None, 7), (3, 3)):
+        with pytest.raises(Stop):
+            run_jobs([make_job("a", inv)], tmp_path / "root", n_jobs=jobs, quiet=True)
+        assert seen.pop("pool") == want
+
     def packings(params, n_jobs=1, cache=None):
         seen["packings"] = n_jobs
-        return [None] * len(params)
-
-    def runs(jobs, root, n_jobs=None, **kw):
-        seen["runs"] = n_jobs
         raise Stop
 
     monkeypatch.setattr(rowsmod, "make_packings", packings)
-    monkeypatch.setattr(rowsmod.simulate, "build_job", lambda spec, **kw: spec)
-    monkeypatch.setattr(rowsmod, "run_jobs", runs)
-    monkeypatch.setattr(os, "cpu_count", lambda: 7)
     camp = campaign.load(REPO / "campaigns" / "tiny_campaign.toml")
     for jobs, want in ((0, 7), (3, 3)):
         with pytest.raises(Stop):
             rowsmod.simulate_rows(camp, pd.DataFrame({"seed": [1, 2]}), "s", tmp_path, {}, jobs, tmp_path, True)
-        assert seen == {"packings": want, "runs": want}
+        assert seen.pop("packings") == want

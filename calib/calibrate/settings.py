@@ -2,13 +2,13 @@
 from __future__ import annotations
 
 import math
-import os
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
 from ..design.factors import Factor
 from ..errors import SpecError
+from ..run import engines_at_once
 from .base import CalibrationInputError, Simulate
 
 
@@ -161,7 +161,7 @@ def _sizes(camp, budget, batch: int | None, n_init: int | None, n_jobs: int, d: 
     if int(budget) != budget or budget < 1:
         raise CalibrationInputError(f"calibrate: --budget must be a whole number of runs >= 1, got {budget}")
     budget = int(budget)
-    jobs = int(n_jobs or (camp.settings["campaign"]["jobs"] if camp is not None else 0) or (os.cpu_count() or 1))
+    jobs = engines_at_once(n_jobs or (camp.settings["campaign"]["jobs"] if camp is not None else 0))
     batch = int(batch if batch is not None else jobs)
     if batch < 1:
         raise CalibrationInputError(f"calibrate: --batch must be >= 1, got {batch}")

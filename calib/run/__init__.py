@@ -20,7 +20,7 @@ from calib.run import store
 from calib.job import Job, job_key, load_parser
 from calib.run.results import RunReport, check_labels, make_report, write_results
 
-__all__ = ["Job", "RunReport", "run_jobs", "write_results", "job_key"]
+__all__ = ["Job", "RunReport", "engines_at_once", "run_jobs", "write_results", "job_key"]
 
 
 def plan(jobs: Sequence[Job], root: Path, retry_failed: bool) -> tuple[list[Job], dict[str, dict[str, Any]]]:
@@ -55,6 +55,12 @@ def outcomes(jobs: Sequence[Job], fresh: dict[str, dict], stored: dict[str, dict
     return out
 
 
+def engines_at_once(n_jobs: int | None) -> int:
+    """The number of engines to run at once: ``n_jobs``, or one per core where it is 0 or None (every verb's
+    default)."""
+    return int(n_jobs or os.cpu_count() or 1)
+
+
 def run_jobs(
     jobs: Sequence[Job],
     root: Path,
@@ -79,7 +85,7 @@ def run_jobs(
     bad = [type(j).__name__ for j in jobs if not isinstance(j, Job)]
     if bad:
         raise SpecError(f"run_jobs needs calib.run.Job objects, got {bad[0]}")
-    n_jobs = int(n_jobs or 1)
+    n_jobs = engines_at_once(n_jobs)
     if n_jobs < 1:
         raise SpecError(f"n_jobs must be at least 1, got {n_jobs}")
     check_labels(jobs)

@@ -13,7 +13,7 @@ import pandas as pd
 
 from calib import simulate
 from calib.pack import cache_root, make_packings
-from calib.run import run_jobs, write_results
+from calib.run import engines_at_once, run_jobs, write_results
 
 if TYPE_CHECKING:
     from calib.campaign import Campaign
@@ -33,7 +33,6 @@ def simulate_rows(camp: Campaign, rows: pd.DataFrame, stage: str, out: Path, fix
 
     ``n_jobs`` engines (and packings) at once; 0 means every core. The runner's record goes to
     OUT/<stage>/results.csv; failed runs are listed in ``attrs["warnings"]``."""
-    n_jobs = int(n_jobs or os.cpu_count() or 1)
     params = [c for c in rows.columns if c in camp.model.params and c != "seed"]
     specs = []
     for _, r in rows.iterrows():
@@ -42,7 +41,7 @@ def simulate_rows(camp: Campaign, rows: pd.DataFrame, stage: str, out: Path, fix
         values["seed"] = int(r["seed"])
         specs.append(camp.model.with_values(values, where=f"{stage}: "))
     geos = {tuple(s.params[k] for k in GEOMETRY_KEYS): s.params for s in specs}
-    packings = dict(zip(geos, make_packings(list(geos.values()), n_jobs=n_jobs)))
+    packings = dict(zip(geos, make_packings(list(geos.values()), n_jobs=engines_at_once(n_jobs))))
     jobs = [simulate.build_job(s, stage=stage, label={c: r[c] for c in rows.columns if c != "seed"},
                                packing=packings[tuple(s.params[k] for k in GEOMETRY_KEYS)])
             for s, (_, r) in zip(specs, rows.iterrows())]
