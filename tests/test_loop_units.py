@@ -291,10 +291,12 @@ def test_loop_finds_moisture_and_the_error_falls(tmp_path, tiny):
     assert j["error_after"]["cv"]["rmse"] < 0.2 * j["error_before"]["cv"]["rmse"]
     assert j["error_after"]["simulated"]["rmse"] < 0.1 * j["error_before"]["rmse"]
     assert list(dict.fromkeys(s.split("/")[0] for s, _ in calls)) == ["baseline", "sensitivity", "signature",
-                                                                       "strength", "confirm"]
+                                                                       "empirical", "strength", "confirm"]
     # every condition at the model's diameter and loading rate: size and rate change no bond, and are not run
+    # the contender, measured on one packing, is simulated again on the 3 paired packings of [loop].seeds
     assert {s for s, _ in calls if s.startswith("signature")} == {f"signature/{n}" for n in
-                                                                  ("rind", "moisture", "anisotropy")}
+                                                                  ("rind", "moisture", "anisotropy")} | \
+        {"signature/moisture/paired"}
     idle = {c["name"]: c for c in j["candidates"] if c["name"] in ("rate", "size")}
     assert all(c["explained_fraction"] == 0 and "no effect at these conditions" in c["note"] for c in idle.values())
     for key in ("covariate_tests", "candidates", "chosen", "parameters", "error_before", "error_after"):
@@ -322,9 +324,12 @@ def test_scale_error_is_absorbed_by_recalibration(tmp_path, tiny):
     _, _, model = tiny
     truth = lambda c: 1.4 * fake_f_max({**model, **c}, 7, noise=0)  # noqa: E731
     res, j = _run(tmp_path, tiny, [{"diameter_mm": d} for d in (5.0, 6.0, 7.0)], truth)
-    assert j["structured"]  # the residual grows with diameter ...
-    assert j["chosen"] is None  # ... but re-calibrating pb_ten absorbs it
-    assert any("absorbed by re-calibrating" in s for s in j["statements"])
+    # the raw residual grows with diameter, but it is a uniform 40 % scale: the level is off, nothing beyond it
+    assert next(t for t in j["covariate_tests"] if t["covariate"] == "diameter_mm")["significant"]
+    assert j["level"]["off"] and j["level"]["relative_level"] == pytest.approx(1 / 1.4 - 1, abs=0.03)
+    assert j["level"]["ci95"][0] < 1 / 1.4 - 1 < j["level"]["ci95"][1]
+    assert not j["structured"] and j["chosen"] is None  # re-calibrating pb_ten absorbs it
+    assert "re-calibration alone" in j["decision"]
     assert j["error_before"]["recalibrated_without_effect"]["rmse"] < 0.2 * j["error_before"]["rmse"]
 
 
@@ -629,9 +634,9 @@ def test_a_weak_signature_is_probed_again_at_the_end_of_its_range(tmp_path, tiny
     assert "signature/rate" in stages and "signature/rate/far" in stages
     far = next(rows for s, rows in seen if s == "signature/rate/far")
     assert set(far["rate_exponent"]) == {0.3}
-    assert any("rate: its signature at rate_exponent = 0.075 was not distinct from replicate noise" in s
+    assert any("rate: its signature at rate_exponent = 0.075 was not distinct from its paired noise" in s
                and "simulated again at 0.3" in s for s in j["statements"])
     rate = next(c for c in j["candidates"] if c["name"] == "rate")
-    assert rate["testable"] and j["chosen"] == "rate" and j["parameters"]["effect"]["moderate"] == 0.3
+    assert rate["testable"] and j["chosen"] == "rate" and 0.3 in j["parameters"]["strength_grid"]
     # one signature packing: its paired change carries that packing's level (15 % scatter), so the fit is ~0.19
     assert 0.12 < j["parameters"]["after"]["rate_exponent"] < 0.22

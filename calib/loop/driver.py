@@ -18,15 +18,17 @@ import pandas as pd
 
 from ..errors import SpecError, StatsError
 from . import recalibrate as _recalibrate, residuals as _residuals
-from .attribution import (Attribution, Candidate, CandidateScore, attribute, candidate, candidates, inert, neutral,
-                          paired_difference)
+from .attribution import Attribution, Candidate, attribute, candidate, candidates, inert, neutral
+from .compare import (Comparison, Effect, Level, Signature, Structure, compare, decide, eiv_fit, level_test,
+                      paired_change, separating_condition, signature_noise, structure)
 from .config import LoopConfig
 from .measured import FEATURES, Measured, load_measured
 from .packings import add_packings
 from .power import Detectability, Packings, detectability
-from .recalibrate import Recalibration, StrengthResponse, errors, fit, grid_strengths, loco
-from .residuals import CovariateTests, Residuals, condition_values, covariate_tests, yardstick
+from .recalibrate import Recalibration, StrengthResponse, errors, fit, grid_strengths, loco, strength_interval
+from .residuals import CovariateTests, Residuals, condition_values, covariate_test, covariate_tests, yardstick
 from .result import LoopResult, write_outputs
+from .validate import Inputs as ValidationInputs, Validation, nested_loo
 from .runner import Journal, Runner
 from .simulator import Simulate
 
@@ -58,6 +60,12 @@ class Baseline:
     tests: Mapping[str, CovariateTests]
     yardstick: Mapping[str, Any]
     power: Detectability | None
+    level: Level
+    structure: Structure
+
+    @property
+    def structured(self) -> bool:
+        return self.structure.structured
 
     @property
     def primary(self) -> Residuals:
@@ -80,22 +88,31 @@ def drive(camp, measured: Path | str | Measured | None, out: Path, config: LoopC
                  Journal(notes))
     bl = _baseline(setup, run)
     nuis = _nuisance(camp, setup)
-    plans: dict[str, Candidate]
-    attribution, plans, J, jrel, rec = None, {}, None, None, None
-    if bl.primary_tests.structured or cfg.attribute_always:
-        J, jrel = _sensitivity(setup, run, bl, nuis)
-        attribution, plans, run = _attribute(setup, run, bl, J)
+    plans: dict[str, Candidate] = {}
+    attribution, comp, probes, rec = None, None, Probes(), None
+    J = jrel = uJ = None
+    explain = bl.structured or cfg.attribute_always
+    if explain or bl.level.off:
+        J, jrel, uJ = _sensitivity(setup, run, bl, nuis)
+    if explain:
+        attribution, comp, plans, probes, run = _attribute(setup, run, bl, J, uJ)
     else:
-        run.journal.statements.append(_not_attributed(bl.primary_tests))
+        run.journal.statements.append(_not_attributed(bl))
     v_fit = _fit_variances(bl.primary)
     nuis_vals = {k: float(base[k]) for k in nuis} if J is not None else {}
-    if attribution is not None and attribution.chosen:
-        rec = _recalibrated(setup, run, bl, plans[attribution.chosen], attribution, jrel, nuis_vals, v_fit)
+    if comp is not None and comp.best:
+        rec = _recalibrated(setup, run, bl, plans[comp.best], comp, probes, jrel, nuis_vals, v_fit)
+        rec = _kept(rec, plans[comp.best], v_fit, run.journal.statements)
+        if rec is None and attribution is not None:
+            attribution = dataclasses.replace(attribution, chosen=None)
     eb = _error_before(setup.labels, bl.primary, rec, jrel, v_fit)
+    val = _validation(setup, bl, plans, probes, comp, J, uJ, jrel, v_fit)
+    noise = _noise_summary(setup, bl, plans, probes, comp, J, uJ)
     result = LoopResult(cfg.feature, setup.meas, bl.residuals, bl.tests, bl.yardstick, attribution, rec, plans,
                         dict(setup.calibrated), setup.cal_src, tuple(nuis_vals), eb,
                         tuple(dict.fromkeys(run.journal.statements)), run.journal.runs, cfg.covariates,
-                        tuple(run.conditions), dict(cfg.measured.resolution), bl.packings, bl.power)
+                        tuple(run.conditions), dict(cfg.measured.resolution), bl.packings, bl.power,
+                        bl.level, bl.structure, comp, val, noise)
     if write:
         write_outputs(result, camp, out)
     return result
@@ -167,9 +184,22 @@ def _baseline(setup: Setup, run: Runner) -> Baseline:
     table = run("baseline", [({}, {})], setup.seeds)
     table, packings = add_packings(run, table, setup.meas, cfg, setup.labels, setup.seeds)
     res, tests, test_notes = _residuals_and_tests(setup, table)
-    yard, power, power_notes = _significance(res[cfg.feature], tests[cfg.feature], cfg)
-    run.journal.statements.extend([packings.statement(), *_no_peak_notes(table), *test_notes, *power_notes])
-    return Baseline(cfg.feature, table, packings, res, tests, yard, power)
+    lev, struct = gate(res[cfg.feature], tests[cfg.feature], cfg.alpha)
+    yard, power, power_notes = _significance(res[cfg.feature], tests[cfg.feature], cfg, struct.structured)
+    run.journal.statements.extend([packings.statement(), *_no_peak_notes(table), *test_notes, *power_notes,
+                                   lev.sentence(), struct.sentence()])
+    return Baseline(cfg.feature, table, packings, res, tests, yard, power, lev, struct)
+
+
+def gate(primary: Residuals, tests: CovariateTests, alpha: float, mask: np.ndarray | None = None,
+         ) -> tuple[Level, Structure]:
+    """Level first (is the model off everywhere?), then the structure beyond it: an omnibus test and every tested
+    covariate's trend beyond the level, Holm over all (on the conditions in ``mask``)."""
+    m = np.ones(len(primary.r), bool) if mask is None else mask
+    r, v, sbar, df = primary.r[m], primary.noise.v[m], primary.simulated[m], primary.noise.df
+    lev = level_test(r, v, sbar, df, alpha)  # undefined (NaN) without a noise estimate
+    covs = {t.covariate: (primary.covariates[t.covariate].to_numpy()[m], t.kind) for t in tests.tested}
+    return lev, structure(r, v, sbar, df, lev, covs, alpha, tests.tested)
 
 
 def _no_peak_notes(table: pd.DataFrame) -> list[str]:
@@ -205,15 +235,15 @@ def _residuals_and_tests(setup: Setup,
     return res, tests, notes
 
 
-def _significance(primary: Residuals, tests: CovariateTests,
-                  cfg: LoopConfig) -> tuple[dict[str, Any], Detectability | None, list[str]]:
+def _significance(primary: Residuals, tests: CovariateTests, cfg: LoopConfig,
+                  structured: bool) -> tuple[dict[str, Any], Detectability | None, list[str]]:
     """(yardstick, power statement when nothing is structured, their notes)."""
     yard = yardstick(primary)
     power, notes = None, []
-    if not tests.structured and tests.testable and primary.noise.known:
+    if not structured and tests.testable and primary.noise.known:
         power = detectability(primary, tests, cfg.alpha, cfg.power, cfg.detect_residual)
         notes += power.statements()
-    elif not tests.structured and tests.testable:
+    elif not structured and tests.testable:
         notes.append("power: not computed (no noise estimate: the test uses the residuals' own scatter)")
     if tests.structured and yard.get("p_value") is not None and yard["p_value"] >= cfg.alpha:
         notes.append(f"a covariate test is significant but the residual spread is within the yardstick "
@@ -221,131 +251,259 @@ def _significance(primary: Residuals, tests: CovariateTests,
     return yard, power, notes
 
 
-def _not_attributed(tests: CovariateTests) -> str:
-    if tests.testable:
-        return "the residual is not significantly structured: no candidate was simulated and no effect is added"
+def _not_attributed(bl: Baseline) -> str:
+    if bl.structure.testable:
+        return "the residual is not significantly structured beyond its level: no candidate was simulated and no " \
+               "effect is added"
     return "attribution skipped (the residual structure could not be tested)"
 
 
 # ------------------------------------------------------------------ 3. attribution
-def _sensitivity(setup: Setup, run: Runner, bl: Baseline,
-                 nuis: Sequence[str]) -> tuple[np.ndarray | None, np.ndarray | None]:
-    """(J, J relative to the simulated means): the feature's finite-difference sensitivity to each parameter that
-    re-calibration re-fits (paired to the baseline seeds); (None, None) when there is none."""
+def _sensitivity(setup: Setup, run: Runner, bl: Baseline, nuis: Sequence[str]) -> tuple[np.ndarray | None, ...]:
+    """(J, J relative to the simulated means, J's paired variance): the feature's finite-difference sensitivity to
+    each parameter that re-calibration re-fits (paired to the baseline seeds); Nones when there is none."""
     if not nuis:
-        return None, None
+        return None, None, None
     cfg, base, h = setup.cfg, setup.base, setup.cfg.fd_step
     fd = run("sensitivity", [({"parameter": k}, {k: base[k] * (1 + h)}) for k in nuis], setup.sig_seeds)
-    J = np.column_stack([paired_difference(fd[fd["parameter"] == k], bl.table, cfg.feature, setup.labels) / h
-                         for k in nuis])
-    return J, J / bl.primary.simulated[:, None]
+    parts = [paired_change(fd[fd["parameter"] == k], bl.table, cfg.feature, setup.labels) for k in nuis]
+    J = np.column_stack([p[0] / h for p in parts])
+    fallback = _unpaired_var(bl, len(setup.sig_seeds))
+    uJ = np.column_stack([signature_noise(p[1], p[2], fallback)[0] / h ** 2 for p in parts])
+    return J, J / bl.primary.simulated[:, None], uJ
 
 
-def _attribute(setup: Setup, run: Runner, bl: Baseline,
-               J: np.ndarray | None) -> tuple[Attribution, dict[str, Candidate], Runner]:
-    """Every candidate effect's signature, scored against the residual; the empirical effect when no physical
-    one can be selected. Returns the Runner to simulate on (with empirical_x when the empirical one was tried)."""
+def _unpaired_var(bl: Baseline, m: int) -> np.ndarray:
+    """The variance of a change measured on m packings without pairing: 2 cv_s^2 sbar^2 / m (an upper bound)."""
+    cv_s = bl.primary.noise.cv_s if math.isfinite(bl.primary.noise.cv_s) else 0.0
+    return 2 * cv_s ** 2 * bl.primary.simulated ** 2 / max(m, 1)
+
+
+@dataclass
+class Probes:
+    """Every simulated strength of every candidate: name -> [(strength, change, variance, packings)]."""
+
+    runs: dict[str, list[tuple[float, np.ndarray, np.ndarray, np.ndarray]]] = dataclasses.field(default_factory=dict)
+
+    def add(self, name: str, s: float, g: tuple[np.ndarray, np.ndarray, np.ndarray]) -> None:
+        self.runs.setdefault(name, []).append((float(s), *g))
+
+    def strongest(self, name: str) -> tuple[float, np.ndarray, np.ndarray, np.ndarray]:
+        return max(self.runs[name], key=lambda p: float(np.nansum(np.abs(p[1]))))
+
+    def response(self, plan: Candidate, sbar: np.ndarray) -> StrengthResponse:
+        """The simulated feature against strength through off and every simulated strength (none discarded)."""
+        pts = {plan.off: (sbar, np.zeros(len(sbar)))}
+        for s, g, u, _ in self.runs.get(plan.name, []):
+            pts[s] = (sbar + g, np.nan_to_num(u))
+        grid = tuple(sorted(pts))
+        return StrengthResponse(grid, np.vstack([pts[s][0] for s in grid]), np.vstack([pts[s][1] for s in grid]))
+
+
+def _attribute(setup: Setup, run: Runner, bl: Baseline, J: np.ndarray | None, uJ: np.ndarray | None,
+               ) -> tuple[Attribution, Comparison, dict[str, Candidate], Probes, Runner]:
+    """Every candidate effect's signature (probed again toward the residual's sign and on more paired packings
+    while too noisy to test), the empirical trend along the most significant numeric covariate, all scored as
+    models of the residual (calib.loop.compare) beside re-calibration alone."""
     cfg, primary = setup.cfg, bl.primary
     measured_keys = {k for cv in run.conditions for k in cv}
     plans = {c.name: c for c in candidates(setup.base, cfg.effects or None, cfg.effect_overrides, measured_keys)}
-    signatures, idle = _signatures(setup, run, bl, plans)
-    cv_s = primary.noise.cv_s if math.isfinite(primary.noise.cv_s) else 0.0
-    sig_var = 2 * cv_s ** 2 * primary.simulated ** 2 / len(setup.sig_seeds)
-
-    def score() -> Attribution:
-        return attribute(primary.r, primary.noise.v, primary.noise.df, J, signatures, plans, sig_var,
-                         bl.primary_tests.structured, cfg.alpha, cfg.ambiguity_margin, idle)
-
-    attribution = score()
-    if bl.primary_tests.structured:
-        weak = [c for c in attribution.candidates if _too_weak(c, plans[c.name])]
-        for c in weak:
-            plans[c.name], signatures[c.name] = _probe_far(setup, run, bl, plans[c.name], c)
-        attribution = score() if weak else attribution
-    run.journal.statements.extend(attribution.statements)
-    if bl.primary_tests.structured and cfg.empirical and not any(c.selectable for c in attribution.candidates):
-        return _attribute_empirical(setup, run, bl, J, sig_var, attribution, plans)
-    return attribution, plans, run
-
-
-def _signatures(setup: Setup, run: Runner, bl: Baseline,
-                plans: Mapping[str, Candidate]) -> tuple[dict[str, np.ndarray], dict[str, str]]:
-    """(signature of each candidate at its moderate strength, {inert candidate: why}); inert candidates change no
-    bond at any condition and are not simulated (signature 0)."""
-    conds = run.spec_values()
-    idle = {n: "no effect at these conditions: switched on, it changes no bond at any condition (e.g. every "
-               "condition at its reference); not simulated" for n, p in plans.items() if inert(p, conds)}
-    live = {n: p for n, p in plans.items() if n not in idle}
-    signatures = {n: np.zeros(len(setup.labels)) for n in idle}
-    for n, p in live.items():
-        signatures[n] = _paired_run(setup, run, bl, f"signature/{n}", {"candidate": n}, p, p.moderate)
+    probes, idle = Probes(), _idle(plans, run)
+    for n, p in plans.items():
+        if n not in idle:
+            probes.add(n, p.moderate, _paired_run(setup, run, bl, f"signature/{n}", {"candidate": n}, p, p.moderate))
     if not plans:
         run.journal.statements.append("no candidate effects (all already on in the model, or none listed)")
-    return {n: signatures[n] for n in plans}, idle
+    if bl.structured and cfg.empirical:
+        run = _empirical_probe(setup, run, bl, plans, probes)
+    for n in [n for n in plans if n not in idle]:
+        _strengthen(setup, run, bl, plans, probes, n, J, uJ)
+    models, comp = _compare(setup, bl, plans, probes, idle, J, uJ)
+    if _pair_contenders(setup, run, bl, plans, probes, models, comp):
+        models, comp = _compare(setup, bl, plans, probes, idle, J, uJ)
+    attribution = _legacy_attribution(setup, bl, plans, probes, idle, J, comp)
+    run.journal.statements.extend([*attribution.statements, *comp.statements])
+    if comp.best and plans[comp.best].kind == "empirical":
+        plan = plans[comp.best]
+        cov = next(k for k in setup.meas.covariates if k in setup.meas.conditions and setup.meas.kinds.get(k) ==
+                   "numeric" and np.allclose(setup.meas.conditions[k].astype(float),
+                                             [c.get("empirical_x") for c in run.conditions]))
+        run.journal.statements.append(
+            f"the residual is structured along {cov} and no library effect explains it; the EMPIRICAL effect (bond "
+            f"{plan.strength.split('_')[1]} x exp({plan.strength} ({cov} - {plan.on_values['empirical_ref']:.4g}) / "
+            f"{plan.on_values['empirical_scale']:.4g})) describes the trend, it is not a physical explanation")
+    return attribution, comp, plans, probes, run
 
 
-def _too_weak(score: CandidateScore, plan: Candidate) -> bool:
-    """A simulated signature (not absorbed by re-calibration) that did not stand out of the replicate noise at the
-    moderate strength, where a stronger probe inside the declared range is left."""
-    return (math.isfinite(score.signature_p) and not score.testable and score.signature_norm > 0
-            and not math.isclose(plan.far, plan.moderate))
+def _idle(plans: Mapping[str, Candidate], run: Runner) -> dict[str, str]:
+    conds = run.spec_values()
+    return {n: "no effect at these conditions: switched on, it changes no bond at any condition (e.g. every "
+               "condition at its reference); not simulated" for n, p in plans.items() if inert(p, conds)}
 
 
-def _probe_far(setup: Setup, run: Runner, bl: Baseline, plan: Candidate, score: CandidateScore,
-               name: str | None = None) -> tuple[Candidate, np.ndarray]:
-    """The candidate simulated again at the far end of its declared range, which becomes its probe strength: a
-    signature too small for the replicate noise at the moderate strength is measured where it is largest (the
-    paired noise stays the same)."""
-    far = dataclasses.replace(plan, moderate=plan.far)
-    g = _paired_run(setup, run, bl, name or f"signature/{plan.name}/far", {"candidate": plan.name}, far, far.moderate)
-    run.journal.statements.append(
-        f"{plan.name}: its signature at {plan.strength} = {plan.moderate:g} was not distinct from replicate noise "
-        f"(p {score.signature_p:.2g}); simulated again at {far.moderate:g}, the end of its declared range")
-    return far, g
+def _effect(name: str, plan: Candidate, probes: Probes, bl: Baseline, note: str = "") -> Effect:
+    """The comparison's view of a candidate: its strongest probe with that probe's paired noise."""
+    if note or name not in probes.runs:
+        z = np.zeros(len(bl.primary.r))
+        return Effect(name, plan.strength, plan.off, plan.moderate, 0, plan.kind, Signature(plan.moderate, z, z, 0),
+                      note or "not simulated")
+    s, g, var, m = probes.strongest(name)
+    neutral_at = np.isclose(g, 0) & (m == 0)
+    u, df, paired = signature_noise(var, m, _unpaired_var(bl, int(max(m.max(), 1))), neutral_at)
+    sign = 0 if plan.two_sided else 1
+    return Effect(name, plan.strength, plan.off, s, sign, plan.kind, Signature(s, np.nan_to_num(g), u, df, paired))
 
 
-def _attribute_empirical(setup: Setup, run: Runner, bl: Baseline, J: np.ndarray | None, sig_var: np.ndarray,
-                         attribution: Attribution,
-                         plans: dict[str, Candidate]) -> tuple[Attribution, dict[str, Candidate], Runner]:
-    """The empirical effect along the most significant numeric covariate, simulated and scored, appended to the
-    attribution (chosen if it explains the residual); later runs carry the covariate as empirical_x."""
-    cfg, primary = setup.cfg, bl.primary
-    emp = _empirical(bl.primary_tests, setup.meas, setup.base, cfg)
+def _compare(setup: Setup, bl: Baseline, plans: Mapping[str, Candidate], probes: Probes, idle: Mapping[str, str],
+             J, uJ) -> tuple[list, Comparison]:
+    primary = bl.primary
+    keep = np.isfinite(primary.r) & (primary.noise.v > 0)
+    effs = [_effect(n, p, probes, bl, idle.get(n, "")) for n, p in plans.items()]
+    models = compare(primary.r[keep], primary.noise.v[keep], primary.noise.df,
+                     None if J is None else J[keep], None if uJ is None else uJ[keep], [_sliced(e, keep) for e in effs],
+                     setup.cfg.alpha)
+    comp = decide(models, setup.cfg.alpha, structured=bl.structured)
+    if comp.ambiguous_with:
+        comp = dataclasses.replace(comp, separate=_separate(setup, bl, comp, effs, J))
+    return models, comp
+
+
+def _sliced(e: Effect, keep: np.ndarray) -> Effect:
+    sig = e.signature
+    return dataclasses.replace(e, signature=Signature(sig.strength, sig.g[keep], sig.u[keep], sig.df, sig.paired))
+
+
+def _separate(setup: Setup, bl: Baseline, comp: Comparison, effs: Sequence[Effect], J) -> str:
+    """Where the two best ambiguous models' fitted patterns differ most, and how many specimens would tell them."""
+    a, b = (comp.model(n) for n in comp.ambiguous_with[:2])
+    by = {e.name: e for e in effs}
+
+    def fitted(m) -> np.ndarray:
+        base = np.zeros(len(bl.primary.r)) if J is None else J @ np.asarray(m.delta)
+        return base + m.beta * by[m.name].signature.g
+
+    p = bl.primary
+    return separating_condition(setup.labels, fitted(a), fitted(b), p.measured, p.noise.cv_m, p.noise.vs)
+
+
+def _strengthen(setup: Setup, run: Runner, bl: Baseline, plans: dict[str, Candidate], probes: Probes, name: str,
+                J, uJ) -> None:
+    """A signature too noisy to test is simulated again at the end of its range on the side the residual asks for,
+    then on more paired packings (up to [loop].max_signature_seeds), before it is set aside as untestable."""
+    plan = plans[name]
+    e = _effect(name, plan, probes, bl)
+    if _testable(e, setup.cfg.alpha):
+        return
+    far = _far_toward(plan, e, bl, J, uJ)
+    if far is not None and all(not math.isclose(far, s) for s, *_ in probes.runs[name]):
+        probes.add(name, far, _paired_run(setup, run, bl, f"signature/{name}/far", {"candidate": name}, plan, far))
+        run.journal.statements.append(
+            f"{name}: its signature at {plan.strength} = {plan.moderate:g} was not distinct from its paired noise "
+            f"(p {e.signature.test()[1]:.2g}); simulated again at {far:g}, the end of its declared range on the side "
+            f"the residual asks for")
+        e = _effect(name, plan, probes, bl)
+    more = [s for s in setup.seeds if s not in setup.sig_seeds][:max(0, setup.cfg.max_signature_seeds
+                                                                        - len(setup.sig_seeds))]
+    if not _testable(e, setup.cfg.alpha) and more:
+        s_probe = e.signature.strength
+        seeds = [*setup.sig_seeds, *more]
+        probes.runs[name] = [p for p in probes.runs[name] if not math.isclose(p[0], s_probe)]
+        probes.add(name, s_probe, _paired_run(setup, run, bl, f"signature/{name}/more", {"candidate": name}, plan,
+                                              s_probe, seeds))
+        run.journal.statements.append(f"{name}: still not distinct at {s_probe:g}; simulated on {len(seeds)} paired "
+                                      f"packings per condition")
+        e = _effect(name, plan, probes, bl)
+    if not _testable(e, setup.cfg.alpha):
+        run.journal.statements.append(f"{name}: could not be tested (signature p {e.signature.test()[1]:.2g} on its "
+                                      f"paired noise): set aside, not ruled out")
+
+
+def _pair_contenders(setup: Setup, run: Runner, bl: Baseline, plans: Mapping[str, Candidate], probes: Probes,
+                     models, comp: Comparison) -> bool:
+    """The effects in contention (Akaike weight at least a tenth of the best effect's) whose signature rests on an
+    unpaired noise bound (fewer than 2 signature packings) are simulated on more paired packings, up to
+    [loop].max_signature_seeds from [loop].seeds: their noise is then measured, not bounded. True if any was."""
+    eff = [m for m in models if m.kind in ("physical", "empirical") and m.name in probes.runs]
+    top = max((m.weight for m in eff), default=0.0)
+    more = [s for s in setup.seeds if s not in setup.sig_seeds][:max(0, setup.cfg.max_signature_seeds
+                                                                        - len(setup.sig_seeds))]
+    done = False
+    for m in eff:
+        e = _effect(m.name, plans[m.name], probes, bl)
+        if m.weight < 0.1 * top or e.signature.paired or not more:
+            continue
+        s_probe = e.signature.strength
+        seeds = [*setup.sig_seeds, *more]
+        probes.runs[m.name] = [p for p in probes.runs[m.name] if not math.isclose(p[0], s_probe)]
+        probes.add(m.name, s_probe, _paired_run(setup, run, bl, f"signature/{m.name}/paired", {"candidate": m.name},
+                                                plans[m.name], s_probe, seeds))
+        run.journal.statements.append(f"{m.name}: in contention (Akaike weight {m.weight:.2f}) on an unpaired noise "
+                                      f"bound; simulated on {len(seeds)} paired packings per condition")
+        done = True
+    return done
+
+
+def _testable(e: Effect, alpha: float) -> bool:
+    p = e.signature.test()[1]
+    return bool(math.isfinite(p) and p < alpha)
+
+
+def _far_toward(plan: Candidate, e: Effect, bl: Baseline, J, uJ) -> float | None:
+    """The end of the declared range on the side of off that the residual asks for (the fitted beta's sign)."""
+    lo, hi = sorted(plan.domain)
+    if not plan.two_sided:
+        return plan.far
+    keep = np.isfinite(bl.primary.r) & (bl.primary.noise.v > 0)
+    beta = eiv_fit(bl.primary.r[keep], bl.primary.noise.v[keep], None if J is None else J[keep],
+                   None if uJ is None else uJ[keep], e.signature.g[keep], e.signature.u[keep])[1]
+    up = (plan.moderate - plan.off) * beta >= 0
+    return hi if up else lo
+
+
+def _empirical_probe(setup: Setup, run: Runner, bl: Baseline, plans: dict[str, Candidate], probes: Probes) -> Runner:
+    """The empirical trend along the most significant numeric covariate, simulated like a candidate (it is scored
+    beside them); later runs carry the covariate as empirical_x."""
+    emp = _empirical(bl.primary_tests, setup.meas, setup.base, setup.cfg)
     if isinstance(emp, str):
         run.journal.statements.append(emp)
-        return attribution, plans, run
+        return run
     cov, plan = emp
     xs = setup.meas.conditions[cov].astype(float).to_numpy()
     run = dataclasses.replace(run, conditions=[{**cv, "empirical_x": float(x)} for cv, x in zip(run.conditions, xs)])
+    plans[plan.name] = plan
+    probes.add(plan.name, plan.moderate,
+               _paired_run(setup, run, bl, "empirical", {"candidate": plan.name}, plan, plan.moderate))
+    run.journal.statements.append(f"the empirical trend along {cov} is scored beside the library's effects: it "
+                                  f"describes a trend, it explains nothing")
+    return run
 
-    def scored(plan: Candidate, g: np.ndarray) -> Attribution:
-        return attribute(primary.r, primary.noise.v, primary.noise.df, J, {plan.name: g}, {plan.name: plan},
-                         sig_var, bl.primary_tests.structured, cfg.alpha, cfg.ambiguity_margin)
 
-    g = _paired_run(setup, run, bl, "empirical", {"candidate": plan.name}, plan, plan.moderate)
-    ea = scored(plan, g)
-    if _too_weak(ea.candidates[0], plan):
-        plan, g = _probe_far(setup, run, bl, plan, ea.candidates[0], "empirical/far")
-        ea = scored(plan, g)
-    score = ea.candidates[0]
-    what = _empirical_statement(cov, plan, score, ea.chosen)
-    if ea.chosen and math.isfinite(attribution.beyond_p) and attribution.beyond_p >= cfg.alpha:
-        what += (f"; the omnibus test beyond re-calibration (all directions, p {attribution.beyond_p:.3g}) is not "
-                 f"significant, this one-direction test along {cov} is")
-    run.journal.statements.append(what)
-    attribution = dataclasses.replace(
-        attribution, candidates=(*attribution.candidates, score), chosen=ea.chosen,
-        statements=(*attribution.statements, what), signatures={**attribution.signatures, plan.name: np.asarray(g)})
-    return attribution, {**plans, plan.name: plan}, run
+def _legacy_attribution(setup: Setup, bl: Baseline, plans, probes: Probes, idle, J, comp: Comparison) -> Attribution:
+    """The explained-fraction table of calib.loop.attribution (its projection and F-tests) on the strongest
+    probes, with the comparison's choice."""
+    primary = bl.primary
+    sig = {n: (probes.strongest(n)[1] if n in probes.runs else np.zeros(len(primary.r))) for n in plans}
+    used = {n: dataclasses.replace(p, moderate=probes.strongest(n)[0]) if n in probes.runs else p
+            for n, p in plans.items()}
+    att = attribute(primary.r, primary.noise.v, primary.noise.df, J, {k: np.nan_to_num(g) for k, g in sig.items()},
+                    used, _unpaired_var(bl, len(setup.sig_seeds)), bl.structured, setup.cfg.alpha,
+                    setup.cfg.ambiguity_margin, idle)
+    why = comp.statements[0] if comp.statements else ""
+    if comp.best:
+        m = comp.model(comp.best)
+        why = (f"{m.name} is the best supported explanation (Akaike weight {m.weight:.2f}, p_Holm {m.p_holm:.3g} "
+               f"against re-calibration alone; {m.strength_key} = {m.strength:.4g}, 95 % CI {m.ci95[0]:.4g} .. "
+               f"{m.ci95[1]:.4g})" if m.ci95 else m.name)
+    return dataclasses.replace(att, chosen=comp.best, statements=(*att.statements[:-1], why))
 
 
 def _empirical(tests: CovariateTests, meas: Measured, base: Mapping[str, Any],
                cfg: LoopConfig) -> tuple[str, Candidate] | str:
-    """(covariate, plan) of the empirical effect along the most significant numeric covariate (empirical_ref its
+    """(covariate, plan) of the empirical effect along the numeric covariate with the smallest trend p (empirical_ref its
     mean, empirical_scale its spread over the conditions), or a statement why there is none."""
     from .. import effects
 
-    sig = sorted((t for t in tests.tests if t.significant), key=lambda t: t.p_holm)
+    sig = sorted((t for t in tests.tests if math.isfinite(t.p_value)), key=lambda t: t.p_value)
     num = [t for t in sig if t.kind == "numeric"]
     if not num:
         names = ", ".join(t.covariate for t in sig)
@@ -358,17 +516,6 @@ def _empirical(tests: CovariateTests, meas: Measured, base: Mapping[str, Any],
     return cov, candidate(effects.registry()["empirical"], base, o.get("strength"), o.get("moderate"), on)
 
 
-def _empirical_statement(cov: str, plan: Candidate, score, chosen: str | None) -> str:
-    if chosen:
-        return (f"the residual is structured along {cov} and no library effect explains it; the EMPIRICAL effect "
-                f"(bond {plan.strength.split('_')[1]} x exp({plan.strength} ({cov} - "
-                f"{plan.on_values['empirical_ref']:.4g}) / {plan.on_values['empirical_scale']:.4g})) explains "
-                f"{100 * score.explained_fraction:.1f} % of it (p {score.p_value:.3g}): it describes the trend, it "
-                f"is not a physical explanation")
-    return (f"the residual is structured along {cov} and no library effect explains it; an empirical trend along "
-            f"{cov} does not explain it either" + (f" ({score.note})" if score.note else f" (p {score.p_value:.3g})"))
-
-
 # ------------------------------------------------------------------ 4. add and re-calibrate
 def _fit_variances(primary: Residuals) -> np.ndarray:
     """The fit weights: the noise of a model that matches the data (relative variances at the measured level), not
@@ -379,24 +526,50 @@ def _fit_variances(primary: Residuals) -> np.ndarray:
     return np.where(np.isfinite(v_fit) & (v_fit > 0), v_fit, primary.noise.v)
 
 
-def _recalibrated(setup: Setup, run: Runner, bl: Baseline, plan: Candidate, attribution: Attribution,
+def _recalibrated(setup: Setup, run: Runner, bl: Baseline, plan: Candidate, comp: Comparison, probes: Probes,
                   jrel: np.ndarray | None, nuis_vals: Mapping[str, float], v_fit: np.ndarray) -> Recalibration:
-    """The chosen effect's strength and the calibrated parameters re-fitted on the strength response (off,
-    moderate and a few more strengths simulated), then confirmed by simulation when [loop].confirm."""
-    primary = bl.primary
-    score = next(c for c in attribution.candidates if c.name == plan.name)
-    extra = _extra_strengths(plan, score.beta, setup.cfg)
-    resp = _strength_response(setup, run, bl, plan, attribution.signatures[plan.name], extra)
+    """The chosen effect's strength and the calibrated parameters re-fitted on the strength response (off and every
+    simulated strength, a few more around the comparison's estimate), with the strength's profile-likelihood
+    interval; then confirmed by simulation when [loop].confirm."""
+    primary, m = bl.primary, comp.model(plan.name)
+    probe = probes.strongest(plan.name)[0]
+    linear = dataclasses.replace(plan, moderate=probe)
+    existing = [plan.off, *(s for s, *_ in probes.runs[plan.name])]
+    for s in _extra_strengths(linear, m.beta, setup.cfg, existing):
+        probes.add(plan.name, s, _paired_run(setup, run, bl, f"strength/{s:g}", {"strength": float(s)}, plan, s))
+    resp = probes.response(plan, primary.simulated)
     rec, _ = _recalibrate.recalibrate(plan.name, plan.strength, plan.off, setup.labels, primary.measured, v_fit,
                                       primary.simulated, resp, jrel, nuis_vals, plan.domain)
+    rec = dataclasses.replace(rec, ci95=strength_interval(primary.measured, v_fit, resp, jrel, primary.noise.df))
     run.journal.statements.extend(rec.statements)
     return _confirmed(setup, run, bl, plan, rec, nuis_vals) if setup.cfg.confirm else rec
 
 
-def _extra_strengths(plan: Candidate, beta: float, cfg: LoopConfig) -> list[float]:
-    """The strengths simulated besides off and moderate: [loop.effect.NAME].strengths, else a grid around the
-    attribution's estimate; each within the effect's domain."""
-    existing = [plan.off, plan.moderate]
+def _kept(rec: Recalibration, plan: Candidate, v_fit: np.ndarray, statements: list[str]) -> Recalibration | None:
+    """The re-calibrated effect, or None when its strength's interval holds its off value or its confirmation runs
+    are no better than re-calibration alone within the noise (weighted chi-square gain < 2, the AIC price of its
+    parameter)."""
+    lo, hi = rec.ci95 or (math.nan, math.nan)
+    if min(lo, hi) <= plan.off <= max(lo, hi):
+        statements.append(f"{plan.name}: its re-calibrated {plan.strength} = {rec.estimate:.4g} has a 95 % interval "
+                          f"{lo:.4g} .. {hi:.4g} that holds its off value {plan.off:g}: not added (re-calibration "
+                          f"alone stands)")
+        return None
+    if rec.confirmed is not None:
+        y = rec.measured
+        ok = np.isfinite(rec.confirmed) & np.isfinite(rec.nuisance_only)
+        gain = float(np.sum((y - rec.nuisance_only)[ok] ** 2 / v_fit[ok]) - np.sum((y - rec.confirmed)[ok] ** 2
+                                                                                      / v_fit[ok]))
+        if gain < 2:
+            statements.append(f"{plan.name}: the confirmation runs are no better than re-calibration alone within "
+                              f"the noise (weighted chi-square gain {gain:.3g} < 2): not added")
+            return None
+    return rec
+
+
+def _extra_strengths(plan: Candidate, beta: float, cfg: LoopConfig, existing: Sequence[float]) -> list[float]:
+    """The strengths simulated besides those already run: [loop.effect.NAME].strengths, else a grid around the
+    comparison's estimate; each within the effect's domain."""
     extra = [s for s in cfg.strengths.get(plan.name, ()) if all(not math.isclose(s, e) for e in existing)] \
         if plan.name in cfg.strengths else grid_strengths(plan, beta, existing, cfg.grid_points)
     lo, hi = sorted(plan.domain)
@@ -406,34 +579,25 @@ def _extra_strengths(plan: Candidate, beta: float, cfg: LoopConfig) -> list[floa
     return extra
 
 
-def _strength_response(setup: Setup, run: Runner, bl: Baseline, plan: Candidate, g_mod: np.ndarray,
-                       extra: Sequence[float]) -> StrengthResponse:
-    """The simulated feature at every condition against the effect's strength: off (the baseline), moderate (its
-    signature) and each extra strength (paired to the baseline seeds)."""
-    sbar = bl.primary.simulated
-    grid, values = [plan.off, plan.moderate], [sbar, sbar + g_mod]
-    for s in extra:
-        grid.append(float(s))
-        values.append(sbar + _paired_run(setup, run, bl, f"strength/{s:g}", {"strength": float(s)}, plan, s))
-    return StrengthResponse(tuple(grid), np.vstack(values))
-
-
 def _paired_run(setup: Setup, run: Runner, bl: Baseline, name: str, tag: dict[str, Any], plan: Candidate,
-                strength: float) -> np.ndarray:
-    """The candidate at ``strength`` on the signature seeds, as its change from the baseline per condition (paired
-    seeds); not simulated where it is neutral (e.g. the size effect at its reference diameter): 0 there."""
+                strength: float, seeds: Sequence[int] | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The candidate at ``strength`` on the signature seeds (or ``seeds``), as its paired change from the baseline
+    per condition with that change's variance and the packings it rests on; not simulated where it is neutral
+    (e.g. the size effect at its reference diameter): change 0, variance 0 there."""
     conds = run.spec_values()
+    L = len(setup.labels)
     skip = neutral(plan, conds, strength)
     if skip.all():
-        return np.zeros(len(skip))
+        return np.zeros(L), np.zeros(L), np.zeros(L)
     if skip.any():
         where = ", ".join(lab for lab, k in zip(setup.labels, skip) if k)
         run.journal.statements.append(f"{name}: not simulated at {where}, where it changes no bond (the baseline "
                                       f"runs stand for it; change 0)")
-    seeds = {i: setup.sig_seeds for i in range(len(setup.labels)) if not skip[i]}
-    table = run(name.split("/")[0], [(tag, plan.values(strength))], seeds, name=name)
-    d = paired_difference(table, bl.table, setup.cfg.feature, setup.labels)
-    return np.where(skip, 0.0, d)
+    use = list(seeds or setup.sig_seeds)
+    table = run(name.split("/")[0], [(tag, plan.values(strength))], {i: use for i in range(L) if not skip[i]},
+                name=name)
+    d, var, m = paired_change(table, bl.table, setup.cfg.feature, setup.labels)
+    return np.where(skip, 0.0, d), np.where(skip, 0.0, var), np.where(skip, 0.0, m)
 
 
 def _confirmed(setup: Setup, run: Runner, bl: Baseline, plan: Candidate, rec: Recalibration,
@@ -450,11 +614,79 @@ def _confirmed(setup: Setup, run: Runner, bl: Baseline, plan: Candidate, rec: Re
     cseeds = list(cfg.confirm_seeds or setup.seeds)
     conf = run("confirm", [({}, after_vals)], cseeds)
     if set(cseeds) <= set(setup.seeds):
-        cm = bl.primary.simulated + paired_difference(conf, bl.table, cfg.feature, setup.labels)
+        cm = bl.primary.simulated + paired_change(conf, bl.table, cfg.feature, setup.labels)[0]
     else:
         cm = conf[conf["status"] != "failed"].groupby("condition")[cfg.feature].mean() \
             .reindex(setup.labels).to_numpy(float)
     return dataclasses.replace(rec, confirmed=np.asarray(cm, float))
+
+
+def _validation(setup: Setup, bl: Baseline, plans: Mapping[str, Candidate], probes: Probes,
+                comp: Comparison | None, J, uJ, jrel, v_fit: np.ndarray) -> Validation | None:
+    """The nested leave-one-condition-out of calib.loop.validate on this run's simulations (None when a condition
+    has no finite residual)."""
+    p = bl.primary
+    if not (np.isfinite(p.r).all() and np.all(p.noise.v > 0)):
+        return None
+    num = sorted((t for t in bl.primary_tests.tested if t.kind == "numeric"), key=lambda t: t.p_value)
+    cov = num[0].covariate if num else None
+    x = setup.meas.conditions[cov].astype(float).to_numpy() if cov else None
+    names = [n for n in plans if n in probes.runs] if comp is not None else []
+
+    def fold_gate(m: np.ndarray):
+        return gate(p, bl.primary_tests, setup.cfg.alpha, m)
+
+    inp = ValidationInputs(tuple(setup.labels), p.measured, p.simulated, p.noise.v, p.noise.df, v_fit, J, uJ, jrel,
+                           tuple(_effect(n, plans[n], probes, bl) for n in names),
+                           {n: probes.response(plans[n], p.simulated) for n in names}, x, cov, fold_gate,
+                           setup.cfg.alpha)
+    return nested_loo(inp)
+
+
+SCENARIOS = ((0.05, 10), (0.05, 30), (0.10, 10), (0.10, 30), (0.20, 10), (0.20, 30))
+
+
+def _noise_summary(setup: Setup, bl: Baseline, plans: Mapping[str, Candidate], probes: Probes,
+                   comp: Comparison | None, J, uJ) -> dict[str, Any]:
+    """Where every noise comes from; without a measurement noise, how the decision changes for an assumed specimen
+    cv at n specimens per condition (SCENARIOS), on the same simulations."""
+    p, cfg = bl.primary, setup.cfg
+    has_vm = bool(np.any(p.noise.vm > 0))
+    source = "assumed" if cfg.measured.assumed_cv is not None else ("given" if has_vm else "none")
+    sigs = [_effect(n, plans[n], probes, bl).signature for n in plans if n in probes.runs]
+    out: dict[str, Any] = {
+        "measurement": {"source": source, "cv": p.noise.cv_m, "n": _nan_none(np.nanmean(p.measured_n))
+                        if np.isfinite(p.measured_n).any() else None, "df": p.noise.df_m},
+        "simulation": {"cv": p.noise.cv_s, "df": p.noise.df_s},
+        "signatures": {"paired": all(s.paired for s in sigs) if sigs else None,
+                       "df": min((s.df for s in sigs), default=None)},
+        "df": p.noise.df, "scenarios": []}
+    if source == "none" and np.isfinite(p.r).all():
+        out["scenarios"] = [_scenario(setup, bl, plans, probes, J, uJ, cv, n) for cv, n in SCENARIOS]
+    return out
+
+
+def _nan_none(x: float) -> float | None:
+    return float(x) if math.isfinite(x) else None
+
+
+def _scenario(setup: Setup, bl: Baseline, plans, probes: Probes, J, uJ, cv: float, n: int) -> dict[str, Any]:
+    """The level, structure and comparison with a measurement noise (cv ybar)^2 / n added (df infinite)."""
+    p = bl.primary
+    vm = (cv * p.measured) ** 2 / n
+    noise = dataclasses.replace(p.noise, vm=vm, cv_m=cv, df_m=math.inf)
+    res = dataclasses.replace(p, noise=noise)
+    tests = covariate_tests(res, setup.meas.kinds, setup.cfg.alpha,
+                            {k: setup.meas.untested_note(k) for k in setup.meas.unresolved})
+    lev, st = gate(res, tests, setup.cfg.alpha)
+    best, weight = None, None
+    if st.structured and probes.runs:
+        effs = [_effect(n, plans[n], probes, bl) for n in plans if n in probes.runs]
+        models = compare(p.r, noise.v, noise.df, J, uJ, effs, setup.cfg.alpha)
+        best = decide(models, setup.cfg.alpha).best
+        weight = next((m.weight for m in models if m.name == best), None)
+    return {"assumed_cv": cv, "assumed_n": n, "level_p": lev.p_value, "structured": st.structured, "best": best,
+            "weight": weight}
 
 
 def _error_before(labels: Sequence[str], primary: Residuals, rec: Recalibration | None, jrel: np.ndarray | None,

@@ -68,6 +68,7 @@ class MeasuredConfig:
     n_col: str = ""
     covariates: tuple[str, ...] = ()
     assumed_cv: float | None = None
+    assumed_n: int | None = None
     confidence: float = 0.95
     resolution: Mapping[str, float] = field(default_factory=lambda: dict(DEFAULT_RESOLUTION))
 
@@ -85,6 +86,8 @@ class MeasuredConfig:
             kw["stiffness_window"] = (float(val[0]), float(val[1]))
         if "assumed_cv" in kw and not kw["assumed_cv"] > 0:
             raise SpecError(f"{where}.assumed_cv must be a positive number (e.g. 0.1 for 10 %)")
+        if "assumed_n" in kw and not kw["assumed_n"] >= 2:
+            raise SpecError(f"{where}.assumed_n must be a whole number >= 2 (specimens per condition)")
         cfg = cls(**kw)
         if cfg.on_no_peak not in ("error", "exclude"):
             raise SpecError(f"{where}.on_no_peak must be 'error' or 'exclude', got {cfg.on_no_peak!r}")
@@ -116,6 +119,8 @@ def _measured_fields() -> dict[str, Field]:
         ("n_col", "str", "summary table: the optional n column"),
         ("covariates", "names", "summary table: the covariate columns (default: every other column)"),
         ("assumed_cv", "real", "the coefficient of variation assumed where no sd is given (> 0)"),
+        ("assumed_n", "int0", "the specimens per condition assumed where no n is given (>= 2; needed with "
+                              "assumed_cv unless the table has n)"),
         ("confidence", "real", "the confidence level of the intervals (0..1)"),
     )}
 
@@ -472,6 +477,13 @@ def read_summary(path: Path, cfg: MeasuredConfig = MeasuredConfig()) -> Measured
         sd = np.where(np.isfinite(sd), sd, cfg.assumed_cv * mean)
         statements.append(f"ASSUMPTION: measured sd not given for every condition; taken as {100 * cfg.assumed_cv:g}"
                           f" % of the mean ([loop.measured] assumed_cv)")
+        if not np.isfinite(n).all():
+            if cfg.assumed_n is None:
+                raise SpecError(f"{path}: [loop.measured] assumed_cv needs the number of specimens: set "
+                                f"[loop.measured] assumed_n (or give an n column with n_col)")
+            n = np.where(np.isfinite(n), n, float(cfg.assumed_n))
+            statements.append(f"ASSUMPTION: measured n not given for every condition; taken as {cfg.assumed_n} "
+                              f"specimens ([loop.measured] assumed_n)")
     if not np.isfinite(sd).any():
         statements.append("the summary table gives no sd: the measurement standard error is unknown")
     if not np.isfinite(n).all():

@@ -33,6 +33,16 @@ class StrengthResponse:
 
     grid: tuple[float, ...]
     values: np.ndarray
+    variances: np.ndarray | None = None
+
+    def variance(self, s: float) -> np.ndarray:
+        """The paired variance of the simulated change at s, linear between the simulated strengths (0 at off)."""
+        if self.variances is None:
+            return np.zeros(self.values.shape[1])
+        order = np.argsort(self.grid)
+        g = np.asarray(self.grid, float)[order]
+        var = np.asarray(self.variances, float)[order]
+        return np.array([float(np.interp(s, g, var[:, i])) for i in range(var.shape[1])])
 
     @property
     def bounds(self) -> tuple[float, float]:
@@ -105,6 +115,32 @@ def fit(y: np.ndarray, v: np.ndarray, resp: StrengthResponse, jrel: np.ndarray |
     return Fit(s, d, pred, e, edge)
 
 
+def strength_interval(y: np.ndarray, v: np.ndarray, resp: StrengthResponse, jrel: np.ndarray | None, df: float,
+                      level: float = 0.95) -> tuple[float, float]:
+    """The profile-likelihood interval of the strength on the interpolant: {s : 2 (NLL(s) - NLL(s_hat)) <= t^2},
+    NLL(s) = 1/2 sum [log V_i(s) + (y_i - s_i(s, delta_s))^2 / V_i(s)], V = v + the response's paired variance at
+    s, delta_s re-fitted at every s; an end that does not close inside the simulated strengths is that bound."""
+    from scipy import stats
+
+    from .compare import profile_interval
+
+    y, v = np.asarray(y, float), np.asarray(v, float)
+    mask = np.isfinite(y) & np.isfinite(v)
+
+    def nll(s: float) -> float:
+        var = v + resp.variance(s)
+        _, pred, _ = _delta(y, 1 / var, resp.predict(s), jrel, mask)
+        return float(0.5 * np.sum(np.log(var[mask]) + (y[mask] - pred[mask]) ** 2 / var[mask]))
+
+    q = float(stats.t.ppf(0.5 + level / 2, df)) ** 2 if math.isfinite(df) and df > 0 else \
+        float(stats.chi2.ppf(level, 1))
+    a, b = resp.bounds
+    scan = np.linspace(a, b, 201)
+    vals = [nll(x) for x in scan]
+    k = int(np.argmin(vals))
+    return profile_interval(nll, float(scan[k]), float(vals[k]), q, a, b)
+
+
 def loco(y: np.ndarray, v: np.ndarray, resp: StrengthResponse, jrel: np.ndarray | None,
          strength: float | None = None) -> np.ndarray:
     """Leave-one-condition-out predictions: re-calibrate without condition l, predict l (NaN if undetermined)."""
@@ -155,6 +191,7 @@ class Recalibration:
     grid: tuple[float, ...]
     confirmed: np.ndarray | None = None
     statements: tuple[str, ...] = ()
+    ci95: tuple[float, float] | None = None
 
     def error_before(self) -> dict[str, Any]:
         e = errors(self.conditions, self.measured, self.before)
@@ -242,4 +279,4 @@ def grid_strengths(plan, beta: float, existing: Sequence[float], n_extra: int = 
     return out
 
 
-__all__ = ["StrengthResponse", "Fit", "fit", "loco", "errors", "Recalibration", "recalibrate", "grid_strengths"]
+__all__ = ["StrengthResponse", "Fit", "fit", "strength_interval", "loco", "errors", "Recalibration", "recalibrate", "grid_strengths"]

@@ -11,10 +11,12 @@ import numpy as np
 import pandas as pd
 
 from .attribution import Attribution, Candidate
+from .compare import Comparison, Level, Structure
 from .measured import LABELS, Measured, unit_of
 from .power import Detectability, Packings
 from .recalibrate import Recalibration
 from .residuals import CovariateMap, CovariateTests, Residuals
+from .validate import Validation
 
 
 @dataclass(frozen=True)
@@ -40,6 +42,11 @@ class LoopResult:
     resolution: Mapping[str, float] = field(default_factory=dict)
     packings: Packings | None = None
     power: Detectability | None = None
+    level: Level | None = None
+    structure: Structure | None = None
+    comparison: Comparison | None = None
+    validation: Validation | None = None
+    noise: Mapping[str, Any] = field(default_factory=dict)
 
     @property
     def chosen(self) -> str | None:
@@ -47,7 +54,38 @@ class LoopResult:
 
     @property
     def structured(self) -> bool:
-        return self.tests[self.feature].structured
+        return self.structure.structured if self.structure is not None else self.tests[self.feature].structured
+
+    def decision(self) -> str:
+        """The conclusion in one sentence: what was added, or why nothing was, with the errors before and after."""
+        eb = self.error_before
+        before = _fmt(eb.get("rmse"))
+        comp = self.comparison
+        rec = self.recalibration
+        if self.chosen and rec is not None:
+            ea = rec.error_after()
+            lo, hi = rec.ci95 or (math.nan, math.nan)
+            after = ea.get("simulated", ea)
+            return (f"added {self.chosen} ({rec.strength} = {rec.estimate:.4g}, 95 % CI {lo:.4g} .. {hi:.4g}): RMSE "
+                    f"{before} -> {_fmt(after.get('rmse'))}" + self._validation_clause())
+        alone = eb.get("recalibrated_without_effect", {}).get("rmse")
+        why = "the residual is not structured beyond its level"
+        if comp is not None and comp.ambiguous_with:
+            why = f"ambiguous between {' and '.join(comp.ambiguous_with)}"
+        elif comp is not None and self.structured:
+            why = "the structure is not explained by any testable effect" + (
+                f" ({', '.join(comp.untested)} could not be tested)" if comp.untested else "")
+        elif not (self.structure and self.structure.testable):
+            why = "the residual structure could not be tested"
+        lev = self.level
+        if alone is not None and lev is not None and (lev.off or self.structured):
+            return (f"no effect added ({why}); the model is {100 * lev.relative_level:+.1f} % off on average (95 % CI "
+                    f"{100 * lev.ci95[0]:+.1f} .. {100 * lev.ci95[1]:+.1f} %), re-calibration alone: RMSE {before} -> "
+                    f"{_fmt(alone)}" + self._validation_clause())
+        return f"no effect added ({why}); RMSE of the calibrated model {before}"
+
+    def _validation_clause(self) -> str:
+        return f"; {self.validation.headline}" if self.validation is not None else ""
 
     def untested(self) -> list[dict[str, Any]]:
         """The covariates of the primary feature that were not tested, each with why (and, for those below their
@@ -95,17 +133,37 @@ class LoopResult:
                            "after": (None if rec is None else
                                      {**dict(self.plans[cast(str, self.chosen)].on_values), **dict(rec.parameters)}),
                            "strength_grid": list(rec.grid) if rec else None},
-            "error_before": self.error_before,
-            "error_after": rec.error_after() if rec else None,
+            "error_before": _with_ci(self.error_before, self._rel_se()),
+            "error_after": _with_ci(rec.error_after(), self._rel_se()) if rec else None,
+            "decision": self.decision(),
+            "level": self.level.to_dict() if self.level else None,
+            "structure": self.structure.to_dict() if self.structure else None,
+            "comparison": self.comparison.to_dict() if self.comparison else None,
+            "strength_ci95": list(rec.ci95) if rec is not None and rec.ci95 else None,
+            "noise": dict(self.noise),
+            "validation": self.validation.to_dict() if self.validation else None,
             "packings": self.packings.to_dict() if self.packings else None,
             "power": self.power.to_dict() if self.power else None,
             "statements": list(self.statements),
             "runs": dict(self.runs),
         })
 
+    def _rel_se(self) -> np.ndarray:
+        r = self.residuals[self.feature]
+        return np.sqrt(r.noise.v) / r.measured
+
     def summary_lines(self) -> list[str]:
-        """Short Markdown lines for `calib report`."""
-        lines = self._structure_lines()
+        """Short Markdown lines for `calib report`: the decision first."""
+        lines = [f"- decision: {self.decision()}", *self._structure_lines()]
+        if self.level is not None:
+            lines.append(f"- {self.level.sentence()}")
+        if self.structure is not None:
+            lines.append(f"- {self.structure.sentence()}")
+        if self.comparison is not None:
+            lines.append("- models (Akaike weight; strength, 95 % CI): " + "; ".join(
+                f"{m.name} {m.weight:.2f}" + (f" ({m.strength:.3g}, {m.ci95[0]:.3g} .. {m.ci95[1]:.3g})"
+                                               if m.ci95 else "") + ("" if m.testable else " (not testable)")
+                for m in self.comparison.models))
         if self.attribution and self.attribution.candidates:
             lines.append("- candidates: " + "; ".join(
                 f"{c.name}{' (empirical)' if c.kind == 'empirical' else ''} EF {c.explained_fraction:.3f}"
@@ -175,6 +233,17 @@ class LoopResult:
         return ax
 
 
+def _with_ci(err: Mapping[str, Any], rel_se: np.ndarray) -> dict[str, Any]:
+    """The errors with a 95 % interval on each condition's relative error (+- 1.96 se of the residual / measured)."""
+    out = dict(err)
+    rows = []
+    for row, se in zip(err.get("per_condition", []), rel_se):
+        e = row.get("relative_error")
+        rows.append({**row, "ci95": None if e is None or not math.isfinite(se) else [e - 1.96 * se, e + 1.96 * se]})
+    out["per_condition"] = rows
+    return out
+
+
 def _fmt(v) -> str:
     return "n/a" if v is None else f"{v:.4g}"
 
@@ -232,6 +301,12 @@ def _tables(result: LoopResult) -> dict[str, pd.DataFrame]:
         tables["candidates.csv"] = result.attribution.to_frame()
     if result.recalibration is not None:
         tables["recalibration.csv"] = result.recalibration.to_frame()
+    if result.comparison is not None:
+        tables["models.csv"] = result.comparison.to_frame()
+    if result.structure is not None:
+        tables["structure.csv"] = result.structure.to_frame()
+    if result.validation is not None:
+        tables["validation.csv"] = result.validation.to_frame()
     if result.packings is not None:
         tables["packings.csv"] = result.packings.to_frame()
     if result.power is not None:
@@ -259,4 +334,10 @@ def _figures(result: LoopResult, d: Path) -> list[str]:
         result.attribution.plot(ax)
         _save(fig, d / "attribution.png")
         figs.append("attribution.png")
+    if result.comparison is not None and result.comparison.models:
+        fig, ax = plt.subplots(figsize=(5.2, 3.6))
+        result.comparison.plot(ax)
+        fig.tight_layout()
+        _save(fig, d / "weights.png")
+        figs.append("weights.png")
     return figs
