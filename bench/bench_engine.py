@@ -27,6 +27,7 @@ REPO = Path(__file__).resolve().parents[1]
 if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
 
+from calib import engine  # noqa: E402
 from calib import spec as specmod  # noqa: E402
 from calib.simulate import build_job  # noqa: E402
 
@@ -107,13 +108,13 @@ def measure(spec: specmod.RunSpec, steps: int | None, keep: Path | None = None, 
             (work / name).write_text(plain_run_deck(text, steps, skip) if name == "cut.in" else text)
         t1 = time.perf_counter()
         with open(work / "log.txt", "w") as log:
-            res = subprocess.run(list(job.argv), cwd=work, stdout=log, stderr=subprocess.STDOUT)
+            code = engine.run(job.argv, cwd=work, stdout=log, stderr=subprocess.STDOUT)
         wall = time.perf_counter() - t1
         text = (work / "log.txt").read_text(errors="replace")
     err = next((ln for ln in text.splitlines() if ln.startswith("ERROR")), None)
-    if res.returncode != 0 or err:
+    if code != 0 or err:
         tail = "\n".join(text.splitlines()[-15:])
-        raise SystemExit(f"engine failed (exit {res.returncode}): {err or ''}\n{tail}")
+        raise SystemExit(f"engine failed (exit {code}): {err or ''}\n{tail}")
     r = parse_log(text)
     if r["steps"] != steps:
         raise SystemExit(f"LIGGGHTS ran {r['steps']} steps, asked {steps}")

@@ -8,12 +8,16 @@ from __future__ import annotations
 import functools
 import hashlib
 import os
+import queue
 import shutil
+import signal
 import subprocess
 import tempfile
+import threading
+from concurrent.futures import Future
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Iterator
+from typing import Any, Callable, Iterator, Sequence
 
 from .errors import EngineError
 
@@ -43,6 +47,98 @@ def private_mpi_session() -> Iterator[dict[str, str]]:
     at the same moment (open-mpi/ompi#8510). A private orte_tmpdir_base removes the shared directory."""
     with tempfile.TemporaryDirectory(prefix="calib-mpi-") as d:
         yield {**os.environ, "OMPI_MCA_orte_tmpdir_base": d}
+
+
+PR_SET_PDEATHSIG = 1
+
+
+@functools.lru_cache(maxsize=1)
+def _prctl() -> Callable[..., int] | None:
+    """libc's prctl (Linux), resolved in the parent: a forked child only calls it."""
+    try:
+        import ctypes
+
+        return ctypes.CDLL(None, use_errno=True).prctl  # type: ignore[no-any-return]
+    except (OSError, AttributeError):
+        return None
+
+
+def die_with_parent(parent: int) -> None:
+    """In a child (before exec, or as a process pool's initializer): have the kernel SIGKILL it when its parent dies,
+    even by SIGKILL (PR_SET_PDEATHSIG), and exit at once if the parent `parent` is already gone. Not Linux: nothing
+    (the run's timeout still bounds an orphan)."""
+    prctl = _prctl()
+    if prctl is not None:
+        prctl(PR_SET_PDEATHSIG, signal.SIGKILL)
+    if os.getppid() != parent:
+        os._exit(1)
+
+
+class _Forker:
+    """The one thread that forks every engine process. PR_SET_PDEATHSIG fires when the *thread* that forked the
+    child ends, not its process, so an engine forked by a pool thread would be killed when that thread ends; this
+    daemon thread ends only with the process (and is started again in a forked child of it)."""
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._pid: int | None = None
+        self._queue: queue.SimpleQueue[tuple[Callable[[], Any], Future[Any]]] = queue.SimpleQueue()
+
+    def submit(self, fn: Callable[[], Any]) -> Future[Any]:
+        with self._lock:
+            if self._pid != os.getpid():
+                self._queue = queue.SimpleQueue()
+                threading.Thread(target=self._serve, args=(self._queue,), name="calib-engine-forker",
+                                 daemon=True).start()
+                self._pid = os.getpid()
+            fut: Future[Any] = Future()
+            self._queue.put((fn, fut))
+        return fut
+
+    @staticmethod
+    def _serve(jobs: queue.SimpleQueue[tuple[Callable[[], Any], Future[Any]]]) -> None:
+        while True:
+            fn, fut = jobs.get()
+            try:
+                fut.set_result(fn())
+            except BaseException as exc:  # handed to the caller
+                fut.set_exception(exc)
+
+
+_FORKER = _Forker()
+
+
+def _kill_unclaimed(fut: Future[subprocess.Popen[Any]]) -> None:
+    if fut.exception() is None:
+        proc = fut.result()
+        proc.kill()
+        proc.wait()
+
+
+def start(argv: Sequence[str], **popen: Any) -> subprocess.Popen[Any]:
+    """subprocess.Popen(argv, **popen) for an engine that the kernel SIGKILLs when this process dies, by any
+    signal, from whichever thread it is called (see _Forker). Its Open MPI helper (orted) leaves with it: the
+    singleton's orted exits when its parent's pipe closes."""
+    _prctl()
+    fut = _FORKER.submit(functools.partial(subprocess.Popen, list(argv), preexec_fn=functools.partial(
+        die_with_parent, os.getpid()), **popen))
+    try:
+        return fut.result()
+    except BaseException:
+        fut.add_done_callback(_kill_unclaimed)  # interrupted while it started: not left running unclaimed
+        raise
+
+
+def run(argv: Sequence[str], timeout: float | None = None, **popen: Any) -> int:
+    """Run an engine (see `start`) to its end and return its exit code; on a timeout (subprocess.TimeoutExpired)
+    or any error it is killed first."""
+    proc = start(argv, **popen)
+    try:
+        return proc.wait(timeout)
+    except BaseException:
+        proc.kill()
+        proc.wait()
+        raise
 
 
 def _source_hash(extra_flags: tuple[str, ...] = ()) -> str:

@@ -174,17 +174,6 @@ def _load(folder: Path) -> Packing:
     return Packing(data["x"], data["radius"], info, folder)
 
 
-def _die_with_parent() -> None:
-    """In the child before exec: SIGKILL it when calib dies, even by SIGKILL (Linux prctl PR_SET_PDEATHSIG)."""
-    import ctypes
-    import signal
-
-    try:
-        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG = 1
-    except (OSError, AttributeError):  # not Linux: the timeout still bounds the orphan
-        pass
-
-
 def make_packing(p: Mapping[str, Any], cache: Path | None = None) -> Packing:
     """The packing of this straw and seed by [straw].pack_method (computed only if not cached)."""
     if p.get("pack_method", "carve") == "carve":
@@ -240,7 +229,8 @@ def make_packings(params: Sequence[Mapping[str, Any]], n_jobs: int = 1, cache: P
     if len(todo) > 1 and n_jobs > 1:
         from concurrent.futures import ProcessPoolExecutor
 
-        with ProcessPoolExecutor(max_workers=min(n_jobs, len(todo))) as pool:
+        with ProcessPoolExecutor(max_workers=min(n_jobs, len(todo)), initializer=engine.die_with_parent,
+                                 initargs=(os.getpid(),)) as pool:
             for fut in [pool.submit(fn, *args) for fn, args in todo.values()]:
                 fut.result()
     return [make_packing(p, cache) for p in params]
@@ -265,16 +255,15 @@ def grow_settle_packing(p: Mapping[str, Any], cache: Path | None = None) -> Pack
         t0 = time.time()
         with open(tmp / "log.txt", "w") as log, engine.private_mpi_session() as env:
             try:
-                res = subprocess.run([str(engine.liggghts_exe()), "-in", "pack.in"], cwd=tmp, stdout=log,
-                                     stderr=subprocess.STDOUT, timeout=float(p["timeout_s"]),
-                                     preexec_fn=_die_with_parent, env=env)
+                code = engine.run([str(engine.liggghts_exe()), "-in", "pack.in"], timeout=float(p["timeout_s"]),
+                                  cwd=tmp, stdout=log, stderr=subprocess.STDOUT, env=env)
             except subprocess.TimeoutExpired:
                 raise EngineError(f"packing took longer than [run].timeout_s = {p['timeout_s']} s "
                                   f"(in {tmp}): raise timeout_s or use pack_method = \"carve\"") from None
         log_text = (tmp / "log.txt").read_text(errors="replace")
         err = next((ln for ln in log_text.splitlines() if ln.startswith("ERROR")), None)
-        if res.returncode != 0 or err or not (tmp / "packing.dump").exists():
-            raise EngineError(f"packing failed in {tmp}: {err or f'exit code {res.returncode}'}")
+        if code != 0 or err or not (tmp / "packing.dump").exists():
+            raise EngineError(f"packing failed in {tmp}: {err or f'exit code {code}'}")
         a = read_dump(tmp / "packing.dump")
         z_mid = (params["z_lo"] + params["z_hi"]) / 2
         # pack axis z -> straw axis x (cyclic permutation, a proper rotation), centred

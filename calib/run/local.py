@@ -2,7 +2,7 @@
 
 Threads are enough: each only waits on its engine subprocess, which does the heavy work. Every engine
 starts in its own session (process group) so a timeout or Ctrl-C kills it and everything it spawned
-(mpirun ranks...), and nothing else.
+(mpirun ranks...), and nothing else; and it is SIGKILLed if calib dies, even by SIGKILL (calib.engine.start).
 """
 
 from __future__ import annotations
@@ -22,7 +22,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Mapping, Sequence, cast
 
-from calib.engine import private_mpi_session
+from calib.engine import private_mpi_session, start
 from calib.errors import CalibError, EngineError
 from calib.run import store
 from calib.job import Job, load_parser
@@ -142,8 +142,8 @@ def run_engine(
     with open(log_path, "wb") as log, private_mpi_session() as env:
 
         def spawn() -> subprocess.Popen:
-            return subprocess.Popen(
-                list(argv), cwd=cwd, stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT,
+            return start(
+                argv, cwd=cwd, stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT,
                 start_new_session=True, env=env,
             )
 
