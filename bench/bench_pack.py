@@ -3,7 +3,8 @@
     python bench/bench_pack.py [--spec campaigns/tiny.toml --seeds 10 --cut-seeds 10] [--jobs 2] [--out DIR]
 
 For each method ([straw].pack_method: grow-settle, carve) the packings of seeds 1..N are computed in a fresh cache
-(so the carve's block is paid for in full: a block serves calib.block.CELLS^2 seeds) and the first --cut-seeds of
+(so the carve's block is paid for in full, none taken from calib's shipped blocks: a block serves
+calib.block.CELLS^2 seeds) and the first --cut-seeds of
 them are cut (fresh store). Prints per method the packing wall per seed (mean over the N seeds), the median cut
 wall and their ratio, the packing facts (solid fraction, largest overlap, bond fabric anisotropy), F_max over the
 cut seeds, and for the carve the correlation of F_max with the carve position (Pearson, Holm-adjusted p: seeds
@@ -121,6 +122,8 @@ def main(argv: list[str] | None = None) -> int:
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     ratios, frames = [], []
     with tempfile.TemporaryDirectory(prefix="bench-pack-") as tmp:
+        block.SHIPPED_DIR = Path(tmp) / "no-shipped-blocks"  # every block is computed here, and paid for
+        block.shipped_blocks.cache_clear()
         for path, k, c in zip(specs, n, cut):
             df, lines = bench_spec(path, k, c, args.jobs, Path(tmp) / Path(path).stem,
                                    tuple(args.methods.split(",")))

@@ -16,9 +16,16 @@ cross-section is then phi pi R^2 and surface particles stand out of the nominal 
 fixture rests on the specimen's own lowest and highest points (`Packing.z_extent`).
 
 The cell side and period are whole numbers of dp (c = floor(d/dp + 1/2) + 1 >= d/dp + 1/2, P likewise from L), so
-straws whose diameters differ by caliper jitter share blocks (and, for one seed, the same particles: common random numbers). A block is computed once
-and cached under $CALIB_CACHE/packings/<key>/ (the key hashes the method, the block's geometry and index, and the
-numpy/scipy versions and the BLAS kernels that compute it).
+straws whose diameters differ by caliper jitter share blocks (and, for one seed, the same particles: common random
+numbers).
+
+The minimisation's ~1700 L-BFGS steps amplify the last bits of BLAS's sums, whose order the BLAS kernel sets, so
+two kernels reach different blocks. The first block of every shipped straw (the spec's default, campaigns/) ships
+with calib (calib/data/blocks/<key>/, its sha256 checked on load; scripts/make_blocks.py) and is the same on every
+machine, whatever BLAS the process loaded. Any other block is computed once and cached under
+$CALIB_CACHE/packings/<key>/, the key hashing the method, the block's geometry and index, and the numpy/scipy
+versions and the BLAS kernels that compute it: a block computed with another kernel is another block, under another
+key.
 """
 from __future__ import annotations
 
@@ -75,19 +82,41 @@ class BlockGeometry:
         side = CELLS * self.cell_dp * self.dp
         return np.array([self.period_dp * self.dp, side, side])
 
-    def key(self) -> str:
-        text = json.dumps({"method": METHOD, "fraction": BLOCK_FRACTION, "cells": CELLS, "dp": self.dp,
-                           "spread": self.spread, "cell_dp": self.cell_dp, "period_dp": self.period_dp,
-                           "index": self.index, "numpy": np.__version__, "scipy": scipy.__version__,
-                           "blas": blas_kernels()},
-                          sort_keys=True)
+    def recipe(self) -> dict[str, Any]:
+        """What the block is, whoever computes it: the method and the geometry."""
+        return {"method": METHOD, "fraction": BLOCK_FRACTION, "cells": CELLS, "dp": self.dp, "spread": self.spread,
+                "cell_dp": self.cell_dp, "period_dp": self.period_dp, "index": self.index}
+
+    def computed_key(self) -> str:
+        """The key of this block computed here: the recipe, numpy's and scipy's versions, the BLAS kernels."""
+        text = json.dumps({**self.recipe(), "numpy": np.__version__, "scipy": scipy.__version__,
+                           "blas": blas_kernels()}, sort_keys=True)
         return "block-" + hashlib.sha256(text.encode()).hexdigest()[:20]
+
+    def key(self) -> str:
+        """The shipped block's key where calib ships this block, else `computed_key`."""
+        folder = shipped_blocks().get(_recipe_text(self.recipe()))
+        return folder.name if folder else self.computed_key()
+
+
+SHIPPED_DIR = Path(__file__).resolve().parent / "data" / "blocks"
+
+
+def _recipe_text(recipe: Mapping[str, Any]) -> str:
+    return json.dumps(dict(recipe), sort_keys=True)
+
+
+@lru_cache(maxsize=1)
+def shipped_blocks() -> dict[str, Path]:
+    """The blocks shipped with calib: recipe (as JSON text) -> folder (block.npz, block.json)."""
+    return {_recipe_text(json.loads((f / "block.json").read_text())["recipe"]): f
+            for f in sorted(SHIPPED_DIR.glob("block-*")) if (f / "block.json").exists()}
 
 
 @lru_cache(maxsize=1)
 def blas_kernels() -> tuple[str, ...]:
     """The BLAS libraries numpy and scipy loaded, with their kernel: the kernel orders BLAS's sums, and so which
-    block the minimisation reaches (calib/__init__.py fixes OpenBLAS's)."""
+    block the minimisation reaches."""
     from threadpoolctl import threadpool_info  # scipy.optimize, imported above, has loaded scipy's BLAS
 
     return tuple(sorted({f"{i.get('internal_api')}-{i.get('version')}-{i.get('architecture')}"
@@ -175,19 +204,44 @@ def pack_block(g: BlockGeometry) -> tuple[np.ndarray, np.ndarray, dict[str, Any]
     return res.x.reshape(-1, 3) % g.box, radius, info
 
 
+def file_sha256(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
 @lru_cache(maxsize=8)
 def _load_block(folder: Path) -> tuple[np.ndarray, np.ndarray, dict[str, Any]]:
+    """A block's arrays and facts; block.npz is checked against the sha256 its block.json records, if any."""
+    info = json.loads((folder / "block.json").read_text())
+    if "sha256" in info and file_sha256(folder / "block.npz") != info["sha256"]:
+        raise EngineError(f"{folder / 'block.npz'} is damaged (its sha256 is not the {info['sha256'][:12]}... "
+                          f"block.json records): " + ("reinstall calib" if folder.parent == SHIPPED_DIR else
+                                                      f"delete {folder} and it is computed again"))
     data = np.load(folder / "block.npz")
-    return data["x"], data["radius"], json.loads((folder / "block.json").read_text())
+    return data["x"], data["radius"], info
 
 
 def block_folder(g: BlockGeometry, cache: Path) -> Path:
-    """Where block g is cached; it is there once block.json exists."""
-    return cache / "packings" / g.key()
+    """Where block g is: shipped with calib, or cached (there once block.json exists)."""
+    return shipped_blocks().get(_recipe_text(g.recipe())) or cache / "packings" / g.key()
+
+
+def write_block(g: BlockGeometry, x: np.ndarray, radius: np.ndarray, info: Mapping[str, Any], key: str,
+                folder: Path, compressed: bool = False) -> None:
+    """Block g into folder (made whole, by a rename): block.npz (zip-compressed if `compressed`: a shipped block)
+    and block.json, which records its key, recipe, BLAS kernels and the sha256 of block.npz."""
+    tmp = folder.parent / f".tmp-{key}-{os.getpid()}"
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.mkdir(parents=True)
+    (np.savez_compressed if compressed else np.savez)(tmp / "block.npz", x=x, radius=radius)
+    (tmp / "block.json").write_text(json.dumps({**info, "key": key, "method": METHOD, "recipe": g.recipe(),
+                                                "blas": list(blas_kernels()),
+                                                "sha256": file_sha256(tmp / "block.npz")}, indent=2))
+    os.replace(tmp, folder)
 
 
 def load_block(g: BlockGeometry, cache: Path) -> tuple[np.ndarray, np.ndarray, dict[str, Any], Path]:
-    """Block g from the cache, computing it first if needed (one process computes, the others wait)."""
+    """Block g: the shipped one, or from the cache, computing it first if needed (one process computes, the
+    others wait)."""
     key = g.key()
     folder = block_folder(g, cache)
     if not (folder / "block.json").exists():
@@ -196,13 +250,9 @@ def load_block(g: BlockGeometry, cache: Path) -> tuple[np.ndarray, np.ndarray, d
             fcntl.flock(lock, fcntl.LOCK_EX)
             if not (folder / "block.json").exists():
                 x, radius, info = pack_block(g)
-                log.info("packed block %s: %d particles in %.1f s", key, len(radius), info["block_wall_s"])
-                tmp = folder.parent / f".tmp-{key}-{os.getpid()}"
-                shutil.rmtree(tmp, ignore_errors=True)
-                tmp.mkdir()
-                np.savez(tmp / "block.npz", x=x, radius=radius)
-                (tmp / "block.json").write_text(json.dumps({**info, "key": key, "method": METHOD}, indent=2))
-                os.replace(tmp, folder)
+                log.info("packed block %s: %d particles in %.1f s (BLAS %s)", key, len(radius),
+                         info["block_wall_s"], ", ".join(blas_kernels()))
+                write_block(g, x, radius, info, key, folder)
     return (*_load_block(folder), folder)
 
 

@@ -110,10 +110,11 @@ def test_fixture_rests_on_the_straw_extremes(tiny_spec):
 
 
 def test_packings_of_a_campaign_are_computed_in_parallel_and_equal_serial(tiny_spec, tmp_path):
-    """Two blocks (seeds 1 and 5) computed by two processes give the packings a serial call gives."""
+    """Two blocks (seeds 5 and 9: seed 1's ships with calib) computed by two processes give the packings a serial
+    call gives."""
     from calib.pack import make_packings
 
-    params = [tiny_spec | {"seed": s} for s in (1, 5, 2)]
+    params = [tiny_spec | {"seed": s} for s in (5, 9, 6)]
     par = make_packings(params, n_jobs=2, cache=tmp_path / "par")
     ser = [make_packing(p, cache=tmp_path / "ser") for p in params]
     assert len(list((tmp_path / "par" / "packings").glob("block-*/block.json"))) == 2

@@ -14,6 +14,9 @@ The tables (calib/data/paper/):
 - ``table5_ccd.csv``: the central composite design runs as printed, coded and actual levels (Table 4 coding).
 - ``table8_verification.csv``: measured vs simulated peak cutting force at 13/15/17 mm (the measured values are
   means; the 15 mm value is the mean of 30 specimens).
+
+calib/data/blocks/ holds the first block of every shipped straw, from which carved packings are cut (calib.block,
+docs/packing.md).
 """
 from __future__ import annotations
 
