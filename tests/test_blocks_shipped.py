@@ -1,6 +1,6 @@
 """Packings are the same on every machine without touching the process's BLAS: the first block of every shipped straw
 ships with calib (calib/data/blocks/, checked by its sha256), whatever BLAS kernel the process runs; any other block
-is keyed by the kernels that compute it."""
+is keyed by the kernels that compute it; importing calib changes no environment variable."""
 from __future__ import annotations
 
 import hashlib
@@ -57,6 +57,19 @@ def shipped_straws() -> list[block.BlockGeometry]:
     mod = importlib.util.module_from_spec(spec_)
     spec_.loader.exec_module(mod)
     return mod.shipped_straws()
+
+
+def test_importing_calib_changes_no_environment_variable():
+    """Every module of calib imported in a fresh interpreter (numpy, scipy, dask and matplotlib with it): os.environ
+    is what it was, also where no OPENBLAS_CORETYPE was set."""
+    code = ("import os, pkgutil, importlib\nbefore = dict(os.environ)\nimport calib\n"
+            "names = [m.name for m in pkgutil.walk_packages(calib.__path__, 'calib.') if '__main__' not in m.name]\n"
+            "for n in names:\n    importlib.import_module(n)\n"
+            "after = dict(os.environ)\n"
+            "print(len(names), sorted(set(before.items()) ^ set(after.items())))\n")
+    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, env=without_kernel_choice(), capture_output=True,
+                         text=True, check=True).stdout.split(" ", 1)
+    assert int(out[0]) > 50 and out[1].strip() == "[]", out
 
 
 def test_every_shipped_straw_has_its_first_block_and_each_is_whole():

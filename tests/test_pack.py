@@ -3,7 +3,6 @@ from __future__ import annotations
 
 import itertools
 import math
-import os
 
 import numpy as np
 import pytest
@@ -152,19 +151,3 @@ def test_block_overlap_energy_matches_a_pairwise_loop_through_list_rebuilds():
         assert np.allclose(g.reshape(-1, 3), g_ref, rtol=1e-10, atol=1e-18)
         assert energy.max_overlap > 0
         x = x + rng.normal(0, 0.2e-3 * step, x.shape)  # step 0 keeps the list; larger moves rebuild it
-
-
-def test_importing_calib_fixes_the_blas_kernel_that_orders_a_blocks_sums():
-    """On a CPU with AVX2 and FMA, calib makes OpenBLAS use its Haswell kernel (whatever the CPU), and the block key
-    names it: the same block on every such machine. Run in a fresh interpreter, where numpy is not loaded yet."""
-    import subprocess
-    import sys
-
-    flags = next((ln for ln in open("/proc/cpuinfo") if ln.startswith("flags")), "").split()
-    if not {"avx2", "fma"} <= set(flags):
-        pytest.skip("this CPU has no AVX2/FMA: OpenBLAS keeps its own kernel")
-    env = {k: v for k, v in os.environ.items() if k != "OPENBLAS_CORETYPE"}
-    out = subprocess.run([sys.executable, "-c", "import calib, numpy; from calib import block; "
-                          "print(' '.join(block.blas_kernels()))"], env=env, capture_output=True, text=True,
-                         check=True).stdout.split()
-    assert len(out) >= 1 and all(k.startswith("openblas-") and k.endswith("-Haswell") for k in out), out
