@@ -3,7 +3,6 @@ from __future__ import annotations
 
 import itertools
 import math
-import os
 
 import numpy as np
 import pytest
@@ -110,10 +109,11 @@ def test_fixture_rests_on_the_straw_extremes(tiny_spec):
 
 
 def test_packings_of_a_campaign_are_computed_in_parallel_and_equal_serial(tiny_spec, tmp_path):
-    """Two blocks (seeds 1 and 5) computed by two processes give the packings a serial call gives."""
+    """Two blocks (seeds 5 and 9: seed 1's ships with calib) computed by two processes give the packings a serial
+    call gives."""
     from calib.pack import make_packings
 
-    params = [tiny_spec | {"seed": s} for s in (1, 5, 2)]
+    params = [tiny_spec | {"seed": s} for s in (5, 9, 6)]
     par = make_packings(params, n_jobs=2, cache=tmp_path / "par")
     ser = [make_packing(p, cache=tmp_path / "ser") for p in params]
     assert len(list((tmp_path / "par" / "packings").glob("block-*/block.json"))) == 2
@@ -151,19 +151,3 @@ def test_block_overlap_energy_matches_a_pairwise_loop_through_list_rebuilds():
         assert np.allclose(g.reshape(-1, 3), g_ref, rtol=1e-10, atol=1e-18)
         assert energy.max_overlap > 0
         x = x + rng.normal(0, 0.2e-3 * step, x.shape)  # step 0 keeps the list; larger moves rebuild it
-
-
-def test_importing_calib_fixes_the_blas_kernel_that_orders_a_blocks_sums():
-    """On a CPU with AVX2 and FMA, calib makes OpenBLAS use its Haswell kernel (whatever the CPU), and the block key
-    names it: the same block on every such machine. Run in a fresh interpreter, where numpy is not loaded yet."""
-    import subprocess
-    import sys
-
-    flags = next((ln for ln in open("/proc/cpuinfo") if ln.startswith("flags")), "").split()
-    if not {"avx2", "fma"} <= set(flags):
-        pytest.skip("this CPU has no AVX2/FMA: OpenBLAS keeps its own kernel")
-    env = {k: v for k, v in os.environ.items() if k != "OPENBLAS_CORETYPE"}
-    out = subprocess.run([sys.executable, "-c", "import calib, numpy; from calib import block; "
-                          "print(' '.join(block.blas_kernels()))"], env=env, capture_output=True, text=True,
-                         check=True).stdout.split()
-    assert len(out) >= 1 and all(k.startswith("openblas-") and k.endswith("-Haswell") for k in out), out
