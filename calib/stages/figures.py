@@ -44,6 +44,24 @@ FIGURES: dict[str, list[tuple[str, str]]] = {
         ("ccd_surface.png", "Response surface of the fitted quadratic model in actual units, with the design "
                             "runs."),
     ],
+    "calibrate": [
+        ("calibrate.png", "The Gaussian-process surrogate of F_max: with one factor, its mean and band against the "
+                          "factor; with two or more, its mean contours over the first two (the others at the chosen "
+                          "point) with the consistent set shaded. Green: the target ± tol; dots: the runs, coloured "
+                          "by batch; star: the chosen point."),
+    ],
+    "loop": [
+        ("residuals.png", "Residual (measured − simulated) of {feature} against each tested covariate (per "
+                          "condition when none was tested); error bars: ± 2 se, measurement and simulation noise "
+                          "combined; panel titles: the test and its Holm-adjusted p."),
+        ("parity.png", "Simulated vs measured {feature} at every condition: before (the calibrated model) and, when "
+                       "an effect was added, after re-calibration (interpolant of the simulated strengths), the "
+                       "confirmation runs and the leave-one-condition-out predictions; dashed: simulated = "
+                       "measured. Error bars where drawn: ± one se of the replicate mean; every point's se is in "
+                       "the residual table."),
+        ("attribution.png", "The share of the residual beyond re-calibration that each candidate effect explains "
+                            "(labels: Holm-adjusted p); green: the chosen effect."),
+    ],
 }
 
 _UNIT_SUFFIX = (("_m_s", "m/s"), ("_mm", "mm"), ("_N", "N"), ("_pct", "%"), ("_s", "s"), ("_deg", "°"))

@@ -10,15 +10,17 @@ from __future__ import annotations
 import hashlib
 import math
 from pathlib import Path
-from typing import Any, Sequence, cast
+from typing import Any, Callable, Sequence, cast
 
 import pandas as pd
 
 from ..errors import InputError
 from ..io import atomic_write_text
 from .document import (NA, Document, Figure, Section, Table, _csv, _figures, _finite, _interval, _names,
-                       _read_json, _response, _setting, _warnings, num, pct, plain, pval, table)
+                       _read_json, _response, _setting, _warnings, num, pct, plain, pval, table, text)
 from .figures import unit_of
+from .report_calibrate import calibrate_section
+from .report_loop import loop_section
 
 TEMPLATE_DIR = Path(__file__).resolve().parents[1] / "templates"
 TEMPLATE = "report.html.j2"
@@ -27,6 +29,10 @@ STAGES = [("single_factor", "Single-factor screening (one-way ANOVA)"),
           ("steepest", "Steepest ascent"),
           ("ccd", "Central composite design and response surface"),
           ("verify", "Verification against measurements")]
+
+
+# the stages after the workflow, each with its own section builder, in this order
+OWN: dict[str, Callable[[Path, dict], Section]] = {"calibrate": calibrate_section, "loop": loop_section}
 
 
 # ------------------------------------------------------------------ helpers
@@ -433,11 +439,12 @@ def _verify(out: Path, man: dict) -> Section:
 
 
 def _extra(d: Path, man: dict) -> Section:
-    """A stage that describes itself (calibrate, loop): title, summary lines, its figures."""
-    sec = Section(d.name, str(man.get("title", d.name)), "; ".join(map(str, man["summary_lines"][:1])) or "–")
-    sec.facts = [("", str(ln)) for ln in man["summary_lines"][1:]]
-    sec.figures = [Figure(f"{d.name}/{f.name}", f.stem.replace("_", " ")) for f in sorted(d.glob("*.png"))]
-    sec.warnings = _warnings(man.get("warnings"))
+    """Any other stage that describes itself: title, summary lines as plain text, its figures."""
+    sec = Section(d.name, str(man.get("title", d.name)), "; ".join(map(text, man["summary_lines"][:1])) or "–")
+    sec.facts = [("", text(ln)) for ln in man["summary_lines"][1:]]
+    sec.figures = [Figure(f"{d.name}/{f.name}", f"{f.stem.replace('_', ' ').capitalize()}.")
+                   for f in sorted(d.glob("*.png"))]
+    sec.warnings = _warnings([text(w) for w in man.get("warnings") or []])
     return sec
 
 
@@ -471,10 +478,11 @@ def build_document(out: Path) -> Document:
     found = [(s, t) for s, t in STAGES if (out / s / "manifest.json").is_file()]
     extra = []
     if out.is_dir():
-        for d in sorted(p for p in out.iterdir() if p.is_dir() and p.name not in known):
+        for d in sorted((p for p in out.iterdir() if p.is_dir() and p.name not in known),
+                        key=lambda p: (list(OWN).index(p.name) if p.name in OWN else len(OWN), p.name)):
             if (d / "manifest.json").is_file():
                 man = _read_json(d / "manifest.json")
-                if "summary_lines" in man:
+                if d.name in OWN or "summary_lines" in man:
                     extra.append((d, man))
     if not found and not extra:
         raise InputError(f"{out}: no stage manifests found (run calib single-factor/steepest/ccd/verify with "
@@ -496,8 +504,12 @@ def build_document(out: Path) -> Document:
         sections.append(sec)
         ident.append((title, man))
     for d, man in extra:
-        sections.append(_extra(d, man))
-        ident.append((sections[-1].title, man))
+        sec = OWN[d.name](out, man) if d.name in OWN else _extra(d, man)
+        if d.name in OWN and man.get("campaign"):
+            sec.facts[:0] = [("Campaign", str(man["campaign"])),
+                             ("Seeds (packings)", ", ".join(map(str, man.get("seeds") or [])) or "–")]
+        sections.append(sec)
+        ident.append((sec.title, man))
     n = 0
     for sec in sections:
         for f in sec.figures:
