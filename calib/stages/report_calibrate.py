@@ -1,6 +1,7 @@
 """The calibration's section of `calib report`: OUT/calibrate/calibrate.json as a decision, tables and a figure."""
 from __future__ import annotations
 
+import re
 from pathlib import Path
 from typing import Any, Mapping
 
@@ -20,11 +21,11 @@ def decision(c: Mapping[str, Any]) -> str:
     met = c.get("stopped_because") == "target met"
     head = (f"the target {plain(c.get('target_f_max_N'))} N is met" if met
             else f"the target {plain(c.get('target_f_max_N'))} N is not met ({c.get('stopped_because', 'n/a')})")
-    s = (f"{head} after {num(c.get('runs_used'))} of {num(c.get('budget'))} runs at {_setting(ch.get('actual') or {})}"
-         f": predicted {num(ch.get('predicted_f_max_N'))} ± {num(ch.get('predicted_sd_N'))} N (one sd), "
-         f"P(within ± {tol} %) = {num(ch.get('probability_within_tol'))}")
+    s = (f"{head} after {plain(c.get('runs_used'))} of {plain(c.get('budget'))} runs at {_setting(ch.get('actual') or {})}"
+         f": predicted {plain(ch.get('predicted_f_max_N'))} ± {plain(ch.get('predicted_sd_N'))} N (one sd), "
+         f"P(within ± {tol} %) = {plain(ch.get('probability_within_tol'))}")
     if _finite(ch.get("simulated_mean_N")):
-        s += (f"; simulated {num(ch['simulated_mean_N'])} N over {num(ch.get('simulated_n'))} run(s), "
+        s += (f"; simulated {plain(ch['simulated_mean_N'])} N over {plain(ch.get('simulated_n'))} run(s), "
               f"relative error {pct(ch.get('relative_error'))} %")
     return sentence(s)
 
@@ -65,8 +66,13 @@ def chosen_table(c: Mapping[str, Any]) -> Table:
     rows = [[a, b if isinstance(b, str) else num(b), c] for a, b, c in rows]
     return table("Prediction at the chosen point", [("Quantity", ""), ("Value", ""), ("Unit", "")], rows,
                  numeric=[False, True, False],
-                 note=f"Surrogate: {c.get('kernel') or 'n/a'}, on {c.get('response', 'n/a')} F_max."
-                 + (f" Consistent: {cs['criterion']}." if cs.get("criterion") else ""))
+                 note=f"Surrogate: {_kernel(c.get('kernel'))}, on {c.get('response', 'n/a')} F_max."
+                 + (f" Consistent: {text(cs['criterion'])}." if cs.get("criterion") else ""))
+
+
+def _kernel(k: Any) -> str:
+    """scikit-learn's kernel text as a formula: 10**2 * Matern(...) reads 10² × Matern(...)."""
+    return re.sub(r"\*\*2\b", "²", str(k or "n/a")).replace("**", "^").replace(" * ", " × ")
 
 
 def history_table(c: Mapping[str, Any]) -> Table | None:

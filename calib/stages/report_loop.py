@@ -39,6 +39,11 @@ def _ci(v: Any, scale=num) -> str:
     return "–"
 
 
+def _percent(v: Any) -> str:
+    """A fraction as a percentage without trailing zeros (an interval's ends): -7, 11.5."""
+    return plain(100 * float(v)) if _finite(v) else NA
+
+
 def _or_dash(v: Any) -> Any:
     return v if _finite(v) else "–"
 
@@ -69,7 +74,7 @@ def _strength(lj: Mapping, name: str | None) -> tuple[str | None, Any, Any]:
 def _setting(key: str | None, value: Any, ci: Any) -> str:
     if not key:
         return ""
-    iv = _ci(ci)
+    iv = _ci(ci, plain)
     return f"{key} = {plain(value)}" + (f" (95 % CI {iv})" if iv != "–" else " (no interval in loop.json)")
 
 
@@ -105,11 +110,11 @@ def _errors(lj: Mapping, u: str) -> str:
     if not _finite(eb.get("rmse")):
         return ""
     if not _finite(ea.get("rmse")):
-        return f"RMSE of the calibrated model {num(eb['rmse'])} {u}"
-    s = f"RMSE {num(eb['rmse'])} → {num(ea['rmse'])} {u}"
+        return f"RMSE of the calibrated model {plain(eb['rmse'])} {u}"
+    s = f"RMSE {plain(eb['rmse'])} → {plain(ea['rmse'])} {u}"
     cvb, cva = _m(eb, "cv", "rmse"), _m(ea, "cv", "rmse")
     if not lj.get("validation") and _finite(cvb) and _finite(cva):
-        s += f" (leave-one-condition-out, not nested: {num(cvb)} → {num(cva)} {u})"
+        s += f" (leave-one-condition-out, not nested: {plain(cvb)} → {plain(cva)} {u})"
     return s
 
 
@@ -121,11 +126,11 @@ def _validation(lj: Mapping, u: str) -> str:
         return ""
     bv, bk = min(base)
     own = next(((rmse[k], k) for k in ("loop", "recalibration") if _finite(rmse.get(k))), None)
-    tail = f"{num(bv)} {u} for {BASELINES[bk]} through the measured means"
+    tail = f"{plain(bv)} {u} for {BASELINES[bk]} through the measured means"
     if own is None:
         return f"nested leave-one-condition-out RMSE {tail}"
     who = "the loop's model" if own[1] == "loop" else "re-calibration alone"
-    return f"nested leave-one-condition-out RMSE {num(own[0])} {u} for {who} against {tail}"
+    return f"nested leave-one-condition-out RMSE {plain(own[0])} {u} for {who} against {tail}"
 
 
 def decision(lj: Mapping, u: str) -> str:
@@ -137,8 +142,8 @@ def decision(lj: Mapping, u: str) -> str:
 
 # ------------------------------------------------------------------ facts
 def _level(lv: Mapping) -> str:
-    s = f"{pct(lv.get('relative_level'))} % (95 % CI {_ci(lv.get('ci95'), pct)} %)"
-    s += f", t = {num(lv.get('t'))} on {num(lv.get('df'))} df, p = {pval(lv.get('p_value'))}"
+    s = f"{_percent(lv.get('relative_level'))} % (95 % CI {_ci(lv.get('ci95'), _percent)} %)"
+    s += f", t = {plain(lv.get('t'))} on {plain(lv.get('df'))} df, p = {pval(lv.get('p_value'))}"
     return s + (": the model is off at every condition" if lv.get("off") else ": within the noise")
 
 
@@ -163,8 +168,8 @@ def facts(lj: Mapping, man: Mapping) -> list[tuple[str, str]]:
         out.append(("Could not be tested", _names([str(a) for a in comp["untested"]])))
     br = lj.get("beyond_recalibration")
     if isinstance(br, Mapping) and _finite(br.get("F")):
-        out.append(("Residual beyond re-calibration", f"{num(br.get('dimension'))} free direction(s); F = "
-                                                      f"{num(br['F'])}, p = {pval(br.get('p_value'))}"))
+        out.append(("Residual beyond re-calibration", f"{plain(br.get('dimension'))} free direction(s); F = "
+                                                      f"{plain(br['F'])}, p = {pval(br.get('p_value'))}"))
     if _m(lj, "validation", "headline"):
         out.append(("Validation", text(lj["validation"]["headline"])))
     runs = {k: v for k, v in (lj.get("runs") or man.get("runs") or {}).items() if _finite(v)}
@@ -302,7 +307,7 @@ def errors_table(lj: Mapping, u: str) -> Table | None:
 
     def cell(src: Mapping, c: str, key: str):
         v = (src.get(c) or {}).get(key)
-        return _ci(v, pct) if key == "ci95" else pct(v) if key == "relative_error" else v
+        return _ci(v, _percent) if key == "ci95" else pct(v) if key == "relative_error" else v
 
     rows = [[c, r.get("measured"), *[cell(src, c, key) for _, src, key in cols]] for c, r in before.items()]
     units = [u if key == "simulated" else "%" for _, _, key in cols]
@@ -323,10 +328,12 @@ def rmse_table(lj: Mapping, u: str) -> Table | None:
             for lab, e in variants if isinstance(e, Mapping) and _finite(e.get("rmse"))]
     if not rows:
         return None
-    nested = " (not nested)" if not lj.get("validation") and any("leave" in r[0] for r in rows) else ""
+    note = ("Leave-one-condition-out: each condition predicted from a fit to the others"
+            + ("; the nested one is in the next table." if lj.get("validation") else
+               " (the structure gate and the choice of the effect use every condition: not nested)."))
     return table("Errors over all conditions", [("Model", ""), ("RMSE", u), ("Mean |relative error|", "%"),
                                                 ("Largest |relative error|", "%")], rows,
-                 note=f"Leave-one-condition-out{nested}: each condition predicted from a fit to the others.")
+                 note=note if any("leave" in r[0] for r in rows) else "")
 
 
 def validation_table(lj: Mapping, u: str) -> Table | None:
@@ -340,9 +347,9 @@ def validation_table(lj: Mapping, u: str) -> Table | None:
                               str(f.get("loop_model") or "–")] for f in folds]
     rmse = v.get("rmse") or {}
     rows.append(["RMSE", "–", *[_or_dash(rmse.get(k)) for k in keys], "–"])
-    note = [f"Along {v['covariate']}." if v.get("covariate") else "",
-            f"RMSE the noise alone would give: {num(v['noise_rmse'])} {u}." if _finite(v.get("noise_rmse")) else "",
-            text(v["headline"]) if v.get("headline") else ""]
+    note = [f"Folds along {v['covariate']}." if v.get("covariate") else "",
+            f"The noise alone gives an RMSE of {plain(v['noise_rmse'])} {u}." if _finite(v.get("noise_rmse")) else "",
+            sentence(text(v["headline"])) if v.get("headline") else ""]
     return table("Nested leave-one-condition-out: each held-out condition predicted from the others",
                  [("Held out", ""), ("Measured", u), *[(FIT_LABELS[k], u) for k in keys], ("Loop's model", "")],
                  rows, numeric=[False, True, *[True] * len(keys), False],
