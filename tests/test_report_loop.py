@@ -164,6 +164,8 @@ def test_without_its_decision_the_sentence_is_composed_from_the_new_keys(tmp_pat
 @pytest.mark.parametrize("case, words", [
     ({"structure": {"structured": False, "family": []}, "comparison": {"models": [], "best": None}},
      "the residual is not structured"),
+    ({"structured": False, "level": {"relative_level": -0.18, "ci95": [-0.26, -0.10], "off": True}},
+     "not structured beyond the noise, but the model is off by -18 % at every condition (95 % CI -26 – -10 %)"),
     ({"comparison": {"models": [{"name": "recalibration", "kind": "recalibration", "strength_key": "pb_strength_mul",
                                  "strength": 0.82, "ci95": [0.78, 0.86]}], "best": "recalibration"}},
      "re-calibration alone accounts for the data (pb_strength_mul = 0.82 (95 % CI 0.78 – 0.86))"),
@@ -214,3 +216,14 @@ def test_the_calibration_is_a_document(tmp_path):
     for bad in ("None", "nan", "**", "<=", "->"):
         assert bad not in text, bad
     assert max_digits(text) <= 4
+
+
+def test_without_loop_json_the_summary_lines_are_plain_text(tmp_path):
+    out = tmp_path / "out"
+    shutil.copytree(PAPER_LOOP, out / "loop")
+    (out / "loop" / "loop.json").unlink()
+    assert calib(["report", out]).code == 0
+    doc = Doc((out / "report.html").read_text())
+    text = " ".join(doc.text)
+    assert "structured" in text and "**" not in text and "->" not in text and "`" not in text
+    assert len(doc.imgs) == 3

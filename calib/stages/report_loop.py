@@ -87,7 +87,9 @@ def _what(lj: Mapping) -> str:
         what = f"the loop adds {chosen}" + (" (an empirical trend: it describes, it explains nothing)"
                                             if kind == "empirical" else "")
         s = _setting(*_strength(lj, chosen))
-        return what + (f", re-calibrated to {s}" if s else "")
+        amb = [str(a) for a in comp.get("ambiguous_with") or []]
+        return what + (f", re-calibrated to {s}" if s else "") + (
+            f", not decisively ahead of {_names(amb)}" if amb else "")
     amb = [str(a) for a in comp.get("ambiguous_with") or []]
     if amb:
         sep = text(comp["separate"]) if comp.get("separate") else ""
@@ -97,7 +99,10 @@ def _what(lj: Mapping) -> str:
         s = _setting(*_strength(lj, best))
         return "the loop adds no effect: re-calibration alone accounts for the data" + (f" ({s})" if s else "")
     if _structured(lj) is False:
-        return "the loop adds no effect: the residual is not structured beyond the noise"
+        lv = lj.get("level") or {}
+        off = (f", but the model is off by {_percent(lv.get('relative_level'))} % at every condition (95 % CI "
+               f"{_ci(lv.get('ci95'), _percent)} %)") if lv.get("off") else ""
+        return "the loop adds no effect: the residual is not structured beyond the noise" + off
     untested = [str(u) for u in comp.get("untested") or []]
     if untested:
         return f"the loop adds no effect: the residual is structured, but {_names(untested)} could not be tested"
@@ -456,8 +461,8 @@ def warnings(lj: Mapping, man: Mapping) -> list[str]:
 def loop_section(out: Path, man: dict) -> Section:
     """The loop's section from OUT/loop/loop.json (the manifest's summary lines when it is missing)."""
     d = out / "loop"
-    lj = _read_json(d / str(man.get("loop") or "loop.json")) if (d / str(man.get("loop") or "loop.json")).is_file() \
-        else {}
+    path = d / str(man.get("loop") or "loop.json")
+    lj = _read_json(path) if path.is_file() else {}
     if not lj:
         return Section("loop", TITLE, sentence(text((man.get("summary_lines") or ["no loop.json"])[0])),
                        facts=[("Note", text(s)) for s in (man.get("summary_lines") or [])[1:]],
