@@ -485,8 +485,8 @@ def build_document(out: Path) -> Document:
                 if d.name in OWN or "summary_lines" in man:
                     extra.append((d, man))
     if not found and not extra:
-        raise InputError(f"{out}: no stage manifests found (run calib single-factor/steepest/ccd/verify with "
-                         f"--out {out} first)")
+        raise InputError(f"{out}: no stage manifests found (run calib single-factor/steepest/ccd/verify, "
+                         f"calibrate or loop with --out {out} first)")
     builders = {"single_factor": _single_factor, "steepest": _steepest, "ccd": _ccd, "verify": _verify}
     sections, ident = [], []
     for stage, title in found:
