@@ -284,6 +284,13 @@ def eiv_fit(r: np.ndarray, v: np.ndarray, J: np.ndarray | None, uJ: np.ndarray |
         d, b = split(x)
         return _nll(r, v, Jm @ d + b * gg, b ** 2 * uu + uJm @ d ** 2)
 
+    if p == 1 and not has_g:  # one scale with beta held (the profile): a scalar search
+        from scipy.optimize import minimize_scalar
+
+        step = max(abs(float(start[0])), 1e-3)
+        one = minimize_scalar(lambda d: f(np.array([d])), bracket=(float(start[0]) - step, float(start[0]) + step))
+        x = np.array([one.x]) if one.fun <= f(start) else start
+        return float(f(x)), b0, x
     bounds: list[tuple[float | None, float | None]] = [(None, None)] * p
     if has_g:
         bounds.append((0.0, None) if sign > 0 else (None, 0.0) if sign < 0 else (None, None))
@@ -309,7 +316,7 @@ def profile_interval(nll_at, x_hat: float, nll_min: float, q: float, lo: float, 
             ends.append(edge)
             continue
         try:
-            ends.append(float(brentq(h, min(x_hat, edge), max(x_hat, edge), xtol=1e-9 * max(1.0, abs(edge)))))
+            ends.append(float(brentq(h, min(x_hat, edge), max(x_hat, edge), xtol=1e-6 * max(1.0, abs(x_hat)))))
         except ValueError:
             ends.append(edge)
     return ends[0], ends[1]

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Any, Mapping, Sequence
 
 import numpy as np
@@ -48,18 +49,23 @@ class StrengthResponse:
     def bounds(self) -> tuple[float, float]:
         return (min(self.grid), max(self.grid))
 
-    def predict(self, s: float) -> np.ndarray:
+    @cached_property
+    def _interpolant(self):
+        """One PCHIP through the sorted grid for every condition at once (linear through two points)."""
         from scipy.interpolate import PchipInterpolator
 
         order = np.argsort(self.grid)
         g = np.asarray(self.grid, float)[order]
         vals = np.asarray(self.values, float)[order]
         if len(g) == 1:
-            return vals[0].copy()
+            return lambda s: vals[0].copy()
         if len(g) == 2:
-            t = (s - g[0]) / (g[1] - g[0])
-            return vals[0] + t * (vals[1] - vals[0])
-        return np.array([float(PchipInterpolator(g, vals[:, i])(s)) for i in range(vals.shape[1])])
+            return lambda s: vals[0] + (s - g[0]) / (g[1] - g[0]) * (vals[1] - vals[0])
+        f = PchipInterpolator(g, vals, axis=0)
+        return lambda s: np.asarray(f(s), float)
+
+    def predict(self, s: float) -> np.ndarray:
+        return self._interpolant(float(s))
 
 
 @dataclass(frozen=True)
