@@ -36,7 +36,7 @@ TRUTH_SLOPE = -0.06
 TRUTH_SEED = 7
 N_SPECIMENS = 4
 SCATTER = 0.05
-MAX_RUNS = 40
+MAX_RUNS = 52  # 33 of the loop's steps, the empirical trend and the contenders' paired signature packings
 pytestmark = pytest.mark.engine
 
 
@@ -94,13 +94,19 @@ def test_undeclared_moisture_effect_is_found(loops):
     moist = next(t for t in j["covariate_tests"] if t["feature"] == "f_max_N" and t["covariate"] == "moisture_pct")
     assert moist["p_holm"] < 0.05 and moist["slope"] < 0  # wetter straw measured weaker than simulated
     names = [c["name"] for c in j["candidates"]]
-    assert names[0] == "moisture" and set(names) == {"rind", "rate", "moisture", "anisotropy", "size"}
+    assert set(names) == {"rind", "rate", "moisture", "anisotropy", "size", "empirical"}
     idle = {c["name"] for c in j["candidates"] if "no effect at these conditions" in (c["note"] or "")}
     assert idle == {"rate", "size"}  # every condition at the model's loading rate and diameter: not simulated
-    top = j["candidates"][0]
-    assert top["explained_fraction"] > 0.9 and top["p_holm"] < 0.05 and top["selectable"]
-    assert all(not c["selectable"] for c in j["candidates"][1:])
+    moisture = next(c for c in j["candidates"] if c["name"] == "moisture")
+    assert moisture["explained_fraction"] > 0.9 and moisture["p_holm"] < 0.05 and moisture["selectable"]
+    assert all(not c["selectable"] for c in j["candidates"] if c["name"] not in ("moisture", "empirical"))
     assert j["chosen"] == "moisture"
+    # the model comparison: moisture carries the weight among the library's effects, its interval holds the truth
+    models = {m["name"]: m for m in j["comparison"]["models"]}
+    assert models["moisture"]["weight"] > max(m["weight"] for k, m in models.items() if k not in ("moisture",
+                                                                                                  "empirical"))
+    lo, hi = j["strength_ci95"]
+    assert lo <= -0.06 <= hi
     slope = j["parameters"]["after"]["moisture_strength_slope"]
     assert -0.2 <= slope < 0  # inside the declared range, on the weakening side
 

@@ -284,9 +284,13 @@ class Probes:
     """Every simulated strength of every candidate: name -> [(strength, change, variance, packings)]."""
 
     runs: dict[str, list[tuple[float, np.ndarray, np.ndarray, np.ndarray]]] = dataclasses.field(default_factory=dict)
+    tables: dict[tuple[str, float], pd.DataFrame | None] = dataclasses.field(default_factory=dict)
+    empirical_x: str | None = None  # the covariate the empirical trend follows
 
-    def add(self, name: str, s: float, g: tuple[np.ndarray, np.ndarray, np.ndarray]) -> None:
-        self.runs.setdefault(name, []).append((float(s), *g))
+    def add(self, name: str, s: float, g: tuple[np.ndarray, np.ndarray, np.ndarray, pd.DataFrame | None]) -> None:
+        """The runs of ``name`` at strength s (replacing those at the same strength: a probe extended)."""
+        self.runs[name] = [p for p in self.runs.get(name, []) if not math.isclose(p[0], s)] + [(float(s), *g[:3])]
+        self.tables[(name, float(s))] = g[3]
 
     def strongest(self, name: str) -> tuple[float, np.ndarray, np.ndarray, np.ndarray]:
         return max(self.runs[name], key=lambda p: float(np.nansum(np.abs(p[1]))))
@@ -325,9 +329,7 @@ def _attribute(setup: Setup, run: Runner, bl: Baseline, J: np.ndarray | None, uJ
     run.journal.statements.extend([*attribution.statements, *comp.statements])
     if comp.best and plans[comp.best].kind == "empirical":
         plan = plans[comp.best]
-        cov = next(k for k in setup.meas.covariates if k in setup.meas.conditions and setup.meas.kinds.get(k) ==
-                   "numeric" and np.allclose(setup.meas.conditions[k].astype(float),
-                                             [c.get("empirical_x") for c in run.conditions]))
+        cov = probes.empirical_x
         run.journal.statements.append(
             f"the residual is structured along {cov} and no library effect explains it; the EMPIRICAL effect (bond "
             f"{plan.strength.split('_')[1]} x exp({plan.strength} ({cov} - {plan.on_values['empirical_ref']:.4g}) / "
@@ -407,9 +409,8 @@ def _strengthen(setup: Setup, run: Runner, bl: Baseline, plans: dict[str, Candid
     if not _testable(e, setup.cfg.alpha) and more:
         s_probe = e.signature.strength
         seeds = [*setup.sig_seeds, *more]
-        probes.runs[name] = [p for p in probes.runs[name] if not math.isclose(p[0], s_probe)]
         probes.add(name, s_probe, _paired_run(setup, run, bl, f"signature/{name}/more", {"candidate": name}, plan,
-                                              s_probe, seeds))
+                                              s_probe, more, probes.tables.get((name, s_probe))))
         run.journal.statements.append(f"{name}: still not distinct at {s_probe:g}; simulated on {len(seeds)} paired "
                                       f"packings per condition")
         e = _effect(name, plan, probes, bl)
@@ -434,9 +435,8 @@ def _pair_contenders(setup: Setup, run: Runner, bl: Baseline, plans: Mapping[str
             continue
         s_probe = e.signature.strength
         seeds = [*setup.sig_seeds, *more]
-        probes.runs[m.name] = [p for p in probes.runs[m.name] if not math.isclose(p[0], s_probe)]
         probes.add(m.name, s_probe, _paired_run(setup, run, bl, f"signature/{m.name}/paired", {"candidate": m.name},
-                                                plans[m.name], s_probe, seeds))
+                                                plans[m.name], s_probe, more, probes.tables.get((m.name, s_probe))))
         run.journal.statements.append(f"{m.name}: in contention (Akaike weight {m.weight:.2f}) on an unpaired noise "
                                       f"bound; simulated on {len(seeds)} paired packings per condition")
         done = True
@@ -471,6 +471,7 @@ def _empirical_probe(setup: Setup, run: Runner, bl: Baseline, plans: dict[str, C
     xs = setup.meas.conditions[cov].astype(float).to_numpy()
     run = dataclasses.replace(run, conditions=[{**cv, "empirical_x": float(x)} for cv, x in zip(run.conditions, xs)])
     plans[plan.name] = plan
+    probes.empirical_x = cov
     probes.add(plan.name, plan.moderate,
                _paired_run(setup, run, bl, "empirical", {"candidate": plan.name}, plan, plan.moderate))
     run.journal.statements.append(f"the empirical trend along {cov} is scored beside the library's effects: it "
@@ -580,24 +581,27 @@ def _extra_strengths(plan: Candidate, beta: float, cfg: LoopConfig, existing: Se
 
 
 def _paired_run(setup: Setup, run: Runner, bl: Baseline, name: str, tag: dict[str, Any], plan: Candidate,
-                strength: float, seeds: Sequence[int] | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The candidate at ``strength`` on the signature seeds (or ``seeds``), as its paired change from the baseline
-    per condition with that change's variance and the packings it rests on; not simulated where it is neutral
-    (e.g. the size effect at its reference diameter): change 0, variance 0 there."""
+                strength: float, seeds: Sequence[int] | None = None,
+                prior: pd.DataFrame | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, pd.DataFrame | None]:
+    """The candidate at ``strength`` on the signature seeds (or ``seeds``, added to the ``prior`` runs), as its
+    paired change from the baseline per condition with that change's variance, the packings it rests on and the
+    runs; not simulated where it is neutral (e.g. the size effect at its reference diameter): change 0 there."""
     conds = run.spec_values()
     L = len(setup.labels)
     skip = neutral(plan, conds, strength)
     if skip.all():
-        return np.zeros(L), np.zeros(L), np.zeros(L)
-    if skip.any():
+        return np.zeros(L), np.zeros(L), np.zeros(L), None
+    if skip.any() and prior is None:
         where = ", ".join(lab for lab, k in zip(setup.labels, skip) if k)
         run.journal.statements.append(f"{name}: not simulated at {where}, where it changes no bond (the baseline "
                                       f"runs stand for it; change 0)")
     use = list(seeds or setup.sig_seeds)
     table = run(name.split("/")[0], [(tag, plan.values(strength))], {i: use for i in range(L) if not skip[i]},
                 name=name)
+    if prior is not None:
+        table = pd.concat([prior, table], ignore_index=True)
     d, var, m = paired_change(table, bl.table, setup.cfg.feature, setup.labels)
-    return np.where(skip, 0.0, d), np.where(skip, 0.0, var), np.where(skip, 0.0, m)
+    return np.where(skip, 0.0, d), np.where(skip, 0.0, var), np.where(skip, 0.0, m), table
 
 
 def _confirmed(setup: Setup, run: Runner, bl: Baseline, plan: Candidate, rec: Recalibration,
