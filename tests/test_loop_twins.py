@@ -116,10 +116,16 @@ def _packings_added(j: Mapping[str, Any], n_conditions: int) -> None:
     assert pk["stopped"] in ("met", "max_packings")
 
 
+def _interval_holds(j: Mapping[str, Any], truth: float) -> None:
+    lo, hi = j["strength_ci95"]
+    assert lo <= truth <= hi, f"95 % interval {lo:.4g} .. {hi:.4g} misses the planted {truth:g}"
+
+
 def test_lab_twin_moisture_is_found(twin):
     _, j, _ = twin("moisture")
     assert j["structured"] is True and j["chosen"] == "moisture"
     assert -0.2 <= j["parameters"]["after"]["moisture_strength_slope"] < 0
+    _interval_holds(j, -0.06)
     _packings_added(j, 3)
     _confirmed_error_falls(j)
     st = " ".join(j["statements"])
@@ -130,6 +136,7 @@ def test_lab_twin_rate_follows_the_test_speed(twin):
     _, j, _ = twin("rate")
     assert j["structured"] is True and j["chosen"] == "rate"
     assert 0 < j["parameters"]["after"]["rate_exponent"] <= 0.3
+    _interval_holds(j, 0.2)
     assert "is the loading rate loading_rate_mm_min" in " ".join(j["statements"])
     _confirmed_error_falls(j)
 
@@ -138,6 +145,7 @@ def test_lab_twin_rind_is_found_from_the_measured_thickness(twin):
     _, j, _ = twin("rind")
     assert j["structured"] is True and j["chosen"] == "rind"
     assert 1 < j["parameters"]["after"]["rind_strength_mul"] <= 20
+    _interval_holds(j, 6.0)
     assert "rind_thickness_mm" not in j["parameters"]["effect"]["on_values"]  # the shell is the measured one
     _confirmed_error_falls(j)
 
@@ -160,6 +168,6 @@ def test_lab_twin_scatter_only_selects_none(twin):
     assert j["chosen"] is None and j["chosen_kind"] is None and j["error_after"] is None
     st = " ".join(j["statements"])
     if j["structured"]:
-        assert "no effect is needed" in st or "does not explain it either" in st
+        assert "no effect is needed" in st or "no candidate explains" in st
     else:
         assert j["candidates"] == [] and j["power"] and "would be missed" in st

@@ -345,6 +345,10 @@ def test_structure_no_candidate_explains(tmp_path, tiny):
     assert var["method"] == "one-way ANOVA" and var["significant"]
     assert j["chosen"] is None
     assert any("no candidate explains" in s for s in j["statements"])
+    # nothing in the library follows variety, but one offset per level describes it: the best model, with its RMSE
+    top = min(j["comparison"]["models"], key=lambda m: m["aic"])
+    assert top["name"] == "offsets:variety" and top["weight"] > 0.5
+    assert "one offset per level of variety describes it" in j["decision"]
     assert any("'variety' varies between conditions" in s and "no spec mapping" in s for s in j["statements"])
 
 

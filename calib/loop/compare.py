@@ -344,6 +344,7 @@ class Model:
     weight: float = math.nan
     likelihood_ratio: float = math.nan
     note: str = ""
+    fitted: tuple[float, ...] = ()
 
     @property
     def aic(self) -> float:
@@ -449,8 +450,26 @@ def _weights(models: Sequence[Model]) -> list[Model]:
     return [Model(**{**m.__dict__, "weight": float(wi)}) for m, wi in zip(models, w)]
 
 
+def offsets_model(r: np.ndarray, v: np.ndarray, J: np.ndarray | None, uJ: np.ndarray | None, sbar: np.ndarray,
+                  x: np.ndarray, name: str) -> Model:
+    """One relative offset per level of a categorical covariate (beside the first), with re-calibration:
+    mu = J delta + sum_l a_l sbar [level = l]. It needs no simulation: it describes the difference, it explains
+    nothing; its fitted values give the before/after a structure no library effect represents."""
+    labs = sorted(set(np.asarray(x).tolist()), key=str)
+    L = len(r)
+    Jm = np.zeros((L, 0)) if J is None else np.asarray(J, float).reshape(L, -1)
+    uJm = np.zeros_like(Jm) if uJ is None else np.asarray(uJ, float).reshape(L, -1)
+    D = np.column_stack([sbar * (np.asarray(x) == lab) for lab in labs[1:]]) if len(labs) > 1 else np.zeros((L, 0))
+    X, uX = np.column_stack([Jm, D]), np.column_stack([uJm, np.zeros_like(D)])
+    nll, _, d = eiv_fit(r, v, X, uX)
+    k = int(np.linalg.matrix_rank(X)) if X.size else 0
+    return Model(f"offsets:{name}", "offsets", k, nll, delta=tuple(d), fitted=tuple(X @ d),
+                 note=f"one offset per level of {name}: describes the difference, explains nothing")
+
+
 def compare(r: np.ndarray, v: np.ndarray, df: float, J: np.ndarray | None, uJ: np.ndarray | None,
-            effects: Sequence[Effect], alpha: float = 0.05) -> list[Model]:
+            effects: Sequence[Effect], alpha: float = 0.05, sbar: np.ndarray | None = None,
+            categorical: Mapping[str, np.ndarray] | None = None) -> list[Model]:
     """The as-is model, re-calibration alone and every effect, fitted under the propagated noise, with Akaike
     weights and each effect's one-sided p against re-calibration, Holm-adjusted over the testable physical effects
     (the empirical trend, which describes and explains nothing, on its own)."""
@@ -463,6 +482,8 @@ def compare(r: np.ndarray, v: np.ndarray, df: float, J: np.ndarray | None, uJ: n
         k0 = int(np.linalg.matrix_rank(np.asarray(J).reshape(len(r), -1)))
         models.append(Model("recalibration", "recalibration", k0, nll0, delta=tuple(d0)))
         base_nll = nll0
+    if sbar is not None:
+        models += [offsets_model(r, v, J, uJ, np.asarray(sbar, float), x, k) for k, x in (categorical or {}).items()]
     eff = [_effect_model(e, r, v, J, uJ, base_nll, df, alpha) for e in effects if not e.note]
     adj = holm([m.p_value if m.testable and m.kind == "physical" else math.nan for m in eff])
     eff = [Model(**{**m.__dict__, "p_holm": float(a) if m.kind == "physical" else m.p_value}) for m, a in zip(eff, adj)]
@@ -509,7 +530,11 @@ def decide(models: Sequence[Model], alpha: float = 0.05, ratio: float = AMBIGUOU
     top = min(models, key=lambda m: m.aic)
     out = tuple(Model(**{**m.__dict__, "likelihood_ratio": _lr(m.aic - top.aic)}) for m in models)
     if best is None:
-        return Comparison(out, None, untested=untested, statements=(_none_supported(models, eff, structured),))
+        st = [_none_supported(models, eff, structured)]
+        if top.kind == "offsets" and structured:
+            st.append(f"the residual is described by {top.note.split(':')[0]} (Akaike weight {top.weight:.2f}); no "
+                      f"library effect represents it")
+        return Comparison(out, None, untested=untested, statements=tuple(st))
     rivals = [m for m in eff if m.name != best.name and m.kind == "physical" and m.testable and m.beta != 0
               and m.aic >= best.aic - 1e-12 and _lr(m.aic - best.aic) < ratio]
     if best.kind == "physical" and rivals:
@@ -547,4 +572,4 @@ def separating_condition(labels: Sequence[str], a: np.ndarray, b: np.ndarray, yb
 
 __all__ = ["Level", "level_test", "FamilyTest", "Structure", "omnibus", "structure", "Signature", "paired_change",
            "signature_noise", "trend_beyond_level", "eiv_fit", "profile_interval", "Model", "Effect", "Comparison", "compare", "decide",
-           "separating_condition", "AMBIGUOUS_LR"]
+           "separating_condition", "offsets_model", "AMBIGUOUS_LR"]

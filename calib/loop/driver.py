@@ -361,9 +361,11 @@ def _compare(setup: Setup, bl: Baseline, plans: Mapping[str, Candidate], probes:
     primary = bl.primary
     keep = np.isfinite(primary.r) & (primary.noise.v > 0)
     effs = [_effect(n, p, probes, bl, idle.get(n, "")) for n, p in plans.items()]
+    cat = {t.covariate: primary.covariates[t.covariate].to_numpy()[keep] for t in bl.primary_tests.tested
+           if t.kind == "categorical"}
     models = compare(primary.r[keep], primary.noise.v[keep], primary.noise.df,
                      None if J is None else J[keep], None if uJ is None else uJ[keep], [_sliced(e, keep) for e in effs],
-                     setup.cfg.alpha)
+                     setup.cfg.alpha, primary.simulated[keep], cat)
     comp = decide(models, setup.cfg.alpha, structured=bl.structured)
     if comp.ambiguous_with:
         comp = dataclasses.replace(comp, separate=_separate(setup, bl, comp, effs, J))

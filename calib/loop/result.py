@@ -75,6 +75,13 @@ class LoopResult:
         elif comp is not None and self.structured:
             why = "the structure is not explained by any testable effect" + (
                 f" ({', '.join(comp.untested)} could not be tested)" if comp.untested else "")
+            top = min(comp.models, key=lambda m: m.aic)
+            if top.kind == "offsets":
+                r = self.residuals[self.feature].r
+                ok = np.isfinite(r)
+                rmse = float(np.sqrt(np.mean((r[ok] - np.asarray(top.fitted)) ** 2)))
+                why += (f"; {top.note.split(':')[0]} describes it (Akaike weight {top.weight:.2f}, RMSE {before} -> "
+                        f"{rmse:.4g})")
         elif not (self.structure and self.structure.testable):
             why = "the residual structure could not be tested"
         lev = self.level
