@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Mapping, cast
+from typing import Any, Mapping, Sequence, cast
 
 import numpy as np
 import pandas as pd
@@ -240,6 +240,16 @@ class LoopResult:
         return ax
 
 
+WARN = ("ASSUMPTION", "could not be tested", "overstates", "failed", "not valid", "edge of the simulated",
+        "beyond the linear", "cannot be told", "ambiguous", "not added", "unknown", "cannot be", "not distinct")
+
+
+def warnings(statements: Sequence[str]) -> list[str]:
+    """The statements a reader must not miss (assumptions, untestable or ambiguous results, failed runs, limits);
+    the rest are the loop's record of what it did."""
+    return [s for s in statements if any(w in s for w in WARN)]
+
+
 def _with_ci(err: Mapping[str, Any], rel_se: np.ndarray) -> dict[str, Any]:
     """The errors with a 95 % interval on each condition's relative error (+- 1.96 se of the residual / measured)."""
     out = dict(err)
@@ -290,7 +300,8 @@ def write_outputs(result: LoopResult, camp, out: Path) -> Path:
     man = _base_manifest(camp, "loop")
     man.update({"loop": "loop.json", "chosen": result.chosen, "structured": result.structured,
                 "measured": result.measured.source, "tables": list(tables), "figures": figs,
-                "summary_lines": result.summary_lines(), "warnings": list(result.statements),
+                "summary_lines": result.summary_lines(), "warnings": warnings(result.statements),
+                "statements": list(result.statements),
                 "untested_covariates": result.untested(),
                 "packings": loop["packings"], "power": loop["power"],
                 "runs": dict(result.runs)})
