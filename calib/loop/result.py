@@ -166,6 +166,7 @@ class LoopResult:
             lines.append(f"- {self.level.sentence()}")
         if self.structure is not None:
             lines.append(f"- {self.structure.sentence()}")
+        lines += self._noise_lines()
         if self.comparison is not None:
             lines.append("- models (Akaike weight; strength, 95 % CI): " + "; ".join(
                 f"{m.name} {m.weight:.2f}" + (f" ({m.strength:.3g}, {m.ci95[0]:.3g} .. {m.ci95[1]:.3g})"
@@ -192,6 +193,19 @@ class LoopResult:
         notes = [s for s in self.statements if not s.startswith(("power:", "packings:"))]
         lines += [f"- note: {s}" for s in notes[:6]]
         return lines
+
+    def _noise_lines(self) -> list[str]:
+        """Where the measurement noise comes from; without one, how the decision moves with an assumed one."""
+        m = self.noise.get("measurement") or {}
+        if m.get("source") == "assumed":
+            return [f"- noise: the measurement's is ASSUMED (cv {100 * m['cv']:.3g} %, n {m.get('n')})"]
+        sc = self.noise.get("scenarios") or []
+        if m.get("source") != "none" or not sc:
+            return []
+        parts = [f"cv {100 * x['assumed_cv']:g} % n {x['assumed_n']}: "
+                 + (f"structured, best {x['best'] or 'none'}" if x["structured"] else "not structured") for x in sc]
+        return ["- noise: no measurement noise is given, so the decision rests on the simulation's scatter alone; "
+                "with an assumed specimen scatter: " + "; ".join(parts)]
 
     def _structure_lines(self) -> list[str]:
         """The summary's lines on the measured data, the residual structure, packings, power and what was not
