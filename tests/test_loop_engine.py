@@ -36,7 +36,7 @@ TRUTH_SLOPE = -0.06
 TRUTH_SEED = 7
 N_SPECIMENS = 4
 SCATTER = 0.05
-MAX_RUNS = 54  # truth 6, baseline 9, sensitivity 3, signatures 9 + empirical 3, contenders on 3 paired packings 12, strengths 6, confirm 3
+MAX_RUNS = 54  # truth 6 + the loop (48 when measured), the empirical trend and the contenders' paired signature packings included
 pytestmark = pytest.mark.engine
 
 
