@@ -10,13 +10,17 @@ half-step velocity, so M x'' = -K x - C x' is stepped as v+ = v- - dt M^-1 (K x 
 bounded while M - dt C / 2 - dt^2 K / 4 >= 0 (`stable_dt`; one mode: dt <= (2/w)(sqrt(1 + z^2) - z)). A shear
 spring at a sphere's surface also spins it: 1/m_mode = 1/m1 + R1^2/I1 + 1/m2 + R2^2/I2 (`shear_mode_mass`). The
 limit is the smallest `stable_dt` of the smallest particle carrying the springs of PARTICLES (`particle_modes`);
-the automatic dt is dt_safety times it.
+the automatic dt is dt_safety times it. Exact bond dashpots (pb_dashpot = "exact") are the explicit dashpot
+c_eff = (m_b/dt)(1 - a), a = exp(-c dt/m_b) (`exact_dashpot`), m_b the bond's share of its pair's relative mass (the
+atoms' masses split over their n bonds): it relaxes an isolated pair's relative velocity by a per step, so one mode
+is bounded while w^2 dt^2 <= 2 (1 + a) (`exact_limit`, >= sqrt(2)/w), and summed over the bonds dt C_eff <= M for any
+damping ratio, so the bond dashpots alone never push the limit below sqrt(2)/w_max.
 """
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any, Mapping
+from typing import Any, Callable, Mapping
 
 import numpy as np
 
@@ -84,14 +88,38 @@ def damped_limit(omega: float, zeta: float) -> float:
     return 2.0 / omega * (math.sqrt(1.0 + zeta * zeta) - zeta)
 
 
-def stable_dt(k: np.ndarray, c: np.ndarray) -> float:
-    """Largest dt with dt c/2 + dt^2 k/4 <= 1 as quadratic forms (k, c: mass-normalised stiffness and damping),
-    i.e. M - dt C/2 - dt^2 K/4 >= 0; found by bisection below the undamped limit 2 / w_max."""
-    k, c = np.atleast_2d(k), np.atleast_2d(c)
+def exact_limit(omega: float, zeta: float) -> float:
+    """Stability limit of one mode whose dashpot is integrated exactly (velocity x a = exp(-2 z w dt) per step):
+    the root of w^2 dt^2 = 2 (1 + a); between sqrt(2)/w (z -> inf) and 2/w (z = 0)."""
+    lo, hi = 0.0, 2.0 / omega
+    for _ in range(80):
+        mid = 0.5 * (lo + hi)
+        ok = (omega * mid) ** 2 <= 2.0 * (1.0 + math.exp(-2.0 * zeta * omega * mid))
+        lo, hi = (mid, hi) if ok else (lo, mid)
+    return lo
+
+
+def exact_dashpot(c: float, m_rel: float, dt: float) -> float:
+    """The explicit dashpot with the same one-step effect as an exactly integrated one c on the relative mass m_rel:
+    c_eff = (m_rel/dt)(1 - exp(-c dt / m_rel)) (-> c as dt -> 0, <= m_rel/dt for any c)."""
+    x = c * dt / m_rel
+    return c if x < 1e-12 else -m_rel / dt * math.expm1(-x)
+
+
+DampingMatrix = np.ndarray | Callable[[float], np.ndarray]
+
+
+def stable_dt(k: np.ndarray, c: DampingMatrix) -> float:
+    """Largest dt with dt c/2 + dt^2 k/4 <= 1 as quadratic forms (k, c: mass-normalised stiffness and damping; c may
+    depend on dt: exact dashpots), i.e. M - dt C/2 - dt^2 K/4 >= 0; found by bisection below the undamped limit
+    2 / w_max (dt c(dt) grows with dt, so the condition holds below one dt and fails above it)."""
+    k = np.atleast_2d(k)
+    c_of = c if callable(c) else (lambda dt, c=np.atleast_2d(c): c)
     lo, hi = 0.0, 2.0 / math.sqrt(np.linalg.eigvalsh(k).max())
     for _ in range(80):
         mid = 0.5 * (lo + hi)
-        lo, hi = (mid, hi) if np.linalg.eigvalsh(mid * c / 2 + mid * mid * k / 4).max() <= 1.0 else (lo, mid)
+        cm = np.atleast_2d(c_of(mid))
+        lo, hi = (mid, hi) if np.linalg.eigvalsh(mid * cm / 2 + mid * mid * k / 4).max() <= 1.0 else (lo, mid)
     return lo
 
 
@@ -115,10 +143,13 @@ def smallest_particle(p: Mapping[str, float]) -> tuple[float, float]:
     return particle_mass(d_min, p["density"]), d_min / 2.0
 
 
-def particle_springs(p: Mapping[str, float]) -> tuple[Spring, Spring, Spring, tuple[float, float]]:
+def particle_springs(p: Mapping[str, Any], dt: float = 0.0,
+                     n_bonds: int = 1) -> tuple[Spring, Spring, Spring, tuple[float, float]]:
     """Facet contact, ball-ball contact and bond of the smallest particle (mass m, partner of the same size), with
     the dashpots the deck gives them: gamma * m_eff, gamma per the mean particle's m_eff (simulate.deck_variables),
-    and the bond's 2 beta sqrt(m_eff k); plus the bond's bending and twisting springs (N m / rad)."""
+    and the bond's 2 beta sqrt(m_eff k) (exact bond dashpots: their `exact_dashpot` at dt on the bond's share of
+    the relative masses, m/(2 n) normal and m/(7 n) shear, n_bonds = n on both atoms); plus the bond's bending and
+    twisting springs (N m / rad)."""
     m, r = smallest_particle(p)
     gam = contact_gammas(p, particle_mass(p["particle_diameter_mm"] * 1e-3, p["density"]))
     bn, bs = p["beta_n"], p["beta_s"]
@@ -127,7 +158,11 @@ def particle_springs(p: Mapping[str, float]) -> tuple[Spring, Spring, Spring, tu
     contact = Spring(kn_c, ks_c, gam["gn_bb"] * m / 2, gam["gs_bb"] * m / 2)
     geo = BondGeometry.of(r, r, p["pb_rmul"])
     kn_b, ks_b = p["pb_kn"] * geo.area, p["pb_ks"] * geo.area
-    bond = Spring(kn_b, ks_b, 2 * bn * math.sqrt(m / 2 * kn_b), 2 * bs * math.sqrt(m / 2 * ks_b))
+    cn_b, cs_b = 2 * bn * math.sqrt(m / 2 * kn_b), 2 * bs * math.sqrt(m / 2 * ks_b)
+    if p.get("pb_dashpot", "explicit") == "exact":
+        share = 1.0 / max(n_bonds, 1)
+        cn_b, cs_b = exact_dashpot(cn_b, share * m / 2, dt), exact_dashpot(cs_b, share * shear_mode_mass(m, r, m, r), dt)
+    bond = Spring(kn_b, ks_b, cn_b, cs_b)
     return facet, contact, bond, (p["pb_kn"] * geo.inertia, p["pb_ks"] * geo.polar)
 
 
@@ -138,10 +173,12 @@ def _neighbours(springs: list[tuple[Spring, int]], stiff: bool) -> tuple[float, 
     return sum(2 * n * (kn + 2 * ks) / 3 for n, kn, ks in parts), sum(2 * n * ISOTROPIC * ks for n, _, ks in parts)
 
 
-def _blocks(p: Mapping[str, float], counts: tuple[int, int, int], stiff: bool) -> dict[str, np.ndarray]:
-    """Stiffness (or damping) of the three blocks on (translation, spin), before mass normalisation."""
+def _blocks(p: Mapping[str, Any], counts: tuple[int, int, int], stiff: bool,
+            dt: float = 0.0) -> dict[str, np.ndarray]:
+    """Stiffness (or damping, at dt for exact bond dashpots) of the three blocks on (translation, spin), before mass
+    normalisation."""
     nf, nc, nb = counts
-    facet, contact, bond, (kbend, ktwist) = particle_springs(p)
+    facet, contact, bond, (kbend, ktwist) = particle_springs(p, dt, nb)
     r = smallest_particle(p)[1]
     fn, fs = facet.part(stiff)
     tr, sp = _neighbours([(contact, nc), (bond, nb)], stiff)
@@ -151,28 +188,36 @@ def _blocks(p: Mapping[str, float], counts: tuple[int, int, int], stiff: bool) -
             "counter-spin": np.array([[0.0, 0.0], [0.0, nf * fs * r * r + turn]])}
 
 
-def particle_modes(p: Mapping[str, float], counts: tuple[int, int, int]) -> dict[str, tuple[np.ndarray, ...]]:
+def particle_modes(p: Mapping[str, Any], counts: tuple[int, int, int],
+                   dt: float = 0.0) -> dict[str, tuple[np.ndarray, ...]]:
     """Mass-normalised (K, C) of the smallest particle with `counts` = (facet springs, ball-ball contacts, bonds),
     in three blocks: shear + spin (translation along the facet and the spin that moves its contact point the same
     way; a facet spring adds k [[1, r], [r, r^2]]), normal (translation across the facet) and counter-spin
-    (neighbours spinning the other way: their shear springs cancel, bond bending and twist act, 2 n (2 kb + kt)/3)."""
+    (neighbours spinning the other way: their shear springs cancel, bond bending and twist act, 2 n (2 kb + kt)/3).
+    Exact bond dashpots enter C as their `exact_dashpot` at dt."""
     m, r = smallest_particle(p)
     scale = np.array([1 / math.sqrt(m), 1 / math.sqrt(0.4 * m * r * r)])
     norm = np.outer(scale, scale)
-    k, c = _blocks(p, counts, True), _blocks(p, counts, False)
+    k, c = _blocks(p, counts, True), _blocks(p, counts, False, dt)
     keep = {"shear + spin": slice(0, 2), "normal": slice(0, 1), "counter-spin": slice(1, 2)}
     return {name: ((k[name] * norm)[sl, sl], (c[name] * norm)[sl, sl]) for name, sl in keep.items()}
 
 
-def stiffest_mode(p: Mapping[str, float]) -> dict[str, Any]:
+def stiffest_mode(p: Mapping[str, Any]) -> dict[str, Any]:
     """The mode of PARTICLES with the smallest stable_dt: its limit, undamped frequency and damping ratio along
-    the direction that goes unstable (w^2 = u.K.u, z = u.C.u / 2w)."""
+    the direction that goes unstable (w^2 = u.K.u, z = u.C.u / 2w; with exact bond dashpots C at the limit)."""
     best: dict[str, Any] = {}
+    exact = p.get("pb_dashpot", "explicit") == "exact"
     for particle, counts in PARTICLES.items():
-        for mode, (k, c) in particle_modes(p, counts).items():
-            dt = stable_dt(k, c)
+        for mode, (k, c0) in particle_modes(p, counts).items():
+            damping: DampingMatrix = c0
+            if exact:
+                def damping(h: float, mode: str = mode, counts: tuple[int, int, int] = counts) -> np.ndarray:
+                    return particle_modes(p, counts, h)[mode][1]
+            dt = stable_dt(k, damping)
             if best and dt >= best["dt_limit_s"]:
                 continue
+            c = particle_modes(p, counts, dt)[mode][1]
             u = np.linalg.eigh(dt * c / 2 + dt * dt * k / 4)[1][:, -1]
             w = math.sqrt(u @ k @ u)
             z = float(u @ c @ u) / (2 * w)

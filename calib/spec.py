@@ -75,6 +75,10 @@ SCHEMA: dict[str, dict[str, Field]] = {
         "pb_fa": Field(0.0, "nonneg", "bond friction angle (degrees, PFC 5's pb_fa): shear strength pb_coh - sigma "
                        "tan(pb_fa), sigma the bond's normal stress (tension > 0), so compression strengthens it; 0 = "
                        "off"),
+        "pb_dashpot": Field("explicit", "str", "how the bond dashpots (beta_n, beta_s) are integrated: explicit (the "
+                            "force -c v on the half-step velocity; bounds dt while dt c/(2m) + dt^2 w^2/4 <= 1) or "
+                            "exact (each bond's relative normal and shear velocity relaxed by exp(-c dt/m) per step, "
+                            "bond by bond: stable for any damping ratio; docs/physics.md)"),
         "pb_duct": Field(0.0, "nonneg", "bond ductility (0 = brittle): a bond at its strength yields and carries it "
                          "(perfectly plastic) until its plastic displacement reaches pb_duct x its elastic limit "
                          "(pb_ten/pb_kn in tension, pb_coh/pb_ks in shear), then breaks; fracture work x (1 + 2 "
@@ -229,6 +233,8 @@ def validate_consistency(spec: RunSpec, where: str = "", explicit: set[str] | No
         raise SpecError(f"{where}[fixture].end_gap_mm must be smaller than [straw].diameter_mm")
     if p["pb_fa"] >= 90:
         raise SpecError(f"{where}[bond].pb_fa must be below 90 degrees, got {p['pb_fa']}")
+    if p["pb_dashpot"] not in ("explicit", "exact"):
+        raise SpecError(f"{where}[bond].pb_dashpot must be 'explicit' or 'exact', got {p['pb_dashpot']!r}")
     if p["local_damping"] >= 1:
         raise SpecError(f"{where}[contact].local_damping must be below 1 (PFC uses 0.7), got {p['local_damping']}")
     if p["pack_method"] not in ("carve", "grow-settle"):

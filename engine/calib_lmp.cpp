@@ -5,7 +5,7 @@
 //
 //   calib_bond create FIXID gap G rmul L kn KN ks KS ten T coh C [betan B] [betas B] [cut_x X]
 //                     [shell_r R shell_kmul K shell_smul S] [axial_kmul K axial_smul S] [local A] [fa DEG]
-//                     [duct D]
+//                     [duct D] [exact 1]
 //       Form bonds once between every pair whose surface gap is <= G (m) and install the bond force callback on the
 //       `fix FIXID all external pf/callback 1 1` defined earlier in the deck.  Bonds crossing the plane x = X are
 //       counted separately (the cut plane).
@@ -26,6 +26,14 @@
 // rotated with the contact plane each step.  Breaks when sigma = Fn/A + |Mb| Rb/I >= ten (tension/bending) or
 // tau = |Fs|/A + |Mt| Rb/J >= coh - sigma_n tan(fa) (shear/twist; sigma_n = Fn/A, tension > 0; `fa` PFC 5's pb_fa).  Optional viscous bond damping with critical ratios betan, betas:
 // c = 2 beta sqrt(m_eff k) on the relative normal/shear velocity (not counted in the strength check).
+// The dashpot force -c v acts on the half-step velocity (velocity Verlet), which bounds dt: one mode of mass m is
+// stable while dt c/(2 m) + dt^2 w^2/4 <= 1.  `exact 1` integrates each dashpot exactly over the step instead, on the
+// bond's share of its atoms' masses: c_eff = (m_b/dt)(1 - exp(-c dt/m_b)), which relaxes the pair's relative velocity
+// by exp(-c dt/m_b) per step; m_b is the relative normal mass 1/m_b = n1/m1 + n2/m2 (shear: the contact point's,
+// 1/m_b = n1 (1/m1 + a1^2/I1) + n2 (1/m2 + a2^2/I2); a: centre to contact point, I = 2/5 m R^2, n: the atom's
+// bonds when formed).  Summed over the bonds, dt C_eff <= M for any damping, so with bond springs alone the step is
+// bounded while dt <= sqrt(2)/w_max; an isolated pair (n = 1) is the exact two-body dashpot, bounded while
+// w^2 dt^2 <= 2 (1 + exp(-c dt/m_b)).  c_eff -> c as dt -> 0.  The timestep must not change after the bonds form.
 // Ductile bond, `duct D` (D > 0; 0 = brittle): a bond that reaches a strength yields instead of breaking.  It keeps
 // carrying that strength (perfectly plastic return mapping: tension/bending scales Fn (if tensile) and Mb back onto
 // sigma A = ten A, the rest length growing by the plastic stretch; shear/twist scales Fs and Mt onto tau A =
@@ -135,6 +143,8 @@ struct Model {
   double local_alpha = 0;  // local damping coefficient (0 = off)
   double tan_fa = 0;       // tan of the bond friction angle (0 = off)
   double duct = 0;         // ductility D of the bonds (0 = brittle)
+  bool exact = false;      // exact bond dashpots (c_eff at exact_dt)
+  double exact_dt = 0;
   double seconds = 0;     // wall time inside the bond callback
   double bond_steps = 0;  // number of bond updates done
 };
@@ -464,6 +474,7 @@ void bond_callback(void *, bigint step, int nlocal, int *, double **x, double **
   Atom *atom = g.lmp->atom;
   double **v = atom->v, **omega = atom->omega, **torque = atom->torque;
   const double dt = g.lmp->update->dt;
+  if (g.exact && dt != g.exact_dt) die("calib_bond: exact dashpots need the timestep they were formed with");
   const bool advance = step != g.last_step;
   g.last_step = step;
   const double time = g.lmp->update->atime + (step - g.lmp->update->atimestep) * dt;
@@ -613,6 +624,7 @@ void bond_create(LAMMPS *lmp, const std::vector<std::string> &w) {
     else if (key == "local") g.local_alpha = val;   // local damping coefficient
     else if (key == "fa") g.tan_fa = std::tan(val * M_PI / 180.0);  // friction angle (degrees)
     else if (key == "duct") g.duct = val;           // ductility (plastic capacity in elastic-limit displacements)
+    else if (key == "exact") g.exact = val != 0;    // exact dashpots on the bond's share of the masses
     else die("calib_bond create: unknown keyword " + key);
   }
   if (kn <= 0 || ks <= 0 || ten <= 0 || coh <= 0 || rmul <= 0 || gap < 0 || shell_k <= 0 || shell_s <= 0 ||
@@ -667,6 +679,21 @@ void bond_create(LAMMPS *lmp, const std::vector<std::string> &w) {
       B.ep.push_back(0.0);
       B.cross.push_back(!std::isnan(cut_x) && (x[i][0] - cut_x) * (x[j][0] - cut_x) < 0);
     }
+  }
+  if (g.exact) {  // c -> (m_b/dt)(1 - exp(-c dt/m_b)), m_b the bond's share of its atoms' relative masses
+    const double dt = lmp->update->dt;
+    std::vector<int> nb(nlocal, 0);
+    for (size_t k = 0; k < B.size(); ++k) { ++nb[B.i[k]]; ++nb[B.j[k]]; }
+    for (size_t k = 0; k < B.size(); ++k) {
+      const int i = B.i[k], j = B.j[k];
+      const double mi = atom->rmass[i], mj = atom->rmass[j], ri = atom->radius[i], rj = atom->radius[j];
+      const double ai = 0.5 * (B.d0[k] + B.dr[k]), aj = 0.5 * (B.d0[k] - B.dr[k]);
+      const double inv_n = nb[i] / mi + nb[j] / mj;
+      const double inv_t = nb[i] * (1 / mi + ai * ai / (0.4 * mi * ri * ri)) + nb[j] * (1 / mj + aj * aj / (0.4 * mj * rj * rj));
+      B.cn[k] = (float)(-std::expm1(-B.cn[k] * dt * inv_n) / (dt * inv_n));
+      B.cs[k] = (float)(-std::expm1(-B.cs[k] * dt * inv_t) / (dt * inv_t));
+    }
+    g.exact_dt = dt;
   }
   g.created = true;
   g.total = (long)B.size();
