@@ -175,13 +175,15 @@ def floor_stl(path: Path) -> None:
 
 
 def kicked_ball(exe: str, tmp: Path, dt: float, steps: int = 2000, v0: float = 1e-3,
-                shear_damping: float = 1.0) -> np.ndarray:
-    """Slip velocity vx - R wy of the contact point of a ball kicked along x on a facet, every 10 steps; the shear
-    dashpot is shear_damping x beta_s's (calib's facet_shear_damping)."""
+                shear_damping: float = 1.0, direction: str = "x", g: float = 1000.0) -> np.ndarray:
+    """Slip velocity vx - R wy of the contact point of a ball kicked along x on a facet (direction "z": its normal
+    velocity vz, kicked along the normal), every 10 steps; the shear dashpot is shear_damping x beta_s's (calib's
+    facet_shear_damping)."""
     tmp.mkdir(parents=True, exist_ok=True)
     floor_stl(tmp / "floor.stl")
-    g, mu = 1000.0, 1000.0  # a 100 x gravity presses the ball; mu g m = 0.13 N caps a force 2500 x the kick's
+    mu = 1000.0  # a 100 x gravity presses the ball; mu g m = 0.13 N caps a force 2500 x the kick's
     gam = physics.gamma_per_mass
+    kick, slip = (f"{v0!r} 0 0", f"vx[1]-{R!r}*omegay[1]") if direction == "x" else (f"0 0 {v0!r}", "vz[1]")
     four = lambda v: " ".join([repr(v)] * 4)  # noqa: E731 - peratomtypepair 2
     deck = PREAMBLE + f"""\
 region box block -0.005 0.005 -0.005 0.005 -0.005 0.005 units box
@@ -202,8 +204,8 @@ fix floor all mesh/surface file floor.stl type 2
 fix walls all wall/gran model hooke/stiffness tangential history mesh n_meshes 1 meshes floor
 fix integr all nve/sphere
 fix grav all gravity {g!r} vector 0 0 -1
-velocity all set {v0!r} 0 0 units box
-variable slip equal vx[1]-{R!r}*omegay[1]
+velocity all set {kick} units box
+variable slip equal {slip}
 thermo_style custom step v_slip
 thermo_modify format float %.12g
 thermo 10

@@ -1,0 +1,202 @@
+"""The stable timestep of every scheme calib integrates, against kicked modes on the real engine.
+
+Velocity Verlet with the dashpot on the half-step velocity u steps one mode (w, damping ratio z) as
+u+ = u - dt w^2 x+ - 2 z w dt u, x+ = x + dt u: bounded while w^2 dt^2/4 + z w dt <= 1,
+dt <= (2/w)(sqrt(1 + z^2) - z) (calib.physics.damped_limit). LIGGGHTS' contacts (pair and wall gran, computed after
+nve/sphere's first half-kick and drift) and calib's explicit bond dashpot (fix external post_force) both see u.
+The exact bond dashpot (pb_dashpot = "exact") relaxes u by a = exp(-2 z w dt) instead: u+ = a u - dt w^2 x+,
+bounded while w^2 dt^2 <= 2 (1 + a) (calib.physics.exact_limit; >= sqrt(2)/w for any z).
+
+Kicked on the engine, each at 0.97 x and 1.03 x the limit calib computes for it (calib.physics.stable_dt on the
+springs and dashpots of calib.physics.particle_springs, as stiffest_mode uses them): a ball pressed on a facet,
+kicked along the normal (the facet's shear + spin mode: tests/test_timestep.py); two free bonded balls kicked apart
+(bond normal, mass m/2) and sideways (bond shear + spin, the contact point's mass m/7), with the explicit and the
+exact bond dashpot, the latter also at a damping ratio of 7.5 where it is limited by its spring alone.
+"""
+from __future__ import annotations
+
+import math
+import re
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from calib import physics
+from tests.decks import PREAMBLE
+from tests.test_timestep import (BETA_N, D, KN, M, R, RHO, bounded, diverged, floor_stl, kicked_ball, params,
+                                 radius)
+
+PB_K = 2e9  # the tiny straw's pb_kn = pb_ks (Pa/m)
+GAP = 1e-6  # surface gap of the bonded pair: its contact does not act
+
+
+def pair_params(beta_n: float = 0.5, beta_s: float = 1.0, dashpot: str = "explicit") -> dict:
+    return {**params(pb_kn=PB_K, pb_ks=PB_K, pb_dashpot=dashpot), "beta_n": beta_n, "beta_s": beta_s}
+
+
+def pair_mode(p: dict, mode: str) -> tuple[float, float, physics.DampingMatrix]:
+    """(w, z, mass-normalised dashpot c(dt)) of the bonded pair's normal (m/2) or shear + spin (m/7) mode, from the
+    bond spring and dashpot calib's timestep rule uses."""
+    m_mode = M / 2 if mode == "normal" else physics.shear_mode_mass(M, R, M, R)
+
+    def part(dt: float) -> tuple[float, float]:
+        bond = physics.particle_springs(p, dt)[2]
+        return (bond.kn, bond.cn) if mode == "normal" else (bond.ks, bond.cs)
+
+    k, c0 = part(0.0)
+    w = math.sqrt(k / m_mode)
+    return w, c0 / (2 * m_mode * w), lambda dt: np.array([[part(dt)[1] / m_mode]])
+
+
+def pair_limit(p: dict, mode: str) -> float:
+    w, _, c = pair_mode(p, mode)
+    return physics.stable_dt(np.array([[w * w]]), c)
+
+
+def kicked_pair(exe: str, tmp: Path, dt: float, mode: str, p: dict, steps: int = 2000, v0: float = 1e-3,
+                every: int = 10) -> np.ndarray:
+    """Relative velocity of the contact point of two free bonded balls (along x), ball 2 kicked along x (normal:
+    vx2 - vx1) or y (shear + spin: vy2 - vy1 - R (wz1 + wz2)), every `every` steps."""
+    tmp.mkdir(parents=True, exist_ok=True)
+    kick, rel = (f"{v0!r} 0 0", "vx[2]-vx[1]") if mode == "normal" else \
+        (f"0 {v0!r} 0", f"vy[2]-vy[1]-{R!r}*(omegaz[1]+omegaz[2])")
+    exact = " exact 1" if p["pb_dashpot"] == "exact" else ""
+    deck = PREAMBLE + f"""\
+region box block -0.005 0.005 -0.005 0.005 -0.005 0.005 units box
+create_box 1 box
+create_atoms 1 single 0 0 0 units box
+create_atoms 1 single {D + GAP!r} 0 0 units box
+set atom * diameter {D!r} density {RHO!r}
+neighbor 0.0002 bin
+neigh_modify delay 0
+pair_style gran model hooke/stiffness tangential history
+pair_coeff * *
+fix m1 all property/global kn peratomtypepair 1 5000
+fix m2 all property/global kt peratomtypepair 1 5000
+fix m3 all property/global gamman peratomtypepair 1 0
+fix m4 all property/global gammat peratomtypepair 1 0
+fix m5 all property/global coefficientFriction peratomtypepair 1 0.35
+timestep {dt!r}
+fix integr all nve/sphere
+fix pb all external pf/callback 1 1
+calib_bond create pb gap 1e-5 rmul 0.5 kn {PB_K!r} ks {PB_K!r} ten 1e12 coh 1e12 betan {p['beta_n']!r} \
+betas {p['beta_s']!r}{exact}
+group two id 2
+velocity two set {kick} units box
+variable rel equal {rel}
+thermo_style custom step v_rel
+thermo_modify format float %.12g
+thermo {every}
+run {steps}
+"""
+    (tmp / "pair.in").write_text(deck)
+    res = subprocess.run([exe, "-in", "pair.in"], cwd=tmp, capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0, res.stdout[-2000:] + res.stderr[-2000:]
+    rel_v = np.array([float(v) for v in re.findall(r"^\s*\d+\s+(\S+)\s*$", res.stdout, re.M)])
+    assert len(rel_v) == steps // every + 1 and rel_v[0] == pytest.approx(v0)
+    return rel_v
+
+
+def grew(rel: np.ndarray) -> bool:
+    """Diverged: a non-finite value, or 100 x the kick at some output (the pair then flies out of the box, is lost and
+    reads 0)."""
+    return bool(not np.isfinite(rel).all() or np.abs(rel).max() > 100 * abs(rel[0]))
+
+
+def exact_step(w: float, a: float, dt: float) -> np.ndarray:
+    """One step of the exact-dashpot scheme on the state (x, dt u): y+ = a y - (w dt)^2 x+, x+ = x + y."""
+    h = (w * dt) ** 2
+    return np.array([[1.0, 1.0], [-h, a - h]])
+
+
+# ------------------------------------------------------------------------------------------ the formulas
+
+
+@pytest.mark.parametrize("zeta", [0.0, 0.5, 1.87, 7.5, 50.0])
+def test_exact_limit_is_where_the_exact_scheme_amplifies(zeta):
+    w = 1.0
+    limit = physics.exact_limit(w, zeta)
+    amp = [float(np.abs(np.linalg.eigvals(exact_step(w, math.exp(-2 * zeta * w * dt), dt))).max())
+           for dt in (0.99 * limit, 1.01 * limit)]
+    assert amp[0] <= 1 + 1e-9 < 1.001 < amp[1]
+    assert math.sqrt(2) * (1 - 1e-12) <= limit * w <= 2 * (1 + 1e-12)
+    # the rule's equivalent explicit dashpot gives the same limit
+    c = lambda dt: np.array([[physics.exact_dashpot(2 * zeta * w, 1.0, dt)]])  # noqa: E731
+    assert physics.stable_dt(np.array([[w * w]]), c) == pytest.approx(limit, rel=1e-9)
+
+
+def test_explicit_pair_limits_are_the_damped_mode_formula():
+    """Bond normal: z = beta_n; bond shear + spin: the dashpot sized on m/2 acts on m/7, z = beta_s sqrt(3.5)."""
+    p = pair_params()
+    for mode, z in (("normal", 0.5), ("shear + spin", math.sqrt(3.5))):
+        w, zeta, _ = pair_mode(p, mode)
+        assert zeta == pytest.approx(z, rel=1e-6)
+        assert pair_limit(p, mode) == pytest.approx(physics.damped_limit(w, zeta), rel=1e-6)
+        assert pair_limit(pair_params(dashpot="exact"), mode) == pytest.approx(physics.exact_limit(w, zeta), rel=1e-6)
+
+
+def test_facet_normal_limit_of_the_ball():
+    k, c = physics.particle_modes(params(), (1, 0, 0))["normal"]
+    w = math.sqrt(KN / M)
+    assert physics.stable_dt(k, c) == pytest.approx(physics.damped_limit(w, BETA_N), rel=1e-9)
+    assert radius(k, c, 0.99 * physics.stable_dt(k, c)) <= 1 + 1e-9
+
+
+def test_exact_bond_dashpots_free_the_bonded_modes_of_the_rule():
+    """With exact bond dashpots the rule's limit of a bond-only particle is its springs' (>= sqrt(2)/w) whatever
+    beta_s; with explicit ones it falls as 1/beta_s."""
+    counts = (0, 0, 12)
+    for beta_s in (1.0, 4.0):
+        ex = pair_params(beta_s=beta_s)
+        k, c = physics.particle_modes(ex, counts)["shear + spin"]
+        k_undamped = 2 / math.sqrt(np.linalg.eigvalsh(k).max())
+        explicit = physics.stable_dt(k, c)
+        exact = physics.stiffest_mode({**ex, "pb_dashpot": "exact", "ball_ball_kn": 1e-9, "ball_ball_ks": 1e-9,
+                                       "ball_facet_kn": 1e-9, "ball_facet_ks": 1e-9})["dt_limit_s"]
+        assert exact >= k_undamped / math.sqrt(2) * 0.999 > explicit * (2.5 if beta_s == 1.0 else 9)
+
+
+# ------------------------------------------------------------------------------------------ on the engine
+
+
+def kicked_normal_ball(exe: str, tmp: Path, dt: float, steps: int = 2000, v0: float = 1e-4) -> np.ndarray:
+    """vz of a ball pressed on a facet (gravity x 10^4: overlap 7e-7 m, 2500 x the kick's amplitude) kicked along
+    the normal, every 10 steps, relative to its kick."""
+    return kicked_ball(exe, tmp, dt, steps=steps, v0=v0, direction="z", g=1e5)
+
+
+@pytest.mark.engine
+def test_kicked_ball_along_the_facet_normal_follows_the_limit(exe, tmp_path):
+    k, c = physics.particle_modes(params(), (1, 0, 0))["normal"]
+    own = physics.stable_dt(k, c)
+    assert bounded(kicked_normal_ball(exe, tmp_path / "below", 0.97 * own))
+    assert diverged(kicked_normal_ball(exe, tmp_path / "above", 1.03 * own))
+
+
+CASES = [("normal", "explicit", 1.0), ("shear + spin", "explicit", 1.0), ("normal", "exact", 1.0),
+         ("shear + spin", "exact", 1.0), ("shear + spin", "exact", 4.0)]
+
+
+@pytest.mark.engine
+@pytest.mark.parametrize("mode,dashpot,beta_s", CASES)
+def test_kicked_bonded_pair_follows_the_limit(exe, tmp_path, mode, dashpot, beta_s):
+    p = pair_params(beta_s=beta_s, dashpot=dashpot)
+    limit = pair_limit(p, mode)
+    below = kicked_pair(exe, tmp_path / "below", 0.97 * limit, mode, p, steps=4000)
+    above = kicked_pair(exe, tmp_path / "above", 1.03 * limit, mode, p, steps=4000)
+    assert bounded(below), np.abs(below).max()
+    assert grew(above), np.abs(above).max()
+
+
+@pytest.mark.engine
+def test_exact_bond_dashpot_runs_where_the_explicit_one_diverges(exe, tmp_path):
+    """Shear + spin at beta_s = 4 (z = 7.5): at 0.97 x the exact scheme's limit, 10.6 x the explicit limit, the exact
+    dashpot still damps the kick out."""
+    explicit, exact = pair_params(beta_s=4.0), pair_params(beta_s=4.0, dashpot="exact")
+    mode = "shear + spin"
+    assert pair_limit(exact, mode) > 10 * pair_limit(explicit, mode)
+    dt = 0.97 * pair_limit(exact, mode)
+    assert bounded(kicked_pair(exe, tmp_path / "exact", dt, mode, exact))
+    assert grew(kicked_pair(exe, tmp_path / "explicit", dt, mode, explicit, steps=200, every=1))
