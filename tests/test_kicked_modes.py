@@ -200,3 +200,17 @@ def test_exact_bond_dashpot_runs_where_the_explicit_one_diverges(exe, tmp_path):
     dt = 0.97 * pair_limit(exact, mode)
     assert bounded(kicked_pair(exe, tmp_path / "exact", dt, mode, exact))
     assert grew(kicked_pair(exe, tmp_path / "explicit", dt, mode, explicit, steps=200, every=1))
+
+
+def test_the_cut_deck_asks_for_exact_bond_dashpots_only_when_set():
+    from calib import simulate
+    from calib.stages.run import load_with_overrides
+    from tests.test_timestep import TINY
+
+    base = load_with_overrides(TINY, None)
+    decks = {d: simulate.build_job(base.with_values({"pb_dashpot": d})).files["cut.in"] for d in ("explicit", "exact")}
+    bond = {d: re.search(r"^calib_bond create .*$", deck, re.M)[0] for d, deck in decks.items()}
+    assert bond["exact"] == bond["explicit"] + " exact 1"
+    # the rule knows: a larger automatic dt with exact bond dashpots
+    assert float(re.search(r"^timestep (\S+)", decks["exact"], re.M)[1]) > \
+        float(re.search(r"^timestep (\S+)", decks["explicit"], re.M)[1])
