@@ -3,7 +3,7 @@ VENV := .venv/bin
 CALIB := $(VENV)/calib
 OUT ?= out
 
-.PHONY: setup engine example test check test-fast bench bench-engine bench-runner bench-calibrate bench-paper bench-pack bench-run bench-convergence bench-diameter workflow paper-ci paper paper-loop paper-tables section-check quasi-static clean report-check
+.PHONY: setup engine example test check test-fast bench bench-engine bench-runner bench-calibrate bench-paper bench-pack bench-run bench-run-tiny bench-convergence bench-diameter workflow paper-ci paper paper-loop paper-tables section-check quasi-static clean report-check
 
 setup:
 	@bash scripts/setup.sh
@@ -45,6 +45,15 @@ NEW ?= --new speed_m_s=0.4 --new facet_shear_damping=0
 bench-run: setup
 	$(VENV)/python bench/bench_run.py --spec campaigns/bench_paper.toml --set pb_ten=7.1e6 --set pb_coh=1.42e7 \
 		--seeds 1,2,3,4,5 $(NEW) --diameters 13,15,17 --out $(OUT)/bench-run
+
+## The tiny straw at 5, 6 and 8 mm, 5 packings: today's dashpots vs exact bond dashpots, without the blade's shear
+## dashpot and with lower shear damping, side by side (docs/data/bench_run_tiny; about 15 min on 2 cores).
+TINY_VARIANTS ?= --variant "exact:pb_dashpot=exact" --variant "exact_f0:pb_dashpot=exact,facet_shear_damping=0" \
+	--variant "exact_f0_bs05:pb_dashpot=exact,facet_shear_damping=0,beta_s=0.5" \
+	--variant "cheap:pb_dashpot=exact,facet_shear_damping=0,beta_s=0.25"
+bench-run-tiny: setup
+	$(VENV)/python bench/bench_run.py --spec campaigns/tiny.toml --seeds 1,2,3,4,5 --diameters 5,6,8 $(TINY_VARIANTS) \
+		--out $(OUT)/bench-run-tiny
 
 ## F_max against particle size at fixed moduli, 5 packings each (docs/physics.md "Convergence"; ~15 min).
 bench-convergence: setup

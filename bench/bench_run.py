@@ -11,6 +11,17 @@ F_max of each setting and the paired relative differences (95 % t intervals): ne
 new at half speed vs today (the scheme's physics at one speed, when --new doubles today's speed) and new vs today,
 and the median wall time per run; the last line is `speedup <ratio> at quasi-static error <pct>` at the spec's
 diameter (ratio of median wall times, today / new; error = |mean F(new) - mean F(new, v/2)| / mean F(v/2)).
+
+    python bench/bench_run.py --spec campaigns/tiny.toml --diameters 5,6,8 --seeds 1,2,3,4,5 \
+                              --variant "exact:pb_dashpot=exact" --variant "cheap:pb_dashpot=exact,beta_s=0.25" ...
+
+With --variant NAME:KEY=VALUE,... (repeatable) the settings compared with today are those variants instead of --new
+and its half-speed check: per diameter and setting the mean F_max, its paired relative difference from today (95 %
+t interval), the mean broken-bond count and its difference from today, the median steps and wall per run and their
+ratios today / setting, and the mean share of a run's steps before the blade's first contact and after the straw
+is first severed (from each run's series.csv); the last line is `speedup <ratio> at F_max error <pct>` for the last variant, the smallest
+wall ratio and the largest |mean F_max difference| over the diameters. --out DIR writes the runs (bench_run.csv) and
+the table (bench_run.json).
 """
 from __future__ import annotations
 
@@ -26,7 +37,7 @@ if str(REPO) not in sys.path:
 
 from bench.quasi_static import mean_ci  # noqa: E402
 from calib import simulate, spec  # noqa: E402
-from calib.io import write_csv_atomic  # noqa: E402
+from calib.io import write_csv_atomic, write_json  # noqa: E402
 from calib.run import run_jobs  # noqa: E402
 from calib.stages.run import default_store, load_with_overrides  # noqa: E402
 
@@ -43,6 +54,78 @@ def cases(s: spec.RunSpec, new: dict, seeds: list[int], diameters: list[float]) 
             out += [("today", d, seed, base), ("new", d, seed, {**base, **new}),
                     ("new_half_speed", d, seed, {**base, **half})]
     return out
+
+
+def step_shares(run_dir: str | None) -> tuple[float, float]:
+    """Steps of one run before the blade's first contact (the last series row with zero blade force) and after the
+    straw is first severed (no bonded path joins its ends), from its series.csv; nan when it has none."""
+    path = Path(run_dir) / "series.csv" if run_dir else None
+    if path is None or not path.exists():
+        return float("nan"), float("nan")
+    ser = pd.read_csv(path)
+    touched = ser.index[(ser[["fx", "fy", "fz"]] != 0).any(axis=1)]
+    before = float(ser["step"].iloc[touched[0] - 1]) if len(touched) and touched[0] > 0 else 0.0
+    cut = ser.index[ser["connected"] == 0]
+    after = float(ser["step"].iloc[-1] - ser["step"].iloc[cut[0]]) if len(cut) else 0.0
+    return before, after
+
+
+def variant_cases(s: spec.RunSpec, variants: dict[str, dict], seeds: list[int],
+                  diameters: list[float]) -> list[tuple[str, float, int, dict]]:
+    """(setting, diameter, seed, values): today and every variant at every diameter (the spec's if none given)."""
+    out = []
+    for d in sorted(set(diameters)) or [float(s.params["diameter_mm"])]:
+        for seed in seeds:
+            base = {"diameter_mm": d, "seed": seed}
+            out += [("today", d, seed, base)] + [(k, d, seed, {**base, **v}) for k, v in variants.items()]
+    return out
+
+
+def parse_variant(text: str) -> tuple[str, dict]:
+    """NAME:KEY=VALUE,KEY=VALUE -> (NAME, values)."""
+    name, _, body = text.partition(":")
+    if not name or not body:
+        raise SystemExit(f"--variant {text!r}: expected NAME:KEY=VALUE[,KEY=VALUE...]")
+    return name, spec.parse_set(body.split(","))
+
+
+def compare(runs: pd.DataFrame, names: list[str]) -> list[dict]:
+    """Per diameter and setting: F_max mean and paired difference from today, bonds broken, steps, wall."""
+    rows = []
+    for d, grp in runs.groupby("diameter_mm"):
+        wide = {c: grp.pivot(index="seed", columns="setting", values=c) for c in ("f_max_N", "bonds_broken")}
+        med = grp.groupby("setting")[["steps", "wall_s"]].median()
+        share = grp.assign(pre=grp["steps_before_contact"] / grp["steps"],
+                           post=grp["steps_after_sever"] / grp["steps"]).groupby("setting")[["pre", "post"]].mean()
+        for k in ["today", *names]:
+            pair = wide["f_max_N"][["today", k]].dropna() if k != "today" else \
+                pd.DataFrame({"today": wide["f_max_N"]["today"]}).dropna()
+            m, _, lo, hi = mean_ci(((pair[k] - pair["today"]) / pair["today"]).to_numpy())
+            bonds = wide["bonds_broken"][k].mean()
+            rows.append({"diameter_mm": d, "setting": k, "n": int(len(pair)), "f_max_mean_N": float(pair[k].mean()),
+                         "f_max_diff_pct": float(100 * (pair[k].mean() / pair["today"].mean() - 1)),
+                         "paired_pct": float(100 * m), "ci_lo_pct": float(100 * lo), "ci_hi_pct": float(100 * hi),
+                         "bonds_broken_mean": float(bonds),
+                         "bonds_diff_pct": float(100 * (bonds / wide["bonds_broken"]["today"].mean() - 1)),
+                         "steps_median": float(med.loc[k, "steps"]), "wall_median_s": float(med.loc[k, "wall_s"]),
+                         "step_ratio": float(med.loc["today", "steps"] / med.loc[k, "steps"]),
+                         "wall_ratio": float(med.loc["today", "wall_s"] / med.loc[k, "wall_s"]),
+                         "share_before_contact": float(share.loc[k, "pre"]),
+                         "share_after_sever": float(share.loc[k, "post"])})
+    return rows
+
+
+def print_compare(rows: list[dict]) -> None:
+    print(f"\n{'d mm':>5} {'setting':<10} {'n':>2} {'F_max N':>8} {'diff %':>7} {'paired % (95 % CI)':>26} "
+          f"{'bonds':>7} {'diff %':>7} {'steps':>8} {'wall s':>7} {'steps x':>8} {'wall x':>7} {'pre %':>6} "
+          f"{'post %':>6}")
+    for r in rows:
+        ci = "" if r["setting"] == "today" else \
+            f"{r['paired_pct']:+.2f} ({r['ci_lo_pct']:+.2f} .. {r['ci_hi_pct']:+.2f})"
+        print(f"{r['diameter_mm']:>5g} {r['setting']:<10} {r['n']:>2} {r['f_max_mean_N']:>8.4g} "
+              f"{r['f_max_diff_pct']:>+7.2f} {ci:>26} {r['bonds_broken_mean']:>7.1f} {r['bonds_diff_pct']:>+7.2f} "
+              f"{r['steps_median']:>8.0f} {r['wall_median_s']:>7.1f} {r['step_ratio']:>8.2f} {r['wall_ratio']:>7.2f} "
+              f"{100 * r['share_before_contact']:>6.1f} {100 * r['share_after_sever']:>6.1f}")
 
 
 def paired(wide: pd.DataFrame, a: str, b: str) -> str:
@@ -63,6 +146,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--new", action="append", default=None, metavar="KEY=VALUE",
                     help="the cheaper settings (default speed_m_s=0.4, facet_shear_damping=0)")
     ap.add_argument("--diameters", default="", help="comma-separated diameters (mm) for the quasi-static check")
+    ap.add_argument("--variant", action="append", default=None, metavar="NAME:KEY=VALUE,...",
+                    help="compare these settings with today instead of --new and its half-speed check")
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--out", type=Path, default=None)
     args = ap.parse_args(argv)
@@ -73,16 +158,31 @@ def main(argv: list[str] | None = None) -> int:
         diameters = [float(x) for x in args.diameters.split(",") if x]
     except ValueError:
         ap.error("--seeds and --diameters are comma-separated numbers")
-    todo = cases(s, new, seeds, diameters)
+    variants = dict(parse_variant(v) for v in args.variant or [])
+    todo = variant_cases(s, variants, seeds, diameters) if variants else cases(s, new, seeds, diameters)
     jobs = [simulate.build_job(s.with_values(v), stage="bench-run", label={"setting": k, "diameter_mm": d})
             for k, d, _, v in todo]
     rep = run_jobs(jobs, default_store(), n_jobs=args.jobs)
     runs = pd.DataFrame([{"setting": k, "diameter_mm": d, "seed": seed, "f_max_N": summ and summ["f_max_N"],
-                          "steps": summ and summ["steps"], "wall_s": summ and summ["wall_s"], "reason": reason}
-                         for (k, d, seed, _), summ, reason in zip(todo, rep.summaries, rep.rows["reason"])])
+                          "bonds_broken": summ and summ["bonds_broken"], "dt_s": summ and summ["dt_s"],
+                          "steps": summ and summ["steps"], "wall_s": summ and summ["wall_s"], "reason": reason,
+                          **dict(zip(("steps_before_contact", "steps_after_sever"), step_shares(run_dir)))}
+                         for (k, d, seed, _), summ, reason, run_dir in zip(todo, rep.summaries, rep.rows["reason"],
+                                                                           rep.rows["run_dir"])])
     print(runs.to_string(index=False))
     if args.out:
         write_csv_atomic(runs, args.out / "bench_run.csv")
+    if variants:
+        rows = compare(runs, list(variants))
+        print_compare(rows)
+        last = [r for r in rows if r["setting"] == list(variants)[-1]]
+        speedup, err = min(r["wall_ratio"] for r in last), max(abs(r["f_max_diff_pct"]) for r in last)
+        if args.out:
+            write_json(args.out / "bench_run.json", {"spec": args.spec, "sets": args.sets, "seeds": seeds,
+                                                     "variants": variants, "table": rows,
+                                                     "speedup": speedup, "f_max_error_pct": err})
+        print(f"speedup {speedup:.2f} at F_max error {err:.2f} %")
+        return 0
     d0 = float(s.params["diameter_mm"])
     for d, grp in runs.groupby("diameter_mm"):
         wide = grp.pivot(index="seed", columns="setting", values="f_max_N")
