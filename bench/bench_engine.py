@@ -158,6 +158,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--steps", type=int, default=2000, help="timesteps of the plain run (default 2000)")
     ap.add_argument("--spec", type=Path, default=None,
                     help=f"run spec TOML (default {DEFAULT_SPEC.relative_to(REPO)} if it exists, else the defaults)")
+    ap.add_argument("--set", dest="sets", action="append", default=None, metavar="KEY=VALUE",
+                    help="the spec with these values (e.g. --set pb_dashpot=exact)")
     ap.add_argument("--keep", type=Path, default=None, help="run in this folder and keep it (default: a temp dir)")
     ap.add_argument("--full-stroke", action="store_true",
                     help="measure every step of the real run's stroke (overrides --steps)")
@@ -169,6 +171,9 @@ def main(argv: list[str] | None = None) -> int:
     if args.into_mm is not None and args.into_mm < 0:
         ap.error("--into-mm must be >= 0")
     spec, where = load_spec(args.spec)
+    if args.sets:
+        spec = spec.with_values(specmod.parse_set(args.sets))
+        where += " with " + ", ".join(args.sets)
     print(f"spec: {where}", flush=True)
     r = measure(spec, None if args.full_stroke else args.steps, args.keep, args.into_mm)
     print(f"(job built in {r['prep_s']:.1f} s, engine wall {r['wall_s']:.1f} s; "
