@@ -214,3 +214,13 @@ def test_the_cut_deck_asks_for_exact_bond_dashpots_only_when_set():
     # the rule knows: a larger automatic dt with exact bond dashpots
     assert float(re.search(r"^timestep (\S+)", decks["exact"], re.M)[1]) > \
         float(re.search(r"^timestep (\S+)", decks["explicit"], re.M)[1])
+
+
+def test_pb_dashpot_takes_explicit_or_exact_only():
+    from calib import spec
+    from calib.errors import SpecError
+
+    assert spec.defaults()["pb_dashpot"] == "explicit"
+    assert spec.from_mapping({"bond": {"pb_dashpot": "exact"}}).params["pb_dashpot"] == "exact"
+    with pytest.raises(SpecError, match=r"\[bond\]\.pb_dashpot must be 'explicit' or 'exact'"):
+        spec.from_mapping({"bond": {"pb_dashpot": "implicit"}})
