@@ -28,6 +28,7 @@ if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
 
 from calib import spec as specmod  # noqa: E402
+from calib.run import with_engine  # noqa: E402
 from calib.simulate import build_job  # noqa: E402
 
 DEFAULT_SPEC = REPO / "campaigns" / "zheng2021.toml"
@@ -91,7 +92,7 @@ def measure(spec: specmod.RunSpec, steps: int | None, keep: Path | None = None, 
             ) -> dict[str, float]:
     """One engine run of `steps` plain steps (None: the job's full stroke) after an optional unmeasured approach."""
     t0 = time.perf_counter()
-    job = build_job(spec)
+    [job] = with_engine([build_job(spec)])
     prep_s = time.perf_counter() - t0
     meta = json.loads(job.files["params.json"])
     dt, v = float(meta["timestep"]["dt_s"]), float(meta["params"]["speed_m_s"])

@@ -11,7 +11,7 @@ import hashlib
 import importlib
 import json
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import PurePosixPath, PureWindowsPath
 from typing import Any, Callable, Mapping
 
@@ -20,6 +20,11 @@ from calib.errors import SpecError
 KEY_SCHEMA = "calib.run.job/1"
 """The key recipe's version (a name, not a module path): bumped whenever the recipe changes, so old run folders are
 never mistaken for new ones."""
+
+ENGINE = "calib-lmp"
+"""argv[0] and engine_id of a job for calib's own engine build, rendered without the engine (calib.simulate.build_job):
+the runner puts the build's path and id in when the job runs (`Job.with_engine`, calib.run.run_jobs), so the key is the
+key of the job with the build in it."""
 
 RESERVED_FILES = frozenset({"log.txt", "summary.json", "failed.json", ".calib-owner.json"})
 """Names the runner writes itself in a run folder; a job may not supply them."""
@@ -46,16 +51,32 @@ class Job:
         _validate(self)
 
     def __hash__(self) -> int:
-        return hash(self.key)
+        return hash(self._hash())
 
-    @property
-    def key(self) -> str:
-        """sha256 of what determines the result (see module docstring); cached after the first call."""
+    def _hash(self) -> str:
         key = self.__dict__.get("_key")
         if key is None:
             key = job_key(self.files, self.argv[1:], self.engine_id, self.seed, self.parser)
             object.__setattr__(self, "_key", key)
         return key
+
+    @property
+    def needs_engine(self) -> bool:
+        """True for a job rendered for calib's engine build (`ENGINE`) that has not been given it yet."""
+        return self.engine_id == ENGINE
+
+    def with_engine(self, exe: str, engine_id: str) -> "Job":
+        """This job with the engine executable ``exe`` (argv[0]) and its build id ``engine_id``."""
+        return replace(self, argv=(str(exe), *self.argv[1:]), engine_id=engine_id)
+
+    @property
+    def key(self) -> str:
+        """sha256 of what determines the result (see module docstring); cached after the first call. A job still
+        waiting for its engine (`needs_engine`) has no key yet: the engine build is part of it."""
+        if self.needs_engine:
+            raise RuntimeError(f"job ({self.stage}) has no engine yet: give it one with Job.with_engine "
+                               f"(calib.run.run_jobs does)")
+        return self._hash()
 
 
 def job_key(files: Mapping[str, str], args: tuple[str, ...], engine_id: str, seed: int, parser: str) -> str:

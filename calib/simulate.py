@@ -23,10 +23,10 @@ from typing import Any, Mapping
 import numpy as np
 import pandas as pd
 
-from . import deck, effects, engine, geometry, physics, plots, spec as specmod
+from . import deck, effects, geometry, physics, plots, spec as specmod
 from .errors import EngineError, InputError
 from .pack import Packing, make_packing
-from .job import Job
+from .job import ENGINE, Job
 
 PARSER = "calib.simulate:parse_run"
 LOST_TOLERANCE = 0.01  # fragments thrown out of the box by the cut; more than 1 % of the straw is a failed run
@@ -178,7 +178,8 @@ def sim_box(p: Mapping[str, Any], blade_info: Mapping[str, Any],
 
 def build_job(spec: specmod.RunSpec, stage: str = "run", label: Mapping[str, Any] | None = None,
               packing: Packing | None = None) -> Job:
-    """Everything one engine run needs, as a content-addressed Job (packing computed or reused first)."""
+    """Everything one engine run needs, as a content-addressed Job (packing computed or reused first). Pure of the
+    engine: the job names calib's engine build (`calib.job.ENGINE`), found when it runs (`Job.with_engine`)."""
     p = dict(spec.params)
     physics.timestep(stiffest_bond_params(p))  # refuse an unstable dt before any work
     packing = crop_packing(packing or make_packing(p), p)
@@ -196,10 +197,8 @@ def build_job(spec: specmod.RunSpec, stage: str = "run", label: Mapping[str, Any
              "blade.stl": blade_text,
              "supports.stl": supports_stl_text(spec, z_extent[0]), "params.json": json.dumps(meta, indent=2, default=str),
              "spec.toml": specmod.to_toml(p)}
-    exe = engine.calib_lmp()
     return Job(stage=stage, label=dict(label or {}), seed=int(p["seed"]), files=files,
-               argv=(str(exe), "-in", "cut.in"), parser=PARSER, engine_id=engine.engine_id(exe),
-               timeout_s=float(p["timeout_s"]))
+               argv=(ENGINE, "-in", "cut.in"), parser=PARSER, engine_id=ENGINE, timeout_s=float(p["timeout_s"]))
 
 
 def force_table(run_dir: Path, meta: Mapping[str, Any]) -> pd.DataFrame:

@@ -95,6 +95,61 @@ def test_job_is_picklable_hashable_and_copies_its_inputs():
     assert again == job and again.key == key and len({job, again}) == 1
 
 
+def test_key_recipe_is_unchanged():
+    """The run store is addressed by this recipe: a changed one would lose every run stored before."""
+    from calib.job import job_key
+
+    key = job_key({"cut.in": "run 1\n", "straw.data": "x"}, ("-in", "cut.in"),
+                  "calib-lmp-0123456789abcdef+liggghts-3.8.0+repack1-9", 7, "calib.simulate:parse_run")
+    assert key == "0ac01a50b223101e19cf258269326ff14ca5026362ff9f78cc1dcb5e90dd0f49"
+
+
+def _lattice_packing(d_mm: float, length_mm: float, dp_mm: float):
+    """Spheres on a cubic lattice of pitch dp inside the straw: a packing made without the engine or a block."""
+    import numpy as np
+
+    from calib.pack import Packing
+
+    r, h = (d_mm - dp_mm) / 2, (length_mm - dp_mm) / 2
+    g = np.arange(-h, h + 1e-9, dp_mm)
+    pts = np.array([(x, y, z) for x in g for y in g if abs(y) <= r for z in g if y * y + z * z <= r * r]) * 1e-3
+    info = {"particles": len(pts), "solid_fraction": 0.5, "solid_fraction_core": 0.5}
+    return Packing(pts, np.full(len(pts), dp_mm / 2 * 1e-3), info, Path("."))
+
+
+def test_a_rendered_job_gets_its_engine_when_it_runs_with_the_key_runs_were_stored_under(tmp_path, monkeypatch):
+    """build_job renders the deck without the engine; run_jobs gives the job the build (here CALIB_ENGINE) and its
+    id, and its key is the key of the job build_job made when it put the engine in itself, so a run stored under
+    that key is found (reused, the engine never started: it is not even executable)."""
+    from calib import engine, simulate, spec
+    from calib.run import with_engine
+
+    def no_engine(*a, **k):
+        raise AssertionError("rendering a deck looked for the engine")
+
+    s = spec.load(REPO / "campaigns" / "tiny.toml")
+    with monkeypatch.context() as m:
+        m.setattr(engine, "calib_lmp", no_engine)
+        m.setattr(engine, "engine_id", no_engine)
+        job = simulate.build_job(s, packing=_lattice_packing(6.0, 16.0, 1.0))
+    assert job.needs_engine and job.argv[1:] == ("-in", "cut.in")
+    with pytest.raises(RuntimeError, match="no engine yet"):
+        job.key
+    exe = tmp_path / "calib-lmp-build"
+    exe.write_text("not run\n")
+    monkeypatch.setenv("CALIB_ENGINE", str(exe))
+    [ready] = with_engine([job])
+    stored = Job(stage="run", label={}, seed=1, files=dict(job.files), argv=(str(exe), "-in", "cut.in"),
+                 parser=simulate.PARSER, engine_id=engine.engine_id(exe), timeout_s=job.timeout_s)
+    assert ready == stored and ready.key == stored.key and not ready.needs_engine
+    root = tmp_path / "store"
+    folder = store.run_path(root, stored.key)
+    folder.mkdir(parents=True)
+    (folder / "summary.json").write_text(json.dumps({"status": "ok", "key": stored.key, "seed": 1, "f_max_N": 2.5}))
+    report = run_jobs([job], root, n_jobs=1, quiet=True)
+    assert list(report.rows["status"]) == ["reused"] and report.rows["f_max_N"].iloc[0] == 2.5
+
+
 @pytest.mark.parametrize("change", [
     {"files": {"../escape.in": ""}}, {"files": {"/abs.in": ""}}, {"files": {"log.txt": ""}},
     {"files": {"a.in": b"bytes"}}, {"parser": "no_colon"}, {"seed": "1"}, {"timeout_s": 0},

@@ -15,12 +15,24 @@ import os
 from pathlib import Path
 from typing import Any, Sequence
 
+from calib import engine
 from calib.errors import SpecError
 from calib.run import store
 from calib.job import Job, job_key, load_parser
 from calib.run.results import RunReport, check_labels, make_report, write_results
 
-__all__ = ["Job", "RunReport", "engines_at_once", "run_jobs", "write_results", "job_key"]
+__all__ = ["Job", "RunReport", "engines_at_once", "run_jobs", "with_engine", "write_results", "job_key"]
+
+
+def with_engine(jobs: Sequence[Job]) -> list[Job]:
+    """The jobs, those rendered for calib's engine build (`Job.needs_engine`) given its path and id: the build is
+    found (and compiled on first use) here, when the jobs are about to run, never when their decks are rendered."""
+    jobs = list(jobs)
+    if not any(j.needs_engine for j in jobs):
+        return jobs
+    exe = engine.calib_lmp()
+    build = engine.engine_id(exe)
+    return [j.with_engine(str(exe), build) if j.needs_engine else j for j in jobs]
 
 
 def plan(jobs: Sequence[Job], root: Path, retry_failed: bool) -> tuple[list[Job], dict[str, dict[str, Any]]]:
@@ -85,6 +97,7 @@ def run_jobs(
     bad = [type(j).__name__ for j in jobs if not isinstance(j, Job)]
     if bad:
         raise SpecError(f"run_jobs needs calib.run.Job objects, got {bad[0]}")
+    jobs = with_engine(jobs)
     n_jobs = engines_at_once(n_jobs)
     if n_jobs < 1:
         raise SpecError(f"n_jobs must be at least 1, got {n_jobs}")

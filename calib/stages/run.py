@@ -13,7 +13,7 @@ import pandas as pd
 from .. import engine, geometry, simulate, spec as specmod
 from ..errors import EngineError
 from ..pack import read_dump
-from ..run import run_jobs
+from ..run import run_jobs, with_engine
 from ..run.rows import default_store
 
 
@@ -22,7 +22,8 @@ def run_spec(spec: specmod.RunSpec, out: Path, store: Path | None = None, quiet:
     """Run one simulation (or reuse it) and write decks, log, force.csv, breaks.csv, force.png, summary.json."""
     out = Path(out)
     geometry.load_stl(spec.blade_path(), units=spec.units)  # a bad blade STL fails now, not after the packing
-    job = simulate.build_job(spec)
+    engine.calib_lmp()  # a missing engine fails now, not after the packing
+    [job] = with_engine([simulate.build_job(spec)])
     report = run_jobs([job], store or default_store(), n_jobs=1, quiet=quiet)
     row = report.rows.iloc[0]
     if row["status"] == "failed":
