@@ -1,27 +1,21 @@
-"""Bad input: one clear line naming the key or file and the fix, non-zero exit, no traceback, nothing in OUT."""
-import os
-import subprocess
-import sys
+"""Bad input: one clear line naming the key or file and the fix, non-zero exit, no traceback, nothing in OUT.
+In-process (typer's CliRunner on calib.cli.app, reported as calib.cli.main reports), no engine."""
 from pathlib import Path
 
 import pytest
 
+from tests import clirun
+
 ROOT = Path(__file__).resolve().parents[1]
 TINY = ROOT / "campaigns" / "tiny.toml"
-CALIB = [sys.executable, "-m", "calib.cli"]
 
 
-def run_cli(args, env=None, cwd=ROOT):
-    return subprocess.run(CALIB + args, capture_output=True, text=True, env={**os.environ, **(env or {})}, cwd=cwd)
+def run_cli(args, env=None):
+    return clirun.calib(args, env=env)
 
 
 def check_clean_error(res, out: Path, *words):
-    assert res.returncode != 0
-    assert "Traceback" not in res.stderr + res.stdout
-    lines = [ln for ln in res.stderr.splitlines() if ln.strip()]
-    assert len(lines) == 1, res.stderr
-    for w in words:
-        assert w in lines[0], (w, lines[0])
+    clirun.check_clean_error(res, None, *words)
     assert not out.exists()
 
 
@@ -75,7 +69,8 @@ def test_missing_spec(tmp_path):
 def test_engine_not_installed(tmp_path):
     out = tmp_path / "out"
     res = run_cli(["run", str(TINY), "--out", str(out)],
-                  env={"CALIB_LIGGGHTS": str(tmp_path / "no-liggghts"), "CALIB_CACHE": str(tmp_path / "cache")})
+                  env={"CALIB_ENGINE": "", "CALIB_LIGGGHTS": str(tmp_path / "no-liggghts"),
+                       "CALIB_CACHE": str(tmp_path / "cache")})
     check_clean_error(res, out, "LIGGGHTS", "install")
 
 
