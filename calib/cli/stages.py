@@ -1,4 +1,5 @@
-"""The workflow stages: single-factor, steepest, ccd, verify, report (parse, call calib.stages, print)."""
+"""The workflow stages: single-factor, steepest, ccd, verify, report (parse, call calib.stages, print). The workflow
+and its dependencies (pandas, statsmodels, matplotlib) are imported when a stage runs, not for ``calib --help``."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -6,7 +7,6 @@ from typing import List, Optional
 
 import typer
 
-from ..stages import workflow
 from .options import JOBS, QUIET, SCHED, STORE, campaign_jobs
 
 OUT = typer.Option(..., "--out", help="campaign output folder (each stage writes OUT/<stage>/)")
@@ -31,6 +31,8 @@ def single_factor(spec: Optional[Path] = typer.Argument(None), out: Path = OUT, 
                   jobs: int = JOBS, store: Optional[Path] = STORE, quiet: bool = QUIET,
                   scheduler: Optional[str] = SCHED, drop_bad_rows: bool = DROP) -> None:
     """Screening: one factor at a time over log-spaced levels, replicate seeds, one-way ANOVA per factor."""
+    from ..stages import workflow
+
     camp = _camp(spec)
     res = workflow.single_factor(camp, out, results=results, n_jobs=campaign_jobs(camp, jobs), store=store,
                                  quiet=quiet, scheduler=scheduler, drop_bad_rows=drop_bad_rows)
@@ -44,6 +46,8 @@ def steepest(spec: Optional[Path] = typer.Argument(None), out: Path = OUT, resul
              jobs: int = JOBS, store: Optional[Path] = STORE, quiet: bool = QUIET,
              scheduler: Optional[str] = SCHED, drop_bad_rows: bool = DROP) -> None:
     """Steepest ascent on the significant factors: best step and the CCD levels."""
+    from ..stages import workflow
+
     camp = _camp(spec)
     res = workflow.steepest(camp, out, results=results, target=target, n_jobs=campaign_jobs(camp, jobs),
                             store=store, quiet=quiet, scheduler=scheduler, drop_bad_rows=drop_bad_rows)
@@ -68,6 +72,8 @@ def ccd(spec: Optional[Path] = typer.Argument(None), out: Path = OUT, results: O
         jobs: int = JOBS, store: Optional[Path] = STORE, quiet: bool = QUIET,
         scheduler: Optional[str] = SCHED, drop_bad_rows: bool = DROP) -> None:
     """Rotatable central composite design, quadratic response surface, ANOVA, optimisation."""
+    from ..stages import workflow
+
     camp = _camp(spec)
     res = workflow.ccd(camp, out, results=results, optimize=optimize, target=target,
                        factor_cols=tuple(factor_cols or ("A_coded", "B_coded")), n_jobs=campaign_jobs(camp, jobs),
@@ -84,6 +90,8 @@ def verify(spec: Path = typer.Argument(...), out: Path = OUT,
            results: Optional[Path] = RESULTS, jobs: int = JOBS, store: Optional[Path] = STORE,
            quiet: bool = QUIET, scheduler: Optional[str] = SCHED, drop_bad_rows: bool = DROP) -> None:
     """The calibrated model at every measured condition: simulated vs measured (the paper's Table 8)."""
+    from ..stages import workflow
+
     camp = _camp(spec)
     t = workflow.verify(camp, out, measured=measured, results=results, n_jobs=campaign_jobs(camp, jobs),
                         store=store, quiet=quiet, scheduler=scheduler, drop_bad_rows=drop_bad_rows)
