@@ -12,11 +12,23 @@ from calib import block, simulate, spec
 from calib.pack import Packing, fabric_anisotropy, make_packing
 
 TINY = {"diameter_mm": 6.0, "length_mm": 16.0, "particle_diameter_mm": 1.0}
+SMALL = {"diameter_mm": 4.0, "length_mm": 8.0, "particle_diameter_mm": 1.0}  # blocks of ~1100 spheres, not ~4000
 
 
 @pytest.fixture(scope="module")
 def tiny_spec(tmp_path_factory):
     return spec.defaults() | TINY | {"section_mm": 0.0}
+
+
+@pytest.fixture(scope="module")
+def small_spec():
+    return spec.defaults() | SMALL | {"section_mm": 0.0}
+
+
+@pytest.fixture(scope="module")
+def small_cache(tmp_path_factory):
+    """A packing cache of this test run for the small straw's blocks: computed once, by the first test needing one."""
+    return tmp_path_factory.mktemp("packings")
 
 
 def test_fabric_anisotropy_analytic():
@@ -52,27 +64,30 @@ def test_carve_keeps_exactly_the_particles_inside(tiny_spec):
     assert np.allclose(rad, 0.5e-3)
 
 
-def test_seeds_share_no_particle_and_are_reproducible(tiny_spec, tmp_path):
-    packs = {s: make_packing(tiny_spec | {"seed": s}, cache=tmp_path) for s in range(1, 6)}
-    g = block.BlockGeometry.of(tiny_spec)
-    assert [block.BlockGeometry.of(tiny_spec | {"seed": s}).index for s in range(1, 6)] == [0, 0, 0, 0, 1]
+def test_seeds_share_no_particle_and_are_reproducible(small_spec, small_cache):
+    packs = {s: make_packing(small_spec | {"seed": s}, cache=small_cache) for s in range(1, 6)}
+    g = block.BlockGeometry.of(small_spec)
+    assert [block.BlockGeometry.of(small_spec | {"seed": s}).index for s in range(1, 6)] == [0, 0, 0, 0, 1]
     for a, b in itertools.combinations(range(1, 5), 2):  # seeds 1-4: the four cells of block 0
         assert not set(packs[a].source) & set(packs[b].source)
     assert {tuple(packs[s].info["carve"]["cell"]) for s in range(1, 5)} == {(0, 0), (0, 1), (1, 0), (1, 1)}
     assert packs[5].info["key"] != packs[1].info["key"] and g.key() == packs[1].info["key"]
-    again = make_packing(tiny_spec | {"seed": 2}, cache=tmp_path)
+    again = make_packing(small_spec | {"seed": 2}, cache=small_cache)
     assert np.array_equal(again.x, packs[2].x) and np.array_equal(again.radius, packs[2].radius)
 
 
-def test_carved_packing_facts(tiny_spec, tmp_path):
+def test_carved_packing_facts(tiny_spec):
     """The carved packing's requirements: solid fraction >= 0.58, largest overlap <= 0.5 % dp, fabric anisotropy <= 0.05; and the block
-    itself is at BLOCK_FRACTION with no overlap above its tolerance (checked here, not read from its json)."""
-    pk = make_packing(tiny_spec | {"seed": 1}, cache=tmp_path)
+    itself is at BLOCK_FRACTION with no overlap above its tolerance (checked here, not read from its json). On the
+    tiny straw's block in the shared packing cache (the block every tiny run is carved from)."""
+    from calib.pack import cache_root
+
+    pk = make_packing(tiny_spec | {"seed": 1})
     assert pk.info["solid_fraction"] >= 0.58
     assert pk.info["max_overlap_rel"] <= 0.005
     assert pk.info["bond_fabric_anisotropy"] <= 0.05
     g = block.BlockGeometry.of(tiny_spec)
-    x, radius, _, _ = block.load_block(g, tmp_path)
+    x, radius, _, _ = block.load_block(g, cache_root())
     assert (4 / 3 * math.pi * radius ** 3).sum() / np.prod(g.box) == pytest.approx(block.BLOCK_FRACTION, rel=1e-3)
     from scipy.spatial import cKDTree
 
@@ -109,13 +124,14 @@ def test_fixture_rests_on_the_straw_extremes(tiny_spec):
     assert min(zb) == pytest.approx((3.6 + s.params["clearance_mm"]) * 1e-3)
 
 
-def test_packings_of_a_campaign_are_computed_in_parallel_and_equal_serial(tiny_spec, tmp_path):
-    """Two blocks (seeds 1 and 5) computed by two processes give the packings a serial call gives."""
+def test_packings_of_a_campaign_are_computed_in_parallel_and_equal_serial(small_spec, small_cache, tmp_path):
+    """Two blocks (seeds 1 and 5) computed by two processes give the packings a serial call gives (the serial
+    blocks: this run's small cache, computed in this process)."""
     from calib.pack import make_packings
 
-    params = [tiny_spec | {"seed": s} for s in (1, 5, 2)]
+    params = [small_spec | {"seed": s} for s in (1, 5, 2)]
     par = make_packings(params, n_jobs=2, cache=tmp_path / "par")
-    ser = [make_packing(p, cache=tmp_path / "ser") for p in params]
+    ser = [make_packing(p, cache=small_cache) for p in params]
     assert len(list((tmp_path / "par" / "packings").glob("block-*/block.json"))) == 2
     for a, b in zip(par, ser):
         assert np.array_equal(a.x, b.x) and a.info == b.info
