@@ -196,7 +196,8 @@ def test_run_accepts_a_campaign_file(tmp_path):
     # on the CLI it gets as far as the engine (here: none installed), not "unknown section [campaign]"
     out = tmp_path / "o"
     res = calib(["run", TINY, "--out", out],
-                env={"CALIB_LIGGGHTS": str(tmp_path / "no-liggghts"), "CALIB_CACHE": str(tmp_path / "cache")})
+                env={"CALIB_ENGINE": "", "CALIB_LIGGGHTS": str(tmp_path / "no-liggghts"),
+                     "CALIB_CACHE": str(tmp_path / "cache")})
     check_clean_error(res, out, "LIGGGHTS")
     assert "[campaign]" not in res.stderr
 

@@ -56,6 +56,7 @@ def _necked(p) -> tuple[Packing, float]:
                    None if pk.source is None else pk.source[keep]), x_clamp
 
 
+@pytest.mark.engine
 def test_tear_at_a_clamp_is_not_a_cut():
     """The blade stays above the straw while the right clamp is pulled away along the axis: the neck next to it
     breaks, the ends are disconnected (the clamp-to-clamp rule would call that severed), but every bond crossing

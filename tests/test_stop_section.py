@@ -33,6 +33,7 @@ def stop_pair():
     return full, short
 
 
+@pytest.mark.engine
 def test_post_sever_stop_is_a_prefix_of_the_full_stroke(stop_pair):
     (fs, fser, _), (ss, sser, meta) = stop_pair
     assert fs["stop_reason"] == "stroke" and ss["stop_reason"] == "severed"
@@ -63,6 +64,7 @@ def test_crop_keeps_the_centre_particles_of_the_same_packing():
     assert simulate.crop_packing(whole, spec.load(TINY).params) is whole
 
 
+@pytest.mark.engine
 def test_section_run_uses_the_crop_and_its_clamps():
     s = spec.load(TINY).with_values({"section_mm": 14.0})
     job = simulate.build_job(s)
