@@ -111,14 +111,12 @@ def test_workflow_bad_input(tmp_path, args, words):
             p = tmp_path / f"{k}.csv"
             df.to_csv(p, index=False)
             args = [str(p) if a == k else a for a in args]
-    import subprocess
-    import sys
+    from tests.clirun import calib
 
-    res = subprocess.run([sys.executable, "-m", "calib.cli", *args, "--out", str(tmp_path / "o")],
-                         capture_output=True, text=True, cwd=ROOT)
-    assert res.returncode != 0
+    res = calib([*args, "--out", tmp_path / "o"])  # in-process, reported as calib.cli.main reports
+    assert res.code != 0
     assert "Traceback" not in res.stderr
-    lines = [ln for ln in res.stderr.splitlines() if ln.strip()]
+    lines = res.lines
     assert len(lines) == 1, res.stderr
     for w in words:
         assert w.lower() in lines[0].lower(), lines[0]
