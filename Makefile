@@ -3,7 +3,7 @@ VENV := .venv/bin
 CALIB := $(VENV)/calib
 OUT ?= out
 
-.PHONY: setup engine example test check test-fast bench bench-engine bench-runner bench-calibrate bench-paper bench-pack bench-run bench-convergence bench-diameter workflow paper-ci paper paper-loop paper-tables section-check quasi-static clean report-check
+.PHONY: setup engine example test check test-fast test-all bench bench-engine bench-runner bench-calibrate bench-paper bench-pack bench-run bench-convergence bench-diameter workflow paper-ci paper paper-loop paper-tables section-check quasi-static clean report-check
 
 setup:
 	@bash scripts/setup.sh
@@ -15,17 +15,31 @@ engine: setup
 example: setup
 	$(CALIB) run campaigns/tiny.toml --out $(OUT)/example --vtk
 
-## The whole test suite on the real engine.
-test: setup
-	$(VENV)/python -m pytest -q
-
-## The type check (mypy, settings in pyproject.toml [tool.mypy]), then the whole test suite as `make test`; CI runs this.
-check: setup
-	$(VENV)/python -m mypy
-	$(VENV)/python -m pytest -q
+## The tests, in three tiers (markers in pyproject.toml): test-fast = no engine and nothing slow (under 5 min, after
+## every change); test = every capability on the real engine once, the loop's lab-like twins included (under 25 min,
+## the README's test command and CI's); test-all = test + the long studies (marked long). Each prints its wall time.
+PYTEST := $(VENV)/python -m pytest -q
+FAST := not engine and not slow
+REST := (engine or slow) and not long
+timed = s=$$(date +%s); $(2); rc=$$?; echo "wall time of $(1): $$(( $$(date +%s) - s )) s"; exit $$rc
 
 test-fast: setup
-	$(VENV)/python -m pytest -q -m "not slow"
+	@$(call timed,make test-fast,$(PYTEST) -m "$(FAST)")
+
+test: setup
+	@$(call timed,make test,$(PYTEST) -m "not long")
+
+test-all: setup
+	@$(call timed,make test-all,$(PYTEST))
+
+## The type check (mypy, settings in pyproject.toml [tool.mypy]), then the tests of `make test` in two runs, the
+## test-fast tier first (its wall time printed) and then the rest; CI runs this.
+check: setup
+	$(VENV)/python -m mypy
+	@s=$$(date +%s); $(PYTEST) -m "$(FAST)"; rc=$$?; f=$$(( $$(date +%s) - s )); \
+	  echo "wall time of make test-fast: $$f s"; [ $$rc -eq 0 ] || exit $$rc; \
+	  $(PYTEST) -m "$(REST)"; rc=$$?; echo "wall time of make test (test-fast + the rest): $$(( $$(date +%s) - s )) s"; \
+	  exit $$rc
 
 bench: bench-engine bench-runner bench-calibrate
 

@@ -201,6 +201,7 @@ def test_calibrate_on_the_engine(tmp_path):
 
 @pytest.mark.engine
 @pytest.mark.slow
+@pytest.mark.long  # make test-all: calibrate on the engine is test_calibrate_on_the_engine, a repeated run test_run.py
 def test_one_packing_on_the_engine_is_deterministic(tmp_path):
     """--one-packing rests on the engine being deterministic on one packing: the chosen run, computed again from
     scratch (a fresh store), gives the same F_max to the last digit, and every run used seed 1."""

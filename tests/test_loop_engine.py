@@ -37,7 +37,8 @@ TRUTH_SEED = 7
 N_SPECIMENS = 4
 SCATTER = 0.05
 MAX_RUNS = 40
-pytestmark = pytest.mark.engine
+pytestmark = [pytest.mark.engine, pytest.mark.slow, pytest.mark.long]  # make test-all; the loop on the engine is in
+# make test through the lab-like twins (tests/test_loop_twins.py), its outputs on a fake simulator (tests/test_loop_units.py)
 
 
 def contact_curve(run_dir: Path) -> pd.DataFrame:
