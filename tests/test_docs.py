@@ -13,7 +13,7 @@ PAGES = sorted([ROOT / "README.md", *(ROOT / "docs").glob("*.md")])
 DATED = re.compile(r"(19|20)[0-9]{2}-[01][0-9]-[0-3][0-9]")
 OLD_COMMIT = re.compile(r"git show [0-9a-f]{7}")
 DATA_LINK = re.compile(r"docs/data/[A-Za-z0-9_./*-]+")
-BEING_REWRITTEN = {"loop.md"}  # xfail until its rewrite lands; remove the entry then
+BEING_REWRITTEN: set[str] = set()  # a page named here is xfail while it is rewritten
 
 
 def dated_lines(text: str) -> list[str]:

@@ -10,7 +10,7 @@ import pytest
 from calib import loop
 from tests.test_loop_fakes import fake_f_max, fake_simulator, make_specimens
 
-pytestmark = pytest.mark.slow
+pytestmark = [pytest.mark.slow, pytest.mark.long]  # about 8 min: make test-all
 SPEC = Path(__file__).resolve().parents[1] / "campaigns" / "loop_tiny.toml"
 N_SETS = 50
 
