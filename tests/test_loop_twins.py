@@ -13,11 +13,11 @@ without the effect, adds packings on demand (a budget of 3 per condition), and m
   residual is structured along internode and no library effect explains it, and fit the empirical effect;
 - scatter only: choose none and state what it could have detected (or, if a covariate test comes out significant
   by chance, why nothing was chosen);
-and, where it chooses, the error of the confirmation runs must fall below the error before.
+and, where it chooses, the error of the confirmation runs must fall below the error before, and the 95 % interval of
+the chosen strength must hold the planted one.
 
-Engine cost, measured on 2026-12-21 on this 2-core machine (`pytest tests/test_loop_twins.py`, 6 specimens per
-condition): 18-24 truth runs and 17-48 loop runs per twin, about 250 runs and 19 minutes for the five. Set
-CALIB_LOOP_TEST_STORE to keep the runs between sessions.
+Engine cost: 18-24 truth runs and 30-60 loop runs per twin (the signatures on paired packings). The rate twin runs
+in make test-all only. Set CALIB_LOOP_TEST_STORE to keep the runs between sessions.
 """
 from __future__ import annotations
 
@@ -132,6 +132,7 @@ def test_lab_twin_moisture_is_found(twin):
     assert "diameter_mm" in st and "not tested" in st  # caliper jitter below the resolution
 
 
+@pytest.mark.long  # make test-all: the rate effect's choice and the speed mapping are in tests/test_loop_units.py
 def test_lab_twin_rate_follows_the_test_speed(twin):
     _, j, _ = twin("rate")
     assert j["structured"] is True and j["chosen"] == "rate"
