@@ -96,6 +96,8 @@ def _recal(inp: Inputs, m: np.ndarray) -> float | None:
 def _line(x: np.ndarray | None, y: np.ndarray, m: np.ndarray, log: bool) -> float | None:
     """A straight line (or a power law: a line in log-log) through the remaining measured means, at the left-out x."""
     l = int(np.flatnonzero(~m)[0])
+    if not m.any():
+        return None
     if x is None or int(m.sum()) < 2 or len(set(x[m].tolist())) < 2:
         return float(np.mean(y[m])) if not log else None
     if log:
