@@ -644,3 +644,16 @@ def test_a_weak_signature_is_probed_again_at_the_end_of_its_range(tmp_path, tiny
     assert rate["testable"] and j["chosen"] == "rate" and 0.3 in j["parameters"]["strength_grid"]
     # one signature packing: its paired change carries that packing's level (15 % scatter), so the fit is ~0.19
     assert 0.12 < j["parameters"]["after"]["rate_exponent"] < 0.22
+
+
+def test_nested_loo_of_a_straight_line_truth_does_not_beat_the_line(tmp_path, tiny):
+    """The measured F_max is a straight line in diameter: no DEM effect can predict a held-out diameter better than
+    the line through the others (within the noise), and the headline must not say it does."""
+    _, _, model = tiny
+    truth = lambda c: 0.30 + 0.12 * (c["diameter_mm"] - 6.0)  # noqa: E731
+    res, j = _run(tmp_path, tiny, [{"diameter_mm": d} for d in (5.0, 6.0, 7.0, 8.0)], truth)
+    val = j["validation"]
+    assert val["covariate"] == "diameter_mm" and len(val["folds"]) == 4
+    assert all(f["line"] is not None and f["power_law"] is not None for f in val["folds"])
+    assert "better than it" not in val["headline"] or "no better than" in val["headline"]
+    assert val["rmse"]["loop"] >= val["rmse"]["line"] - val["noise_rmse"]
