@@ -24,7 +24,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from tests.decks import PREAMBLE
+from tests.decks import PREAMBLE, contacts
 from calib.physics import BondGeometry, breaking_loads
 
 pytestmark = pytest.mark.engine
@@ -54,13 +54,7 @@ create_atoms 1 single {x2!r} 0 0 units box
 set atom * diameter {D!r} density 243
 neighbor 0.0005 bin
 neigh_modify delay 0
-pair_style gran model hooke/stiffness tangential history
-pair_coeff * *
-fix m1 all property/global kn peratomtypepair 1 {kn_contact!r}
-fix m2 all property/global kt peratomtypepair 1 {kn_contact!r}
-fix m3 all property/global gamman peratomtypepair 1 0
-fix m4 all property/global gammat peratomtypepair 1 0
-fix m5 all property/global coefficientFriction peratomtypepair 1 0.35
+{contacts(repr(kn_contact))}
 timestep {DT!r}
 group p1 id 1
 group p2 id 2

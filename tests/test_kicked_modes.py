@@ -24,7 +24,7 @@ import numpy as np
 import pytest
 
 from calib import physics
-from tests.decks import PREAMBLE
+from tests.decks import PREAMBLE, contacts
 from tests.test_timestep import (BETA_N, D, KN, M, R, RHO, bounded, diverged, floor_stl, kicked_ball, params,
                                  radius)
 
@@ -71,13 +71,7 @@ create_atoms 1 single {D + GAP!r} 0 0 units box
 set atom * diameter {D!r} density {RHO!r}
 neighbor 0.0002 bin
 neigh_modify delay 0
-pair_style gran model hooke/stiffness tangential history
-pair_coeff * *
-fix m1 all property/global kn peratomtypepair 1 5000
-fix m2 all property/global kt peratomtypepair 1 5000
-fix m3 all property/global gamman peratomtypepair 1 0
-fix m4 all property/global gammat peratomtypepair 1 0
-fix m5 all property/global coefficientFriction peratomtypepair 1 0.35
+{contacts()}
 timestep {dt!r}
 fix integr all nve/sphere
 fix pb all external pf/callback 1 1

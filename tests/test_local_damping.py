@@ -12,7 +12,7 @@ import subprocess
 import numpy as np
 import pytest
 
-from tests.decks import PREAMBLE
+from tests.decks import PREAMBLE, contacts
 from calib import engine, simulate, spec
 from calib.errors import SpecError
 
@@ -33,13 +33,7 @@ create_box 1 box
 create_atoms 1 single 0 0 0 units box
 set atom * diameter 0.0018 density 243
 neighbor 0.0005 bin
-pair_style gran model hooke/stiffness tangential history
-pair_coeff * *
-fix m1 all property/global kn peratomtypepair 1 5000
-fix m2 all property/global kt peratomtypepair 1 5000
-fix m3 all property/global gamman peratomtypepair 1 0
-fix m4 all property/global gammat peratomtypepair 1 0
-fix m5 all property/global coefficientFriction peratomtypepair 1 0.35
+{contacts()}
 timestep {DT!r}
 fix integr all nve/sphere
 fix grav all gravity {gmag!r} vector {float(G[0])!r} {float(G[1])!r} {float(G[2])!r}
