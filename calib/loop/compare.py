@@ -26,6 +26,7 @@ nor a miss at one condition goes unreported.
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 from typing import Any, Mapping, Sequence
@@ -375,6 +376,11 @@ class Effect:
     def strength_at(self, beta: float) -> float:
         return self.off + beta * (self.probe - self.off)
 
+    def sliced(self, mask: np.ndarray) -> "Effect":
+        """The same effect at the conditions in ``mask`` only."""
+        s = self.signature
+        return dataclasses.replace(self, signature=Signature(s.strength, s.g[mask], s.u[mask], s.df, s.paired))
+
 
 def _effect_model(e: Effect, r, v, J, uJ, base_nll: float, df: float, alpha: float) -> Model:
     """One effect's ML fit, its beta and strength intervals, and its one-sided LR test against re-calibration."""
@@ -391,7 +397,7 @@ def _effect_model(e: Effect, r, v, J, uJ, base_nll: float, df: float, alpha: flo
     def prof(b: float) -> float:
         return eiv_fit(r, v, J, uJ, e.signature.g, e.signature.u, 0, beta_fixed=b)[0]
 
-    nll_u, beta_u, _ = eiv_fit(r, v, J, uJ, e.signature.g, e.signature.u)
+    nll_u, beta_u = (nll, beta) if e.sign == 0 else eiv_fit(r, v, J, uJ, e.signature.g, e.signature.u)[:2]
     width = 50 * max(1.0, abs(beta_u))
     b_lo, b_hi = profile_interval(prof, beta_u, nll_u, q, beta_u - width, beta_u + width)
     s_ci = tuple(sorted((e.strength_at(b_lo), e.strength_at(b_hi))))

@@ -26,7 +26,7 @@ from .measured import FEATURES, Measured, load_measured
 from .packings import add_packings
 from .power import Detectability, Packings, detectability
 from .recalibrate import Recalibration, StrengthResponse, errors, fit, grid_strengths, loco, strength_interval
-from .residuals import CovariateTests, Residuals, condition_values, covariate_test, covariate_tests, yardstick
+from .residuals import CovariateTests, Residuals, condition_values, covariate_tests, yardstick
 from .result import LoopResult, write_outputs
 from .validate import Inputs as ValidationInputs, Validation, nested_loo
 from .runner import Journal, Runner
@@ -364,17 +364,12 @@ def _compare(setup: Setup, bl: Baseline, plans: Mapping[str, Candidate], probes:
     cat = {t.covariate: primary.covariates[t.covariate].to_numpy()[keep] for t in bl.primary_tests.tested
            if t.kind == "categorical"}
     models = compare(primary.r[keep], primary.noise.v[keep], primary.noise.df,
-                     None if J is None else J[keep], None if uJ is None else uJ[keep], [_sliced(e, keep) for e in effs],
+                     None if J is None else J[keep], None if uJ is None else uJ[keep], [e.sliced(keep) for e in effs],
                      setup.cfg.alpha, primary.simulated[keep], cat)
     comp = decide(models, setup.cfg.alpha, structured=bl.structured)
     if comp.ambiguous_with:
         comp = dataclasses.replace(comp, separate=_separate(setup, bl, comp, effs, J))
     return models, comp
-
-
-def _sliced(e: Effect, keep: np.ndarray) -> Effect:
-    sig = e.signature
-    return dataclasses.replace(e, signature=Signature(sig.strength, sig.g[keep], sig.u[keep], sig.df, sig.paired))
 
 
 def _separate(setup: Setup, bl: Baseline, comp: Comparison, effs: Sequence[Effect], J) -> str:
@@ -406,15 +401,10 @@ def _strengthen(setup: Setup, run: Runner, bl: Baseline, plans: dict[str, Candid
             f"(p {e.signature.test()[1]:.2g}); simulated again at {far:g}, the end of its declared range on the side "
             f"the residual asks for")
         e = _effect(name, plan, probes, bl)
-    more = [s for s in setup.seeds if s not in setup.sig_seeds][:max(0, setup.cfg.max_signature_seeds
-                                                                        - len(setup.sig_seeds))]
-    if not _testable(e, setup.cfg.alpha) and more:
-        s_probe = e.signature.strength
-        seeds = [*setup.sig_seeds, *more]
-        probes.add(name, s_probe, _paired_run(setup, run, bl, f"signature/{name}/more", {"candidate": name}, plan,
-                                              s_probe, more, probes.tables.get((name, s_probe))))
-        run.journal.statements.append(f"{name}: still not distinct at {s_probe:g}; simulated on {len(seeds)} paired "
-                                      f"packings per condition")
+    if not _testable(e, setup.cfg.alpha) and _more_seeds(setup):
+        n = _extend(setup, run, bl, plan, probes, e.signature.strength, f"signature/{name}/more")
+        run.journal.statements.append(f"{name}: still not distinct at {e.signature.strength:g}; simulated on {n} "
+                                      f"paired packings per condition")
         e = _effect(name, plan, probes, bl)
     if not _testable(e, setup.cfg.alpha):
         run.journal.statements.append(f"{name}: could not be tested (signature p {e.signature.test()[1]:.2g} on its "
@@ -428,21 +418,33 @@ def _pair_contenders(setup: Setup, run: Runner, bl: Baseline, plans: Mapping[str
     [loop].max_signature_seeds from [loop].seeds: their noise is then measured, not bounded. True if any was."""
     eff = [m for m in models if m.kind in ("physical", "empirical") and m.name in probes.runs]
     top = max((m.weight for m in eff), default=0.0)
-    more = [s for s in setup.seeds if s not in setup.sig_seeds][:max(0, setup.cfg.max_signature_seeds
-                                                                        - len(setup.sig_seeds))]
     done = False
     for m in eff:
         e = _effect(m.name, plans[m.name], probes, bl)
-        if m.weight < 0.1 * top or e.signature.paired or not more:
+        if m.weight < 0.1 * top or e.signature.paired or not _more_seeds(setup):
             continue
-        s_probe = e.signature.strength
-        seeds = [*setup.sig_seeds, *more]
-        probes.add(m.name, s_probe, _paired_run(setup, run, bl, f"signature/{m.name}/paired", {"candidate": m.name},
-                                                plans[m.name], s_probe, more, probes.tables.get((m.name, s_probe))))
+        n = _extend(setup, run, bl, plans[m.name], probes, e.signature.strength, f"signature/{m.name}/paired")
         run.journal.statements.append(f"{m.name}: in contention (Akaike weight {m.weight:.2f}) on an unpaired noise "
-                                      f"bound; simulated on {len(seeds)} paired packings per condition")
+                                      f"bound; simulated on {n} paired packings per condition")
         done = True
     return done
+
+
+def _more_seeds(setup: Setup) -> list[int]:
+    """The seeds of [loop].seeds a signature may add to its own, up to [loop].max_signature_seeds in all (their
+    baseline runs exist, so the new runs are paired)."""
+    room = max(0, setup.cfg.max_signature_seeds - len(setup.sig_seeds))
+    return [s for s in setup.seeds if s not in setup.sig_seeds][:room]
+
+
+def _extend(setup: Setup, run: Runner, bl: Baseline, plan: Candidate, probes: Probes, strength: float,
+            name: str) -> int:
+    """The candidate's probe at ``strength`` simulated on _more_seeds too (only those are run; the probe's earlier
+    runs are kept); returns the paired packings per condition it then rests on."""
+    more = _more_seeds(setup)
+    probes.add(plan.name, strength, _paired_run(setup, run, bl, name, {"candidate": plan.name}, plan, strength, more,
+                                                probes.tables.get((plan.name, strength))))
+    return len(setup.sig_seeds) + len(more)
 
 
 def _testable(e: Effect, alpha: float) -> bool:

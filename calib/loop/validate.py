@@ -14,12 +14,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any, Callable, Mapping, Sequence
+from typing import Any, Callable, Mapping
 
 import numpy as np
 import pandas as pd
 
-from .compare import Effect, Signature, compare, decide
+from .compare import Effect, compare, decide
 from .recalibrate import StrengthResponse, fit
 
 
@@ -63,12 +63,6 @@ class Validation:
         return [self.headline]
 
 
-def _slice(e: Effect, m: np.ndarray) -> Effect:
-    s = e.signature
-    return Effect(e.name, e.strength_key, e.off, e.probe, e.sign, e.kind,
-                  Signature(s.strength, s.g[m], s.u[m], s.df, s.paired), e.note)
-
-
 def _fold_choice(inp: Inputs, m: np.ndarray) -> tuple[str, float | None]:
     """(model, prediction at the left-out condition) decided on the conditions in ``m`` only."""
     r = inp.y - inp.sbar
@@ -76,7 +70,7 @@ def _fold_choice(inp: Inputs, m: np.ndarray) -> tuple[str, float | None]:
     lev, st = inp.gate(m)
     if st.structured and inp.effects:
         models = compare(r[m], inp.v[m], inp.df, None if inp.J is None else inp.J[m],
-                         None if inp.uJ is None else inp.uJ[m], [_slice(e, m) for e in inp.effects], inp.alpha)
+                         None if inp.uJ is None else inp.uJ[m], [e.sliced(m) for e in inp.effects], inp.alpha)
         best = decide(models, inp.alpha).best
         if best is not None and best in inp.responses:
             return best, float(fit(inp.y, inp.v_fit, inp.responses[best], inp.jrel, m).predicted[l])
