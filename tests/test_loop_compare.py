@@ -61,6 +61,29 @@ def test_collinear_signatures_are_ambiguous_not_one_of_them():
     assert "ambiguous between" in comp.statements[0]
 
 
+def test_every_candidate_not_chosen_is_set_aside_in_words():
+    """The comparison says why each effect was not chosen: the reverse sign, no significance against
+    re-calibration alone, an untestable signature, a weaker fit, or no simulation at all (inert here, listed
+    without a weight)."""
+    r = SBAR * 0.05 + 0.8 * G
+    flat, zigzag = np.array([0.0, 20.0, -20.0, 0.0]), np.array([10.0, -10.0, 10.0, -10.0])
+    effs = [_effect(), _effect(-G, name="rind"), _effect(flat, (0.01 * flat) ** 2, 0, "anisotropy"),
+            _effect(G * 0.01, (G * 0.1) ** 2, name="moisture"), _effect(zigzag, (0.01 * zigzag) ** 2, 0, "tilt"),
+            Effect("rate", "s", 0.0, 1.0, 0, "physical", Signature(1.0, 0 * G, 0 * G, 0), "inert here")]
+    comp = decide(compare(r, V, 40.0, SBAR[:, None], None, effs))
+    why = {m.name: comp.verdict(m) for m in comp.models}
+    assert comp.best == "size" and why["size"].startswith("the best supported explanation (Akaike weight")
+    assert "reverse of this effect" in why["rind"]
+    assert why["anisotropy"].startswith("not significant against re-calibration alone")
+    assert why["moisture"].startswith("could not be tested") and comp.untested == ("moisture",)
+    assert why["tilt"].startswith("less supported than size (likelihood ratio")
+    rate = comp.model("rate")
+    assert why["rate"] == "inert here" and not rate.scored and rate is comp.models[-1]
+    assert sum(m.weight for m in comp.models if m.scored) == pytest.approx(1.0)
+    assert why["as_is"] == why["recalibration"] == ""
+    assert list(comp.to_frame()["verdict"]) == list(why.values())
+
+
 def test_a_uniform_20_percent_miss_is_the_level_and_nothing_beyond_it():
     r = 0.25 * SBAR  # measured = 1.25 x simulated: the model is 20 % low everywhere
     lev = level_test(r, V, SBAR, 40.0)

@@ -94,16 +94,17 @@ def test_undeclared_moisture_effect_is_found(loops):
     assert j["structured"] is True
     moist = next(t for t in j["covariate_tests"] if t["feature"] == "f_max_N" and t["covariate"] == "moisture_pct")
     assert moist["p_holm"] < 0.05 and moist["slope"] < 0  # wetter straw measured weaker than simulated
-    names = [c["name"] for c in j["candidates"]]
-    assert set(names) == {"rind", "rate", "moisture", "anisotropy", "size", "empirical"}
-    idle = {c["name"] for c in j["candidates"] if "no effect at these conditions" in (c["note"] or "")}
-    assert idle == {"rate", "size"}  # every condition at the model's loading rate and diameter: not simulated
-    moisture = next(c for c in j["candidates"] if c["name"] == "moisture")
-    assert moisture["explained_fraction"] > 0.9 and moisture["p_holm"] < 0.05 and moisture["selectable"]
-    assert all(not c["selectable"] for c in j["candidates"] if c["name"] not in ("moisture", "empirical"))
-    assert j["chosen"] == "moisture"
-    # the model comparison: moisture carries the weight among the library's effects, its interval holds the truth
     models = {m["name"]: m for m in j["comparison"]["models"]}
+    effects = {n for n, m in models.items() if m["kind"] in ("physical", "empirical")}
+    assert effects == {"rind", "rate", "moisture", "anisotropy", "size", "empirical"}
+    idle = {n for n, m in models.items() if "no effect at these conditions" in (m["note"] or "")}
+    assert idle == {"rate", "size"}  # every condition at the model's loading rate and diameter: not simulated
+    assert all(models[n]["weight"] is None for n in idle)
+    assert models["moisture"]["p_holm"] < 0.05 and models["moisture"]["verdict"].startswith("the best supported")
+    assert all(models[n]["verdict"] and not models[n]["verdict"].startswith("the best")
+               for n in effects - {"moisture"})  # each set aside, with why
+    assert j["chosen"] == "moisture" and j["comparison"]["best"] == "moisture"
+    # moisture carries the weight among the library's effects, its interval holds the truth
     assert models["moisture"]["weight"] > max(m["weight"] for k, m in models.items() if k not in ("moisture",
                                                                                                   "empirical"))
     lo, hi = j["strength_ci95"]
@@ -125,7 +126,7 @@ def test_error_falls_and_is_cross_validated(loops):
 def test_no_effect_selects_none(loops):
     res, j, out = loops["none"]
     assert j["structured"] is False
-    assert j["chosen"] is None and j["candidates"] == [] and j["error_after"] is None
+    assert j["chosen"] is None and j["comparison"] is None and j["error_after"] is None
     assert "signature" not in j["runs"]
     assert any("not significantly structured" in s for s in j["statements"])
 
@@ -133,8 +134,8 @@ def test_no_effect_selects_none(loops):
 def test_outputs_and_statements(loops):
     res, j, out = loops["effect"]
     d = out / "loop"
-    for name in ("loop.json", "manifest.json", "residuals.png", "parity.png", "attribution.png", "residuals.csv",
-                 "specimens.csv", "candidates.csv", "recalibration.csv"):
+    for name in ("loop.json", "manifest.json", "residuals.png", "parity.png", "weights.png", "residuals.csv",
+                 "specimens.csv", "candidates.csv", "models.csv", "recalibration.csv"):
         assert (d / name).exists(), name
     man = json.loads((d / "manifest.json").read_text())
     assert man["stage"] == "loop" and man["chosen"] == "moisture" and man["summary_lines"]

@@ -157,7 +157,8 @@ def test_lab_twin_unrepresentable_effect_is_fitted_empirically(twin):
     t = next(t for t in j["covariate_tests"] if t["feature"] == "f_max_N" and t["covariate"] == "internode")
     assert t["p_holm"] < 0.05 and t["slope"] < 0  # later internodes weaker than simulated
     assert j["chosen_kind"] == "empirical" and j["chosen"] == "empirical"
-    assert not any(c["selectable"] for c in j["candidates"] if c["name"] != "empirical")
+    assert all(m["verdict"] and not m["verdict"].startswith("the best") for m in j["comparison"]["models"]
+               if m["kind"] == "physical")  # every library effect set aside, with why
     assert any("structured along internode and no library effect explains it" in s for s in j["statements"])
     _confirmed_error_falls(j)
 
@@ -171,4 +172,4 @@ def test_lab_twin_scatter_only_selects_none(twin):
     if j["structured"]:
         assert "no effect is needed" in st or "no candidate explains" in st
     else:
-        assert j["candidates"] == [] and j["power"] and "would be missed" in st
+        assert j["comparison"] is None and j["power"] and "would be missed" in st

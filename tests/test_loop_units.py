@@ -226,28 +226,6 @@ def test_candidate_plans_and_moderate_values(tiny):
         att.candidates(model, names=["viscosity"])
 
 
-def test_projection_removes_what_recalibration_absorbs():
-    v = np.ones(3)
-    J = np.ones((3, 1))  # a constant shift
-    r = np.array([1.0, 0.0, -1.0]) + 5.0
-    plans = {"a": att.Candidate("a", "s", 0.0, 0.0, 1.0, 0.25), "b": att.Candidate("b", "s", 0.0, 0.0, 1.0, 0.25)}
-    sig = {"a": np.array([2.0, 0.0, -2.0]), "b": np.array([3.0, 3.0, 3.0])}
-    a = att.attribute(r, 0.01 * v, math.inf, J, sig, plans, np.full(3, 1e-6))
-    by = {c.name: c for c in a.candidates}
-    assert by["a"].explained_fraction == pytest.approx(1.0) and by["a"].beta == pytest.approx(0.5)
-    assert by["a"].strength_estimate == pytest.approx(0.125)
-    assert by["b"].explained_fraction == 0 and "absorbed" in by["b"].note
-    assert a.chosen == "a" and a.dimension == 2
-
-
-def test_wrong_sign_is_not_selectable():
-    plans = {"a": att.Candidate("a", "s", 0.0, 0.0, 1.0, 0.25)}
-    a = att.attribute(np.array([-2.0, 0.0, 2.0]), np.ones(3), math.inf, np.ones((3, 1)),
-                      {"a": np.array([2.0, 0.0, -2.0])}, plans, np.full(3, 1e-6))
-    assert a.chosen is None and "reverse" in a.candidates[0].note
-    assert any("no candidate explains" in s for s in a.statements)
-
-
 # ------------------------------------------------------------------ 4. re-calibration (pure)
 def test_strength_fit_recovers_a_known_strength():
     s_true = 0.6
@@ -284,7 +262,9 @@ def test_loop_finds_moisture_and_the_error_falls(tmp_path, tiny):
     truth = lambda c: 1.1 * fake_f_max({**model, **c, "moisture_strength_slope": -0.07}, 7, noise=0)  # noqa: E731
     res, j = _run(tmp_path, tiny, [_moist(m) for m in (10.0, 17.0, 30.0)], truth, calls=calls)
     assert j["structured"] and j["chosen"] == "moisture" and res.chosen == "moisture"
-    assert j["candidates"][0]["name"] == "moisture" and j["candidates"][0]["explained_fraction"] > 0.95
+    models = {m["name"]: m for m in j["comparison"]["models"]}
+    assert j["comparison"]["best"] == "moisture" and models["moisture"]["weight"] > 0.9
+    assert models["moisture"]["verdict"].startswith("the best supported explanation")
     assert j["parameters"]["after"]["moisture_strength_slope"] == pytest.approx(-0.07, abs=0.01)
     assert j["parameters"]["after"]["pb_ten"] == pytest.approx(3.3e4, rel=0.05)  # the 10 % scale, absorbed
     assert j["error_after"]["rmse"] < 0.1 * j["error_before"]["rmse"]
@@ -297,13 +277,20 @@ def test_loop_finds_moisture_and_the_error_falls(tmp_path, tiny):
     assert {s for s, _ in calls if s.startswith("signature")} == {f"signature/{n}" for n in
                                                                   ("rind", "moisture", "anisotropy")} | \
         {"signature/moisture/paired"}
-    idle = {c["name"]: c for c in j["candidates"] if c["name"] in ("rate", "size")}
-    assert all(c["explained_fraction"] == 0 and "no effect at these conditions" in c["note"] for c in idle.values())
-    for key in ("covariate_tests", "candidates", "chosen", "parameters", "error_before", "error_after"):
+    idle = {n: m for n, m in models.items() if m["weight"] is None}
+    assert set(idle) == {"rate", "size"} and all("no effect at these conditions" in m["verdict"]
+                                                 for m in idle.values())
+    for key in ("covariate_tests", "comparison", "chosen", "parameters", "error_before", "error_after"):
         assert key in j
+    assert "candidates" not in j and "beyond_recalibration" not in j  # the comparison is the one attribution
     man = json.loads((tmp_path / "out" / "loop" / "manifest.json").read_text())
     assert man["summary_lines"] and all(isinstance(s, str) for s in man["summary_lines"])
     assert any("**moisture**" in s for s in man["summary_lines"])
+    aside = next(s for s in man["summary_lines"] if s.startswith("- set aside: "))
+    assert "rate, size: no effect at these conditions" in aside and "empirical (empirical): less supported" in aside
+    cands = pd.read_csv(tmp_path / "out" / "loop" / "candidates.csv")
+    assert set(cands["name"]) == {"rind", "moisture", "anisotropy", "size", "rate", "empirical"}
+    assert "explained_fraction" not in cands and "attribution.png" not in man["figures"]
     for f in man["figures"] + man["tables"]:
         assert (tmp_path / "out" / "loop" / f).exists()
     assert len(res.to_frame()) == 3 and set(res.residuals) == {"f_max_N"}
@@ -314,7 +301,7 @@ def test_no_structure_selects_none_without_simulating_candidates(tmp_path, tiny)
     calls = []
     truth = lambda c: fake_f_max({**model, **c}, 7, noise=0)  # noqa: E731
     res, j = _run(tmp_path, tiny, [_moist(m) for m in (10.0, 17.0, 30.0)], truth, calls=calls)
-    assert not j["structured"] and j["chosen"] is None and j["candidates"] == [] and j["error_after"] is None
+    assert not j["structured"] and j["chosen"] is None and j["comparison"] is None and j["error_after"] is None
     assert [s for s, _ in calls] == ["baseline"]
     assert any("not significantly structured" in s for s in j["statements"])
     assert j["error_before"]["cv"]["note"].startswith("nothing is re-fitted")
@@ -362,8 +349,7 @@ def test_ambiguous_candidates_select_none(tmp_path, tiny):
                            "moisture_strength_slope": -0.03, "rate_exponent": 0.1}, 7, noise=0)
 
     res, j = _run(tmp_path, tiny, conds, truth, cfg=cfg)
-    sel = [c["name"] for c in j["candidates"] if c["selectable"]]
-    assert set(sel) >= {"moisture", "rate"}
+    assert set(j["comparison"]["ambiguous_with"]) >= {"moisture", "rate"}
     assert j["chosen"] is None and any("ambiguous" in s for s in j["statements"])
     assert [c["loading_rate_mm_min"] for c in j["simulated_conditions"]] == [480.0, 60.0, 6.0]
     assert all("speed_m_s" not in c for c in j["simulated_conditions"])
@@ -379,8 +365,8 @@ def test_blade_speed_mapped_to_the_dem_speed_does_not_change_the_material(tmp_pa
     res, j = _run(tmp_path, tiny, conds, lambda c: 0.3, cfg=cfg)
     assert j["simulated_conditions"][0]["speed_m_s"] == pytest.approx(0.8)
     assert any("DEM runs at the test speed" in s for s in j["statements"])
-    rate = next(c for c in j["candidates"] if c["name"] == "rate")
-    assert rate["explained_fraction"] == 0 and "no effect at these conditions" in rate["note"]
+    rate = next(m for m in j["comparison"]["models"] if m["name"] == "rate")
+    assert rate["weight"] is None and "no effect at these conditions" in rate["verdict"]
 
 
 def test_bad_inputs_to_the_loop(tmp_path, tiny):
@@ -608,7 +594,8 @@ def test_structure_no_library_effect_explains_is_fitted_empirically(tmp_path, ti
     calls = []
     res, j = _run(tmp_path, tiny, conds, truth, calls=calls)
     assert j["structured"] and j["chosen"] == "empirical" and j["chosen_kind"] == "empirical"
-    assert not any(c["selectable"] for c in j["candidates"] if c["name"] != "empirical")
+    assert all(m["verdict"] and not m["verdict"].startswith("the best") for m in j["comparison"]["models"]
+               if m["kind"] == "physical")
     assert j["parameters"]["effect"]["on_values"] == {"empirical_ref": 2.5, "empirical_scale": 3.0}
     assert j["parameters"]["after"]["empirical_strength_slope"] == pytest.approx(-0.45, abs=0.03)  # beta < 0
     assert [c["empirical_x"] for c in j["simulated_conditions"]] == [1.0, 2.0, 3.0, 4.0]
@@ -640,7 +627,7 @@ def test_a_weak_signature_is_probed_again_at_the_end_of_its_range(tmp_path, tiny
     assert set(far["rate_exponent"]) == {0.3}
     assert any("rate: its signature at rate_exponent = 0.075 was not distinct from its paired noise" in s
                and "simulated again at 0.3" in s for s in j["statements"])
-    rate = next(c for c in j["candidates"] if c["name"] == "rate")
+    rate = next(m for m in j["comparison"]["models"] if m["name"] == "rate")
     assert rate["testable"] and j["chosen"] == "rate" and 0.3 in j["parameters"]["strength_grid"]
     # one signature packing: its paired change carries that packing's level (15 % scatter), so the fit is ~0.19
     assert 0.12 < j["parameters"]["after"]["rate_exponent"] < 0.22

@@ -29,7 +29,7 @@ def with_new_keys(lj: dict) -> dict:
     lj["comparison"] = {"models": [
         {"name": "size", "kind": "physical", "sign": 1, "k": 2, "nll": 9.81, "aic": 23.62, "weight": 0.52,
          "likelihood_ratio": 1.0, "strength_key": "size_strength_exp", "strength": 0.73, "ci95": [0.16, 1.08],
-         "testable": True, "note": "**best** by AIC"},
+         "p_holm": 0.012, "testable": True, "note": "**best** by AIC"},
         {"name": "anisotropy", "kind": "physical", "sign": -1, "k": 2, "nll": 10.28, "aic": 24.56, "weight": 0.33,
          "likelihood_ratio": 1.6, "strength_key": "axial_strength_mul", "strength": 0.62, "ci95": [0.41, 0.93],
          "testable": True, "note": ""},
@@ -102,8 +102,9 @@ def test_the_paper_loop_is_a_document(paper):
     assert (r13["Measured mean (N)"], r13["Simulated mean (N)"], r13["Residual (N)"]) == ("151", "164.6", "-13.60")
     assert r13["se measured (N)"] == "unknown" and r13["se total (N)"] == "5.806" and r13["m (packings)"] == "8"
     assert row(doc.table("Trend tests of the residual"), "diameter_mm")["p (Holm)"] == "0.0182"
-    cand = doc.table("Candidate effects")
-    assert row(cand, "size")["Explained fraction"] == "0.9917" and row(cand, "anisotropy")["Selectable"] == "no"
+    # this loop.json has no model comparison: the report shows no other attribution in its place
+    assert not any(t["caption"].startswith(("Candidate effects", "Models compared")) for t in doc.tables)
+    assert "Explained fraction" not in " ".join(doc.text)
     rmse = doc.table("Errors over all conditions")
     assert row(rmse, "Calibrated model (before)")["RMSE (N)"] == "11.35"
     assert row(rmse, "After (effect and re-calibration)")["RMSE (N)"] == "1.093"
@@ -128,8 +129,10 @@ def test_the_new_keys_give_weights_intervals_and_the_nested_validation(tmp_path)
     assert row(fam, "diameter_mm: OLS slope")["p (Holm)"] == "0.0360"
     mods = doc.table("Models compared")
     size = row(mods, "size")
-    assert (size["Weight"], size["Value"], size["95 % CI"]) == ("0.5200", "0.7300", "0.1600 – 1.080")
+    assert (size["Weight"], size["Value"], size["95 % CI"], size["p (Holm)"]) == ("0.5200", "0.7300",
+                                                                                  "0.1600 – 1.080", "0.0120")
     assert row(mods, "rind")["95 % CI"] == "–" and row(mods, "rind")["Testable"] == "no"
+    assert row(mods, "rind")["p (Holm)"] == "–"
     assert "rind: signature lost in the noise → could not be tested" in " ".join(doc.text)
     per = doc.table("Errors per condition")
     assert row(per, "diameter_mm=13")["Before: 95 % CI (%)"] == "2 – 16"

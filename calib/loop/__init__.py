@@ -14,11 +14,11 @@ Steps (each a pure function of plain data in the submodules):
    ``power``: before the tests, packings added per condition (replicate seeds, in batches) until se_sim <=
    power_ratio x se_meas or the packing budget is spent; when nothing is structured, the minimum detectable residual
    of every test and the specimens or packings per condition that would detect a given one.
-3. ``attribution``: each candidate effect of calib.effects simulated at a moderate strength; its signature and
-   the residual projected off the sensitivity of the calibrated parameters; ranked by explained fraction with an
-   F-test; none chosen when the residual is not structured or nothing explains it. When no physical effect
-   explains a structured residual, the empirical effect along the most significant numeric covariate is tried
-   and, if chosen, reported as empirical.
+3. ``attribution`` and ``compare``: each candidate effect of calib.effects simulated at a moderate strength; its
+   paired change and re-calibration alone scored as models of the residual under the propagated noise (Akaike
+   weights, likelihood ratios, profile-likelihood intervals, one-sided tests with Holm); the best eligible effect
+   is chosen, none when the data are ambiguous or nothing explains the residual. The empirical trend along the most
+   significant numeric covariate is scored beside them and, if chosen, reported as empirical.
 4. ``recalibrate``: the chosen effect's strength (1-D, PCHIP interpolant of a few simulated strengths) and the
    calibrated parameters re-fitted; errors per condition, RMSE, and leave-one-condition-out.
 
@@ -35,7 +35,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from . import driver
-from .attribution import Attribution, Candidate, attribute, candidate, candidates, inert, paired_difference
+from .attribution import Candidate, candidate, candidates, inert
 from .config import LoopConfig, load
 from .driver import calibrated_parameters
 from .measured import (DEFAULT_RESOLUTION, FEATURES, LABELS, Measured, MeasuredConfig, curve_features, load_measured,
@@ -61,7 +61,7 @@ def run_loop(camp, measured: Path | str | Measured | None, out: Path, config: Lo
 
 __all__ = ["LoopConfig", "LoopResult", "load", "run_loop", "engine_simulator", "write_outputs",
            "calibrated_parameters", "MeasuredConfig", "load_measured", "CovariateMap",
-           "Attribution", "Candidate", "attribute", "candidate", "candidates", "inert", "paired_difference",
+           "Candidate", "candidate", "candidates", "inert",
            "DEFAULT_RESOLUTION", "FEATURES", "LABELS", "Measured", "curve_features", "unit_of",
            "Detectability", "Packings", "Recalibration", "StrengthResponse", "errors", "fit", "grid_strengths",
            "loco", "CovariateTests", "Residuals", "condition_values", "covariate_tests", "yardstick", "Simulate"]

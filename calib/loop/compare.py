@@ -351,6 +351,11 @@ class Model:
     def aic(self) -> float:
         return 2 * self.k + 2 * self.nll
 
+    @property
+    def scored(self) -> bool:
+        """Weighted beside the other models (False: an effect not simulated, e.g. inert at these conditions)."""
+        return math.isfinite(self.weight)
+
     def to_dict(self) -> dict[str, Any]:
         d = {k: v for k, v in self.__dict__.items() if k not in ("delta",)}
         d["aic"] = self.aic
@@ -419,29 +424,65 @@ class Comparison:
     separate: str | None = None
     statements: tuple[str, ...] = ()
     untested: tuple[str, ...] = field(default_factory=tuple)
+    alpha: float = 0.05
 
     def model(self, name: str) -> Model:
         return next(m for m in self.models if m.name == name)
 
+    def verdict(self, m: Model) -> str:
+        """Why an effect is chosen or set aside, in words, from its fit and the decision (empty for the models
+        that are not candidates): the one reading of the comparison that loop.json, the summary and the report
+        give."""
+        lead = self.best or next(iter(self.ambiguous_with), None)
+        if m.kind not in ("physical", "empirical"):
+            return ""
+        if m.name == self.best:
+            return "the best supported explanation " + _support(m)
+        if not (m.scored and m.testable):
+            return m.note
+        if m.name in self.ambiguous_with:
+            return f"ambiguous with {', '.join(n for n in self.ambiguous_with if n != m.name)}: the data do not " \
+                   f"tell them apart"
+        if m.name in self.indistinct_from:
+            return f"a trend that {self.best} cannot be told from along the structured covariate"
+        if m.sign and m.beta * m.sign <= 0:
+            return "the residual asks for the reverse of this effect: its fit rests at the off value"
+        if not (math.isfinite(m.p_holm) and m.p_holm < self.alpha):
+            return f"not significant against re-calibration alone (p_Holm {m.p_holm:.3g})"
+        if not _eligible(m, self.alpha):
+            return "its 95 % interval holds the off value"
+        return f"less supported than {lead} (likelihood ratio {_lr(m.aic - self.model(lead).aic):.2g})" if lead \
+            else ""
+
     def to_dict(self) -> dict[str, Any]:
-        return {"models": [m.to_dict() for m in self.models], "best": self.best,
+        return {"models": [{**m.to_dict(), "verdict": self.verdict(m)} for m in self.models], "best": self.best,
                 "ambiguous_with": list(self.ambiguous_with), "indistinct_from": list(self.indistinct_from),
                 "separate": self.separate, "untested": list(self.untested), "statements": list(self.statements)}
 
     def to_frame(self) -> pd.DataFrame:
-        return pd.DataFrame([m.to_dict() for m in self.models])
+        return pd.DataFrame([{**m.to_dict(), "verdict": self.verdict(m)} for m in self.models])
 
     def plot(self, ax):
-        """Akaike weight per model; the chosen one filled."""
+        """Akaike weight per model; the chosen one filled; an effect not simulated is marked."""
         names = [m.name for m in self.models]
         w = [0.0 if not math.isfinite(m.weight) else m.weight for m in self.models]
         ax.bar(names, w, color=["tab:green" if m.name == self.best else "tab:gray" for m in self.models])
+        for i, m in enumerate(self.models):
+            if not m.scored:
+                ax.annotate("not simulated", (i, 0.02), rotation=90, ha="center", va="bottom", fontsize=7)
         ax.set_ylim(0, 1.05)
         ax.set_ylabel("Akaike weight")
         ax.tick_params(axis="x", rotation=30, labelsize=8)
         ax.set_title(f"best: {self.best or 'none'}" + (f" (ambiguous with {', '.join(self.ambiguous_with)})"
                                                          if self.ambiguous_with else ""), fontsize=9)
         return ax
+
+
+def _support(m: Model) -> str:
+    """An effect's weight, test and strength interval, in parentheses."""
+    ci = f"; {m.strength_key} = {m.strength:.4g}, 95 % CI {m.ci95[0]:.4g} .. {m.ci95[1]:.4g}" \
+        if m.ci95 and m.strength is not None else ""
+    return f"(Akaike weight {m.weight:.2f}, p_Holm {m.p_holm:.3g} against re-calibration alone{ci})"
 
 
 def _lr(d_aic: float) -> float:
@@ -478,7 +519,8 @@ def compare(r: np.ndarray, v: np.ndarray, df: float, J: np.ndarray | None, uJ: n
             categorical: Mapping[str, np.ndarray] | None = None) -> list[Model]:
     """The as-is model, re-calibration alone and every effect, fitted under the propagated noise, with Akaike
     weights and each effect's one-sided p against re-calibration, Holm-adjusted over the testable physical effects
-    (the empirical trend, which describes and explains nothing, on its own)."""
+    (the empirical trend, which describes and explains nothing, on its own). An effect with a ``note`` (not
+    simulated: inert here) is listed last with that note and no weight."""
     r, v = np.asarray(r, float), np.asarray(v, float)
     as_is = Model("as_is", "as_is", 0, eiv_fit(r, v, None, None)[0])
     models = [as_is]
@@ -493,7 +535,8 @@ def compare(r: np.ndarray, v: np.ndarray, df: float, J: np.ndarray | None, uJ: n
     eff = [_effect_model(e, r, v, J, uJ, base_nll, df, alpha) for e in effects if not e.note]
     adj = holm([m.p_value if m.testable and m.kind == "physical" else math.nan for m in eff])
     eff = [Model(**{**m.__dict__, "p_holm": float(a) if m.kind == "physical" else m.p_value}) for m, a in zip(eff, adj)]
-    return _weights([*models, *eff])
+    idle = [_effect_model(e, r, v, J, uJ, base_nll, df, alpha) for e in effects if e.note]
+    return [*_weights([*models, *eff]), *idle]
 
 
 def _eligible(m: Model, alpha: float) -> bool:
@@ -525,7 +568,7 @@ def decide(models: Sequence[Model], alpha: float = 0.05, ratio: float = AMBIGUOU
     (ambiguous: none chosen); an empirical trend that close is stated (the effect cannot be told from a mere trend
     along that covariate). The model weights and every alternative are kept."""
     eff = [m for m in models if m.kind in ("physical", "empirical")]
-    untested = tuple(m.name for m in eff if not m.testable)
+    untested = tuple(m.name for m in eff if m.scored and not m.testable)
     elig = sorted((m for m in eff if _eligible(m, alpha)), key=lambda m: m.aic)
     phys = [m for m in elig if m.kind == "physical"]
     emp = [m for m in elig if m.kind == "empirical"]
@@ -534,26 +577,27 @@ def decide(models: Sequence[Model], alpha: float = 0.05, ratio: float = AMBIGUOU
         best = emp[0]  # the trend fits decisively better than any library effect
     st: list[str] = []
     top = min(models, key=lambda m: m.aic)
-    out = tuple(Model(**{**m.__dict__, "likelihood_ratio": _lr(m.aic - top.aic)}) for m in models)
+    out = tuple(Model(**{**m.__dict__, "likelihood_ratio": _lr(m.aic - top.aic) if m.scored else math.nan})
+                for m in models)
     if best is None:
         st = [_none_supported(models, eff, structured)]
         if top.kind == "offsets" and structured:
             st.append(f"the residual is described by {top.note.split(':')[0]} (Akaike weight {top.weight:.2f}); no "
                       f"library effect represents it")
-        return Comparison(out, None, untested=untested, statements=tuple(st))
+        return Comparison(out, None, untested=untested, statements=tuple(st), alpha=alpha)
     rivals = [m for m in eff if m.name != best.name and m.kind == "physical" and m.testable and m.beta != 0
               and m.aic >= best.aic - 1e-12 and _lr(m.aic - best.aic) < ratio]
     if best.kind == "physical" and rivals:
         lr = _lr(rivals[0].aic - best.aic)
         st.append(f"ambiguous between {best.name} and {', '.join(m.name for m in rivals)} (likelihood ratio "
                   f"{lr:.2g} < {ratio:g}): none is chosen")
-        return Comparison(out, None, (best.name, *(m.name for m in rivals)), (), None, tuple(st), untested)
+        return Comparison(out, None, (best.name, *(m.name for m in rivals)), (), None, tuple(st), untested, alpha)
     trend = [m for m in eff if m.kind == "empirical" and m.name != best.name and m.testable and m.beta != 0
              and _lr(abs(m.aic - best.aic)) < ratio]
     if best.kind == "physical" and trend:
         st.append(f"{best.name} cannot be told from {trend[0].name} along the structured covariate (likelihood ratio "
                   f"{_lr(abs(trend[0].aic - best.aic)):.2g}): the data show the pattern, not that it is this effect")
-    return Comparison(out, best.name, (), tuple(m.name for m in trend), None, tuple(st), untested)
+    return Comparison(out, best.name, (), tuple(m.name for m in trend), None, tuple(st), untested, alpha)
 
 
 def separating_condition(labels: Sequence[str], a: np.ndarray, b: np.ndarray, ybar: np.ndarray, cv_m: float,

@@ -18,7 +18,7 @@ import pandas as pd
 
 from ..errors import SpecError, StatsError
 from . import recalibrate as _recalibrate, residuals as _residuals
-from .attribution import Attribution, Candidate, attribute, candidate, candidates, inert, neutral
+from .attribution import Candidate, candidate, candidates, inert, neutral
 from .compare import (Comparison, Effect, Level, Signature, Structure, compare, decide, eiv_fit, level_test,
                       paired_change, separating_condition, signature_noise, structure)
 from .config import LoopConfig
@@ -89,13 +89,13 @@ def drive(camp, measured: Path | str | Measured | None, out: Path, config: LoopC
     bl = _baseline(setup, run)
     nuis = _nuisance(camp, setup)
     plans: dict[str, Candidate] = {}
-    attribution, comp, probes, rec = None, None, Probes(), None
+    comp, probes, rec = None, Probes(), None
     J = jrel = uJ = None
     explain = bl.structured or cfg.attribute_always
     if explain or bl.level.off:
         J, jrel, uJ = _sensitivity(setup, run, bl, nuis)
     if explain:
-        attribution, comp, plans, probes, run = _attribute(setup, run, bl, J, uJ)
+        comp, plans, probes, run = _attribute(setup, run, bl, J, uJ)
     else:
         run.journal.statements.append(_not_attributed(bl))
     v_fit = _fit_variances(bl.primary)
@@ -103,12 +103,10 @@ def drive(camp, measured: Path | str | Measured | None, out: Path, config: LoopC
     if comp is not None and comp.best:
         rec = _recalibrated(setup, run, bl, plans[comp.best], comp, probes, jrel, nuis_vals, v_fit)
         rec = _kept(rec, plans[comp.best], v_fit, run.journal.statements)
-        if rec is None and attribution is not None:
-            attribution = dataclasses.replace(attribution, chosen=None)
     eb = _error_before(setup.labels, bl.primary, rec, jrel, v_fit)
     val = _validation(setup, bl, plans, probes, comp, J, uJ, jrel, v_fit)
     noise = _noise_summary(setup, bl, plans, probes, comp, J, uJ)
-    result = LoopResult(cfg.feature, setup.meas, bl.residuals, bl.tests, bl.yardstick, attribution, rec, plans,
+    result = LoopResult(cfg.feature, setup.meas, bl.residuals, bl.tests, bl.yardstick, rec, plans,
                         dict(setup.calibrated), setup.cal_src, tuple(nuis_vals), eb,
                         tuple(dict.fromkeys(run.journal.statements)), run.journal.runs, cfg.covariates,
                         tuple(run.conditions), dict(cfg.measured.resolution), bl.packings, bl.power,
@@ -305,11 +303,11 @@ class Probes:
 
 
 def _attribute(setup: Setup, run: Runner, bl: Baseline, J: np.ndarray | None, uJ: np.ndarray | None,
-               ) -> tuple[Attribution, Comparison, dict[str, Candidate], Probes, Runner]:
+               ) -> tuple[Comparison, dict[str, Candidate], Probes, Runner]:
     """Every candidate effect's signature (probed again toward the residual's sign and on more paired packings
     while too noisy to test), the empirical trend along the most significant numeric covariate, all scored as
     models of the residual (calib.loop.compare) beside re-calibration alone."""
-    cfg, primary = setup.cfg, bl.primary
+    cfg = setup.cfg
     measured_keys = {k for cv in run.conditions for k in cv}
     plans = {c.name: c for c in candidates(setup.base, cfg.effects or None, cfg.effect_overrides, measured_keys)}
     probes, idle = Probes(), _idle(plans, run)
@@ -325,8 +323,8 @@ def _attribute(setup: Setup, run: Runner, bl: Baseline, J: np.ndarray | None, uJ
     models, comp = _compare(setup, bl, plans, probes, idle, J, uJ)
     if _pair_contenders(setup, run, bl, plans, probes, models, comp):
         models, comp = _compare(setup, bl, plans, probes, idle, J, uJ)
-    attribution = _legacy_attribution(setup, bl, plans, probes, idle, J, comp)
-    run.journal.statements.extend([*attribution.statements, *comp.statements])
+    best = [f"{comp.best} is {comp.verdict(comp.model(comp.best))}"] if comp.best else []
+    run.journal.statements.extend([*_scope(bl, J), *best, *comp.statements])
     if comp.best and plans[comp.best].kind == "empirical":
         plan = plans[comp.best]
         cov = probes.empirical_x
@@ -334,7 +332,29 @@ def _attribute(setup: Setup, run: Runner, bl: Baseline, J: np.ndarray | None, uJ
             f"the residual is structured along {cov} and no library effect explains it; the EMPIRICAL effect (bond "
             f"{plan.strength.split('_')[1]} x exp({plan.strength} ({cov} - {plan.on_values['empirical_ref']:.4g}) / "
             f"{plan.on_values['empirical_scale']:.4g})) describes the trend, it is not a physical explanation")
-    return attribution, comp, plans, probes, run
+    return comp, plans, probes, run
+
+
+def _scored(primary: Residuals) -> np.ndarray:
+    """The conditions the comparison scores: a finite residual and a positive noise."""
+    return np.isfinite(primary.r) & (primary.noise.v > 0)
+
+
+def _scope(bl: Baseline, J: np.ndarray | None) -> list[str]:
+    """What limits the comparison: conditions left out, and no or one residual dimension beyond re-calibration
+    (as many calibrated parameters as conditions, or one fewer: the candidates cannot be discriminated)."""
+    keep = _scored(bl.primary)
+    out = [f"{int((~keep).sum())} condition(s) left out of the attribution (failed runs or no noise)"] \
+        if (~keep).any() else []
+    Jk = J[keep & np.all(np.isfinite(J), axis=1)] if J is not None and J.size else np.zeros((0, 0))
+    d = int(keep.sum()) - (int(np.linalg.matrix_rank(Jk)) if Jk.size else 0)
+    if d <= 0:
+        out.append("no residual dimension is left after re-calibration (as many calibrated parameters as "
+                   "conditions): nothing to attribute")
+    elif d == 1:
+        out.append("one residual dimension is left after re-calibration: every candidate with a signature "
+                   "explains it fully, so candidates cannot be discriminated (add conditions)")
+    return out
 
 
 def _idle(plans: Mapping[str, Candidate], run: Runner) -> dict[str, str]:
@@ -359,7 +379,7 @@ def _effect(name: str, plan: Candidate, probes: Probes, bl: Baseline, note: str 
 def _compare(setup: Setup, bl: Baseline, plans: Mapping[str, Candidate], probes: Probes, idle: Mapping[str, str],
              J, uJ) -> tuple[list, Comparison]:
     primary = bl.primary
-    keep = np.isfinite(primary.r) & (primary.noise.v > 0)
+    keep = _scored(primary)
     effs = [_effect(n, p, probes, bl, idle.get(n, "")) for n, p in plans.items()]
     cat = {t.covariate: primary.covariates[t.covariate].to_numpy()[keep] for t in bl.primary_tests.tested
            if t.kind == "categorical"}
@@ -457,7 +477,7 @@ def _far_toward(plan: Candidate, e: Effect, bl: Baseline, J, uJ) -> float | None
     lo, hi = sorted(plan.domain)
     if not plan.two_sided:
         return plan.far
-    keep = np.isfinite(bl.primary.r) & (bl.primary.noise.v > 0)
+    keep = _scored(bl.primary)
     beta = eiv_fit(bl.primary.r[keep], bl.primary.noise.v[keep], None if J is None else J[keep],
                    None if uJ is None else uJ[keep], e.signature.g[keep], e.signature.u[keep])[1]
     up = (plan.moderate - plan.off) * beta >= 0
@@ -481,25 +501,6 @@ def _empirical_probe(setup: Setup, run: Runner, bl: Baseline, plans: dict[str, C
     run.journal.statements.append(f"the empirical trend along {cov} is scored beside the library's effects: it "
                                   f"describes a trend, it explains nothing")
     return run
-
-
-def _legacy_attribution(setup: Setup, bl: Baseline, plans, probes: Probes, idle, J, comp: Comparison) -> Attribution:
-    """The explained-fraction table of calib.loop.attribution (its projection and F-tests) on the strongest
-    probes, with the comparison's choice."""
-    primary = bl.primary
-    sig = {n: (probes.strongest(n)[1] if n in probes.runs else np.zeros(len(primary.r))) for n in plans}
-    used = {n: dataclasses.replace(p, moderate=probes.strongest(n)[0]) if n in probes.runs else p
-            for n, p in plans.items()}
-    att = attribute(primary.r, primary.noise.v, primary.noise.df, J, {k: np.nan_to_num(g) for k, g in sig.items()},
-                    used, _unpaired_var(bl, len(setup.sig_seeds)), bl.structured, setup.cfg.alpha,
-                    setup.cfg.ambiguity_margin, idle)
-    why = comp.statements[0] if comp.statements else ""
-    if comp.best:
-        m = comp.model(comp.best)
-        why = (f"{m.name} is the best supported explanation (Akaike weight {m.weight:.2f}, p_Holm {m.p_holm:.3g} "
-               f"against re-calibration alone; {m.strength_key} = {m.strength:.4g}, 95 % CI {m.ci95[0]:.4g} .. "
-               f"{m.ci95[1]:.4g})" if m.ci95 else m.name)
-    return dataclasses.replace(att, chosen=comp.best, statements=(*att.statements[:-1], why))
 
 
 def _empirical(tests: CovariateTests, meas: Measured, base: Mapping[str, Any],

@@ -10,7 +10,7 @@ from typing import Any, Mapping, Sequence, cast
 import numpy as np
 import pandas as pd
 
-from .attribution import Attribution, Candidate
+from .attribution import Candidate
 from .compare import Comparison, Level, Structure
 from .measured import LABELS, Measured, unit_of
 from .power import Detectability, Packings
@@ -28,7 +28,6 @@ class LoopResult:
     residuals: Mapping[str, Residuals]
     tests: Mapping[str, CovariateTests]
     yardstick: Mapping[str, Any]
-    attribution: Attribution | None
     recalibration: Recalibration | None
     plans: Mapping[str, Candidate]
     calibrated: Mapping[str, Any]
@@ -50,7 +49,8 @@ class LoopResult:
 
     @property
     def chosen(self) -> str | None:
-        return self.attribution.chosen if self.attribution else None
+        """The effect added: the comparison's best, when its re-calibration was kept (calib.loop.driver._kept)."""
+        return self.comparison.best if self.comparison is not None and self.recalibration is not None else None
 
     @property
     def structured(self) -> bool:
@@ -128,10 +128,6 @@ class LoopResult:
             "yardstick": dict(self.yardstick),
             "covariate_tests": tests,
             "structured": self.structured,
-            "candidates": self.attribution.to_list() if self.attribution else [],
-            "beyond_recalibration": None if self.attribution is None else {
-                "dimension": self.attribution.dimension, "F": self.attribution.beyond_F,
-                "p_value": self.attribution.beyond_p},
             "chosen": self.chosen,
             "chosen_kind": self.plans[self.chosen].kind if self.chosen else None,
             "parameters": {"calibrated": dict(self.calibrated), "calibrated_source": self.calibrated_source,
@@ -168,15 +164,7 @@ class LoopResult:
             lines.append(f"- {self.structure.sentence()}")
         lines += self._noise_lines()
         if self.comparison is not None:
-            lines.append("- models (Akaike weight; strength, 95 % CI): " + "; ".join(
-                f"{m.name} {m.weight:.2f}" + (f" ({m.strength:.3g}, {m.ci95[0]:.3g} .. {m.ci95[1]:.3g})"
-                                               if m.ci95 else "") + ("" if m.testable else " (not testable)")
-                for m in self.comparison.models))
-        if self.attribution and self.attribution.candidates:
-            lines.append("- candidates: " + "; ".join(
-                f"{c.name}{' (empirical)' if c.kind == 'empirical' else ''} EF {c.explained_fraction:.3f}"
-                + (f" (p_Holm {c.p_holm:.3g})" if math.isfinite(c.p_holm) else "")
-                for c in self.attribution.candidates))
+            lines += _comparison_lines(self.comparison)
         kind = " (EMPIRICAL: describes the trend, explains nothing)" \
             if self.chosen and self.plans[self.chosen].kind == "empirical" else ""
         lines.append(f"- chosen effect: **{self.chosen or 'none'}**{kind}")
@@ -254,6 +242,20 @@ class LoopResult:
         return ax
 
 
+def _comparison_lines(comp: Comparison) -> list[str]:
+    """The models with their weights and strengths, and why each candidate not chosen was set aside (candidates
+    with the same reason on one entry)."""
+    scored = [m for m in comp.models if m.scored]
+    lines = ["- models (Akaike weight; strength, 95 % CI): " + "; ".join(
+        f"{m.name} {m.weight:.2f}" + (f" ({m.strength:.3g}, {m.ci95[0]:.3g} .. {m.ci95[1]:.3g})" if m.ci95 else "")
+        + ("" if m.testable else " (not testable)") for m in scored)]
+    why: dict[str, list[str]] = {}  # verdict -> the candidates it sets aside, in the comparison's order
+    for m in comp.models:
+        if m.kind in ("physical", "empirical") and m.name != comp.best and comp.verdict(m):
+            why.setdefault(comp.verdict(m), []).append(m.name + (" (empirical)" if m.kind == "empirical" else ""))
+    return lines + (["- set aside: " + "; ".join(f"{', '.join(n)}: {v}" for v, n in why.items())] if why else [])
+
+
 WARN = ("ASSUMPTION", "could not be tested", "overstates", "failed", "not valid", "edge of the simulated",
         "beyond the linear", "cannot be told", "ambiguous", "not added", "unknown", "cannot be", "not distinct")
 
@@ -329,8 +331,8 @@ def _tables(result: LoopResult) -> dict[str, pd.DataFrame]:
               "covariate_tests.csv": pd.concat([t.to_frame() for t in result.tests.values()], ignore_index=True)}
     if result.measured.specimens is not None:
         tables["specimens.csv"] = result.measured.specimens
-    if result.attribution is not None:
-        tables["candidates.csv"] = result.attribution.to_frame()
+    if result.comparison is not None:
+        tables["candidates.csv"] = _candidates(result.comparison)
     if result.recalibration is not None:
         tables["recalibration.csv"] = result.recalibration.to_frame()
     if result.comparison is not None:
@@ -346,8 +348,21 @@ def _tables(result: LoopResult) -> dict[str, pd.DataFrame]:
     return tables
 
 
+CANDIDATE_COLUMNS = ("name", "kind", "weight", "likelihood_ratio", "p_value", "p_holm", "strength_key", "strength",
+                     "ci95", "testable", "note", "verdict")
+
+
+def _candidates(comp: Comparison) -> pd.DataFrame:
+    """candidates.csv: the candidate effects of the comparison (models.csv without the other models), each with its
+    weight, test, strength interval and why it was chosen or set aside."""
+    df = comp.to_frame()
+    if df.empty:
+        return pd.DataFrame(columns=list(CANDIDATE_COLUMNS))
+    return df.loc[df["kind"].isin(["physical", "empirical"]), list(CANDIDATE_COLUMNS)].reset_index(drop=True)
+
+
 def _figures(result: LoopResult, d: Path) -> list[str]:
-    """The PNG figures saved into ``d``: residuals, parity and, when candidates were scored, attribution."""
+    """The PNG figures saved into ``d``: residuals, parity and, when models were compared, their weights."""
     from ..plots import pyplot as _fig, save as _save
 
     plt = _fig()
@@ -361,11 +376,6 @@ def _figures(result: LoopResult, d: Path) -> list[str]:
     result.plot_parity(ax)
     _save(fig, d / "parity.png")
     figs.append("parity.png")
-    if result.attribution is not None and result.attribution.candidates:
-        fig, ax = plt.subplots(figsize=(4.8, 3.6))
-        result.attribution.plot(ax)
-        _save(fig, d / "attribution.png")
-        figs.append("attribution.png")
     if result.comparison is not None and result.comparison.models:
         fig, ax = plt.subplots(figsize=(5.2, 3.6))
         result.comparison.plot(ax)

@@ -1,8 +1,8 @@
 """The loop's section of `calib report`: OUT/loop/loop.json as a decision, facts, tables and captioned figures.
 
 Reads the keys of the model comparison (``decision``, ``level``, ``structure``, ``comparison``, ``noise``,
-``validation``) when loop.json has them, and the attribution keys (``covariate_tests``, ``candidates``,
-``error_before``/``error_after``) otherwise; docs/loop.md describes every key.
+``validation``) when loop.json has them, the covariate tests and the errors (``covariate_tests``,
+``error_before``/``error_after``) in any case; docs/loop.md describes every key.
 """
 from __future__ import annotations
 
@@ -171,10 +171,6 @@ def facts(lj: Mapping, man: Mapping) -> list[tuple[str, str]]:
         out.append(("What would separate them", text(comp["separate"])))
     if comp.get("untested"):
         out.append(("Could not be tested", _names([str(a) for a in comp["untested"]])))
-    br = lj.get("beyond_recalibration")
-    if isinstance(br, Mapping) and _finite(br.get("F")):
-        out.append(("Residual beyond re-calibration", f"{plain(br.get('dimension'))} free direction(s); F = "
-                                                      f"{plain(br['F'])}, p = {pval(br.get('p_value'))}"))
     if _m(lj, "validation", "headline"):
         out.append(("Validation", text(lj["validation"]["headline"])))
     runs = {k: v for k, v in (lj.get("runs") or man.get("runs") or {}).items() if _finite(v)}
@@ -253,35 +249,23 @@ def yardstick_table(lj: Mapping, u: str) -> Table | None:
 
 
 def models_table(lj: Mapping) -> Table | None:
-    """The models compared with their weights, or the candidate effects with their explained fractions."""
+    """The models compared with their weights, tests and intervals; why each candidate was chosen or set aside."""
     mods = _rows(_m(lj, "comparison", "models"))
-    best = _m(lj, "comparison", "best")
-    if mods:
-        notes = [f"{r.get('name')}: {text(r['note'])}" for r in mods if r.get("note")]
-        return table("Models compared under the propagated noise (weights sum to 1)",
-                     [("Model", ""), ("Kind", ""), ("Sign", ""), ("k", ""), ("NLL", ""), ("AIC", ""), ("Weight", ""),
-                      ("Likelihood ratio", ""), ("Strength", ""), ("Value", ""), ("95 % CI", ""), ("Testable", "")],
-                     [[str(r.get("name")), str(r.get("kind", "–")), _or_dash(r.get("sign")), _or_dash(r.get("k")),
-                       r.get("nll"), r.get("aic"), r.get("weight"), r.get("likelihood_ratio"),
-                       str(r.get("strength_key") or "–"), _or_dash(r.get("strength")), _ci(r.get("ci95")),
-                       _yes(r.get("testable"))] for r in mods],
-                     numeric=[False, False, True, True, True, True, True, True, False, True, True, False],
-                     highlight=[r.get("name") == best for r in mods], note="; ".join(notes))
-    cands = _rows(lj.get("candidates"))
-    if not cands:
+    if not mods:
         return None
-    notes = [f"{r.get('name')}: {text(r['note'])}" for r in cands if r.get("note")]
-    return table("Candidate effects: the share of the residual beyond re-calibration each explains",
-                 [("Candidate", ""), ("Kind", ""), ("Strength", ""), ("Explained fraction", ""),
-                  ("Linear strength estimate", ""), ("F", ""), ("p-value", ""), ("p (Holm)", ""),
-                  ("Signature p", ""), ("Testable", ""), ("Selectable", "")],
-                 [[str(r.get("name")), str(r.get("kind", "–")), str(r.get("strength") or "–"),
-                   r.get("explained_fraction"), r.get("strength_estimate"), r.get("F"), pval(r.get("p_value")),
-                   pval(r.get("p_holm")), pval(r.get("signature_p")), _yes(r.get("testable")),
-                   _yes(r.get("selectable"))] for r in cands],
-                 numeric=[False, False, False] + [True] * 6 + [False, False],
-                 highlight=[r.get("name") == lj.get("chosen") for r in cands],
-                 note="; ".join(["loop.json gives no model weights or intervals for these candidates", *notes]))
+    best = _m(lj, "comparison", "best")
+    notes = [f"{r.get('name')}: {text(r.get('verdict') or r['note'])}" for r in mods
+             if r.get("verdict") or r.get("note")]
+    return table("Models compared under the propagated noise (weights sum to 1)",
+                 [("Model", ""), ("Kind", ""), ("Sign", ""), ("k", ""), ("NLL", ""), ("AIC", ""), ("Weight", ""),
+                  ("Likelihood ratio", ""), ("p (Holm)", ""), ("Strength", ""), ("Value", ""), ("95 % CI", ""),
+                  ("Testable", "")],
+                 [[str(r.get("name")), str(r.get("kind", "–")), _or_dash(r.get("sign")), _or_dash(r.get("k")),
+                   r.get("nll"), r.get("aic"), _or_dash(r.get("weight")), _or_dash(r.get("likelihood_ratio")),
+                   pval(r.get("p_holm")) if _finite(r.get("p_holm")) else "–", str(r.get("strength_key") or "–"),
+                   _or_dash(r.get("strength")), _ci(r.get("ci95")), _yes(r.get("testable"))] for r in mods],
+                 numeric=[False, False, True, True, True, True, True, True, True, False, True, True, False],
+                 highlight=[r.get("name") == best for r in mods], note="; ".join(notes))
 
 
 def _by_condition(e: Any) -> dict[str, Mapping[str, Any]]:
