@@ -59,8 +59,9 @@ FIGURES: dict[str, list[tuple[str, str]]] = {
                        "confirmation runs and the leave-one-condition-out predictions; dashed: simulated = "
                        "measured. Error bars where drawn: ± one se of the replicate mean; every point's se is in "
                        "the residual table."),
-        ("attribution.png", "The share of the residual beyond re-calibration that each candidate effect explains "
-                            "(labels: Holm-adjusted p); green: the chosen effect."),
+        ("weights.png", "Akaike weight of every model of the residual (the calibrated model as it is, re-calibration "
+                        "alone, each candidate effect, the empirical trend, per-level offsets); green: the chosen "
+                        "effect. A weight is relative to the models shown; it says nothing of a model not tried."),
     ],
 }
 
