@@ -2,6 +2,8 @@
 the level first, a one-condition miss, the off value never chosen, and assumed_cv with assumed_n."""
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -119,6 +121,40 @@ def test_a_two_sided_effect_finds_a_negative_strength():
     m = next(m for m in two if m.name == "size")
     assert one.best is None  # a one-sided effect cannot go there
     assert decide(two).best == "size" and m.strength == pytest.approx(-0.7, abs=0.1) and m.ci95[1] < 0
+
+
+def test_every_simulated_strength_is_used_and_a_saturating_response_keeps_its_truth():
+    """The change saturates, c(s) = G s / (s + 0.25): the moderate probe (0.25) is in its near-linear part, the far
+    one (4) past the knee. From the far probe alone the linear fit puts the truth 0.2 at about 1.9; through every
+    simulated strength (Effect.response) the 95 % interval holds it in >= 90 % of 60 data sets."""
+    rng = np.random.default_rng(8)
+
+    def change(s):
+        return G * s / (s + 0.25)
+
+    def sig(s):
+        c = change(s)
+        return Signature(s, c + rng.normal(0, 0.1 * np.abs(c) / np.sqrt(3)), (0.1 * np.abs(c)) ** 2 / 3, 8.0)
+
+    n, curve, line = 60, 0, 0
+    for _ in range(n):
+        r = SBAR * 0.1 + change(0.2) + rng.normal(0, np.sqrt(V))
+        far, mod = sig(4.0), sig(0.25)
+        both = Effect("size", "s", 0.0, 4.0, 1, "physical", far, others=(mod,))
+        m = next(m for m in compare(r, V, 40.0, SBAR[:, None], None, [both]) if m.name == "size")
+        curve += m.ci95[0] <= 0.2 <= m.ci95[1]
+        one = dataclasses.replace(both, others=())
+        m1 = next(m for m in compare(r, V, 40.0, SBAR[:, None], None, [one]) if m.name == "size")
+        line += m1.ci95[0] <= 0.2 <= m1.ci95[1]
+    assert curve / n >= 0.90
+    assert line / n < 0.5  # the strongest probe alone is biased: what the test guards against
+
+
+def test_one_probe_gives_the_linear_explanation():
+    e = _effect()
+    for b in (-0.5, 0.0, 0.3, 2.0):
+        g, u = e.response(b)
+        assert np.allclose(g, b * G) and np.allclose(u, b ** 2 * U)
 
 
 def test_signature_noise_widens_the_interval():

@@ -16,6 +16,11 @@ without the effect, adds packings on demand (a budget of 3 per condition), and m
 and, where it chooses, the error of the confirmation runs must fall below the error before, and the 95 % interval of
 the chosen strength must hold the planted one.
 
+The twins' straw is that model with the cheap dashpots of docs/data/bench_run_tiny (`CHEAP`: bond dashpots
+integrated exactly, no ball-facet shear dashpot, beta_s 0.25): 4-5 x fewer steps per run. It cuts at an F_max a few
+per cent from the shipped scheme's, but the truth and the model share it, so what a twin tests (the loop's statistics
+on engine data) does not depend on it.
+
 Engine cost: 18-24 truth runs and 30-60 loop runs per twin (the signatures on paired packings). The rate twin runs
 in make test-all only. Set CALIB_LOOP_TEST_STORE to keep the runs between sessions.
 """
@@ -41,6 +46,7 @@ N_SPECIMENS = 6
 CURVE_SCATTER = 0.03
 CALIPER_SD_MM = 0.02
 BUDGET = 3  # packings on demand per condition
+CHEAP = {"pb_dashpot": "exact", "facet_shear_damping": 0.0, "beta_s": 0.25}  # docs/data/bench_run_tiny "cheap"
 pytestmark = [pytest.mark.engine, pytest.mark.slow]
 
 # name: (covariate column, its values, the spec values of each condition's truth, specimen seed base)
@@ -88,6 +94,7 @@ def twin(tmp_path_factory):
 
     store = Path(os.environ.get("CALIB_LOOP_TEST_STORE") or default_store())
     camp, cfg = loop.load(SPEC)
+    camp = dataclasses.replace(camp, model=camp.model.with_values(CHEAP))
     cfg = dataclasses.replace(cfg, packing_budget=None, max_packings=len(cfg.seeds) + BUDGET)
     done: dict[str, tuple[Any, Mapping[str, Any], int]] = {}
 

@@ -29,7 +29,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass, field
-from typing import Any, Mapping, Sequence
+from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 import pandas as pd
@@ -367,7 +367,8 @@ class Model:
 
 @dataclass(frozen=True)
 class Effect:
-    """What the comparison needs of a candidate: its probe signature, its plan's off value, direction, kind."""
+    """What the comparison needs of a candidate: its probe signature (the strongest simulated strength, which its
+    test uses), every other simulated strength, its plan's off value, direction, kind."""
 
     name: str
     strength_key: str
@@ -377,14 +378,31 @@ class Effect:
     kind: str
     signature: Signature
     note: str = ""
+    others: tuple[Signature, ...] = ()
 
     def strength_at(self, beta: float) -> float:
         return self.off + beta * (self.probe - self.off)
 
     def sliced(self, mask: np.ndarray) -> "Effect":
         """The same effect at the conditions in ``mask`` only."""
-        s = self.signature
-        return dataclasses.replace(self, signature=Signature(s.strength, s.g[mask], s.u[mask], s.df, s.paired))
+        def cut(s: Signature) -> Signature:
+            return Signature(s.strength, s.g[mask], s.u[mask], s.df, s.paired)
+
+        return dataclasses.replace(self, signature=cut(self.signature), others=tuple(cut(o) for o in self.others))
+
+    def response(self, beta: float) -> tuple[np.ndarray, np.ndarray]:
+        """(change, its variance) at beta: piecewise linear in strength through off (no change) and every
+        simulated strength, extended along the outermost segment on each side (on a side without a probe, along
+        the segment from off to the nearest one); the variance combines the two probes' as independent. With one
+        probe this is (beta g, beta^2 u), the linear explanation."""
+        z = np.zeros(len(self.signature.g))
+        pts = sorted([(0.0, z, z)] + [((o.strength - self.off) / (self.probe - self.off), o.g, o.u)
+                                      for o in (self.signature, *self.others)], key=lambda t: t[0])
+        xs = [t[0] for t in pts]
+        k = int(np.clip(np.searchsorted(xs, beta) - 1, 0, len(pts) - 2))
+        (xa, ga, ua), (xb, gb, ub) = pts[k], pts[k + 1]
+        w = (beta - xa) / (xb - xa)
+        return (1 - w) * ga + w * gb, (1 - w) ** 2 * ua + w ** 2 * ub
 
 
 def _effect_model(e: Effect, r, v, J, uJ, base_nll: float, df: float, alpha: float) -> Model:
@@ -394,15 +412,11 @@ def _effect_model(e: Effect, r, v, J, uJ, base_nll: float, df: float, alpha: flo
     if e.note or not np.any(np.abs(e.signature.g) > 0):
         return Model(e.name, e.kind, k0 + 1, base_nll, strength_key=e.strength_key, strength=e.off,
                      signature_p=sig_p, testable=False, note=e.note or "no change at any condition")
-    nll, beta, delta = eiv_fit(r, v, J, uJ, e.signature.g, e.signature.u, e.sign)
+    fit = _curve_fit if e.others else _line_fit
+    (nll, beta, delta), (nll_u, beta_u), prof = fit(e, r, v, J, uJ)
     lr = max(0.0, 2 * (base_nll - nll))
     p = _t_sf(math.sqrt(lr), df) if e.sign else 2 * _t_sf(math.sqrt(lr), df)
     q = _t_quantile(df) ** 2
-
-    def prof(b: float) -> float:
-        return eiv_fit(r, v, J, uJ, e.signature.g, e.signature.u, 0, beta_fixed=b)[0]
-
-    nll_u, beta_u = (nll, beta) if e.sign == 0 else eiv_fit(r, v, J, uJ, e.signature.g, e.signature.u)[:2]
     width = 50 * max(1.0, abs(beta_u))
     b_lo, b_hi = profile_interval(prof, beta_u, nll_u, q, beta_u - width, beta_u + width)
     s_ci = tuple(sorted((e.strength_at(b_lo), e.strength_at(b_hi))))
@@ -411,6 +425,44 @@ def _effect_model(e: Effect, r, v, J, uJ, base_nll: float, df: float, alpha: flo
                                f"(p {sig_p:.2g})"
     return Model(e.name, e.kind, k0 + 1, nll, beta, tuple(delta), e.sign, e.strength_key, e.strength_at(beta),
                  (float(s_ci[0]), float(s_ci[1])), (b_lo, b_hi), p, math.nan, sig_p, testable, note=note)
+
+
+Fit = tuple[tuple[float, float, np.ndarray], tuple[float, float], Callable[[float], float]]
+
+
+def _line_fit(e: Effect, r, v, J, uJ) -> Fit:
+    """One probe: r = J delta + beta g (eiv_fit), its unconstrained optimum and its profile in beta."""
+    g, u = e.signature.g, e.signature.u
+    nll, beta, delta = eiv_fit(r, v, J, uJ, g, u, e.sign)
+    nll_u, beta_u = (nll, beta) if e.sign == 0 else eiv_fit(r, v, J, uJ, g, u)[:2]
+    return (nll, beta, delta), (nll_u, beta_u), lambda b: eiv_fit(r, v, J, uJ, g, u, 0, beta_fixed=b)[0]
+
+
+def _curve_fit(e: Effect, r, v, J, uJ) -> Fit:
+    """Several simulated strengths: r = J delta + G(beta) with G the effect's piecewise-linear response
+    (Effect.response), beta by a grid over the probes' span and a bounded search around the best cell, on the
+    effect's side of off and unconstrained."""
+    from scipy.optimize import minimize_scalar
+
+    def prof(b: float) -> float:
+        g, u = e.response(b)
+        return eiv_fit(r, v, J, uJ, g, u, 0, beta_fixed=1.0)[0]
+
+    span = 4 * max(1.0, *(abs((o.strength - e.off) / (e.probe - e.off)) for o in e.others))
+
+    def best(lo: float, hi: float) -> tuple[float, float]:
+        grid = np.linspace(lo, hi, 161)
+        k = int(np.argmin([prof(b) for b in grid]))
+        a, c = grid[max(k - 1, 0)], grid[min(k + 1, len(grid) - 1)]
+        one = minimize_scalar(prof, bounds=(a, c), method="bounded")
+        return (float(one.fun), float(one.x)) if one.fun <= prof(grid[k]) else (prof(grid[k]), float(grid[k]))
+
+    nll_u, beta_u = best(-span, span)
+    nll, beta = (nll_u, beta_u) if e.sign == 0 or e.sign * beta_u >= 0 else \
+        best(*sorted((0.0, e.sign * span)))
+    g, u = e.response(beta)
+    delta = eiv_fit(r, v, J, uJ, g, u, 0, beta_fixed=1.0)[2]
+    return (nll, beta, delta), (nll_u, beta_u), prof
 
 
 @dataclass(frozen=True)

@@ -364,16 +364,26 @@ def _idle(plans: Mapping[str, Candidate], run: Runner) -> dict[str, str]:
 
 
 def _effect(name: str, plan: Candidate, probes: Probes, bl: Baseline, note: str = "") -> Effect:
-    """The comparison's view of a candidate: its strongest probe with that probe's paired noise."""
+    """The comparison's view of a candidate: its strongest probe with that probe's paired noise (what its test
+    uses) and every other simulated strength whose noise is of the same kind (measured over paired packings, or
+    all bounded): a probe on one packing, whose noise is only bounded, beside measured ones would dilute them. The
+    re-calibration's strength response uses every probe."""
     if note or name not in probes.runs:
         z = np.zeros(len(bl.primary.r))
         return Effect(name, plan.strength, plan.off, plan.moderate, 0, plan.kind, Signature(plan.moderate, z, z, 0),
                       note or "not simulated")
-    s, g, var, m = probes.strongest(name)
-    neutral_at = np.isclose(g, 0) & (m == 0)
-    u, df, paired = signature_noise(var, m, _unpaired_var(bl, int(max(m.max(), 1))), neutral_at)
+    strongest = probes.strongest(name)
+
+    def signature(s: float, g: np.ndarray, var: np.ndarray, m: np.ndarray) -> Signature:
+        neutral_at = np.isclose(g, 0) & (m == 0)
+        u, df, paired = signature_noise(var, m, _unpaired_var(bl, int(max(m.max(), 1))), neutral_at)
+        return Signature(s, np.nan_to_num(g), u, df, paired)
+
+    top = signature(*strongest)
+    others = tuple(o for o in (signature(*p) for p in probes.runs[name] if not math.isclose(p[0], strongest[0])
+                               and not math.isclose(p[0], plan.off)) if o.paired == top.paired)
     sign = 0 if plan.two_sided else 1
-    return Effect(name, plan.strength, plan.off, s, sign, plan.kind, Signature(s, np.nan_to_num(g), u, df, paired))
+    return Effect(name, plan.strength, plan.off, strongest[0], sign, plan.kind, top, others=others)
 
 
 def _compare(setup: Setup, bl: Baseline, plans: Mapping[str, Candidate], probes: Probes, idle: Mapping[str, str],
@@ -506,7 +516,9 @@ def _empirical_probe(setup: Setup, run: Runner, bl: Baseline, plans: dict[str, C
 def _empirical(tests: CovariateTests, meas: Measured, base: Mapping[str, Any],
                cfg: LoopConfig) -> tuple[str, Candidate] | str:
     """(covariate, plan) of the empirical effect along the numeric covariate with the smallest trend p (empirical_ref its
-    mean, empirical_scale its spread over the conditions), or a statement why there is none."""
+    mean, empirical_scale its spread over the conditions), or a statement why there is none. Its probe goes the way
+    the residual trends (a residual falling along the covariate asks for a strength that falls with it), unless
+    [loop.effects.empirical] sets one."""
     from .. import effects
 
     sig = sorted((t for t in tests.tests if math.isfinite(t.p_value)), key=lambda t: t.p_value)
@@ -519,7 +531,11 @@ def _empirical(tests: CovariateTests, meas: Measured, base: Mapping[str, Any],
     x = meas.conditions[cov].astype(float)
     o = dict(cfg.effect_overrides.get("empirical", {}))
     on = {"empirical_ref": float(x.mean()), "empirical_scale": float(x.max() - x.min()), **(o.get("on") or {})}
-    return cov, candidate(effects.registry()["empirical"], base, o.get("strength"), o.get("moderate"), on)
+    plan = candidate(effects.registry()["empirical"], base, o.get("strength"), o.get("moderate"), on)
+    if o.get("moderate") is None and math.isfinite(num[0].slope) and num[0].slope != 0:
+        plan = dataclasses.replace(plan, moderate=plan.off + math.copysign(abs(plan.moderate - plan.off),
+                                                                           num[0].slope))
+    return cov, plan
 
 
 # ------------------------------------------------------------------ 4. add and re-calibrate
