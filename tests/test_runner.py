@@ -150,6 +150,21 @@ def test_a_rendered_job_gets_its_engine_when_it_runs_with_the_key_runs_were_stor
     assert list(report.rows["status"]) == ["reused"] and report.rows["f_max_N"].iloc[0] == 2.5
 
 
+@pytest.mark.parametrize("values, key", [
+    ({}, "b283aca2b8b2943bed9bd45edcca34816f3d2160e22715642202558a623ba545"),
+    ({"seed": 7}, "12e3e53c703d40afd49cf8ed75aea177474b9c9d79f64667a3165ea60a5a9801"),
+    ({"pb_duct": 2.0}, "6f60aefb92dedd735a7c38a79f5ea49408892f62a98fb272cb20e8ec9c4b8de3"),
+])
+def test_stored_runs_keep_their_keys(values, key):
+    """Jobs of the tiny campaign (a fixed packing, a fixed engine build) keep the keys their runs were stored under
+    whatever calib's modules are called, so a store made by an earlier calib is still found."""
+    from calib import simulate, spec
+
+    s = spec.load(REPO / "campaigns" / "tiny.toml").with_values(values)
+    job = simulate.build_job(s, packing=_lattice_packing(6.0, 16.0, 1.0))
+    assert job.with_engine("/opt/calib-lmp", "calib-lmp-0123456789abcdef").key == key
+
+
 @pytest.mark.parametrize("change", [
     {"files": {"../escape.in": ""}}, {"files": {"/abs.in": ""}}, {"files": {"log.txt": ""}},
     {"files": {"a.in": b"bytes"}}, {"parser": "no_colon"}, {"seed": "1"}, {"timeout_s": 0},
