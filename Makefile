@@ -9,7 +9,7 @@ setup:
 	@bash scripts/setup.sh
 
 engine: setup
-	$(VENV)/python -m calib.engine
+	$(VENV)/python -m calib.model.engine
 
 ## The built-in example: a tiny straw cut end to end (about 10 s after set-up).
 example: setup

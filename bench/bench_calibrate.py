@@ -46,10 +46,10 @@ import pandas as pd  # noqa: E402
 
 from calib.calibrate import (EngineSimulator, calibrate, call_simulate as _call_simulate,  # noqa: E402
                              parse_factor, resolve_factors)
-from calib.campaign import load  # noqa: E402
+from calib.model.campaign import load  # noqa: E402
 from calib.design.factors import coded_to_actual  # noqa: E402
 from calib.errors import CalibError  # noqa: E402
-from calib.seeds import rng  # noqa: E402
+from calib.model.seeds import rng  # noqa: E402
 
 DEFAULT_SPEC = REPO / "campaigns" / "tiny_campaign.toml"
 PAPER_STAGES = ("single_factor", "steepest", "ccd", "ccd_verify")

@@ -5,7 +5,7 @@
     python bench/bench_engine.py --into-mm 3      # measure while the blade is 3 mm into the straw
     python bench/bench_engine.py --full-stroke    # the whole cut: every step of the real run, no early stop
 
-The job is the real cutting job (calib.simulate.build_job: packing, blade, supports, cut.in); only the deck's
+The job is the real cutting job (calib.model.simulate.build_job: packing, blade, supports, cut.in); only the deck's
 `calib_run ...` line is replaced by a plain `run N` (after an unmeasured `run` that brings the blade `--into-mm` into
 the straw, then `calib_bond timer reset`), so that LIGGGHTS prints its timing breakdown (Pair/Modify time,
 Loop time; LIGGGHTS 3.8 has no Modify line, fixes and so the bond callback are in "Other"). The driver's last line `CALIB_BOND_TIME seconds S bond_steps B` gives the wall time spent in the bond
@@ -27,10 +27,10 @@ REPO = Path(__file__).resolve().parents[1]
 if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
 
-from calib import engine  # noqa: E402
-from calib import spec as specmod  # noqa: E402
+from calib.model import engine  # noqa: E402
+from calib.model import spec as specmod  # noqa: E402
 from calib.run import with_engine  # noqa: E402
-from calib.simulate import build_job  # noqa: E402
+from calib.model.simulate import build_job  # noqa: E402
 
 DEFAULT_SPEC = REPO / "campaigns" / "zheng2021.toml"
 GOAL_RATIO = 0.5  # bond time / pair time
@@ -45,7 +45,7 @@ def load_spec(path: Path | None) -> tuple[specmod.RunSpec, str]:
         return load_model(Path(path)), str(path)
     if DEFAULT_SPEC.exists():
         return load_model(DEFAULT_SPEC), str(DEFAULT_SPEC.relative_to(REPO))
-    return specmod.from_mapping({}), "calib.spec defaults (the paper's model)"
+    return specmod.from_mapping({}), "calib.model.spec defaults (the paper's model)"
 
 
 def plain_run_deck(cut: str, steps: int, skip: int = 0) -> str:

@@ -4,7 +4,7 @@
 
 For each method ([straw].pack_method: grow-settle, carve) the packings of seeds 1..N are computed in a fresh cache
 (so the carve's block is paid for in full, none taken from calib's shipped blocks: a block serves
-calib.block.CELLS^2 seeds) and the first --cut-seeds of
+calib.model.block.CELLS^2 seeds) and the first --cut-seeds of
 them are cut (fresh store). Prints per method the packing wall per seed (mean over the N seeds), the median cut
 wall and their ratio, the packing facts (solid fraction, largest overlap, bond fabric anisotropy), F_max over the
 cut seeds, and for the carve the correlation of F_max with the carve position (Pearson, Holm-adjusted p: seeds
@@ -27,11 +27,11 @@ REPO = Path(__file__).resolve().parents[1]
 if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
 
-from calib import block, simulate, spec  # noqa: E402
+from calib.model import block, simulate, spec  # noqa: E402
 from calib.io import write_csv_atomic  # noqa: E402
 from calib.loop.residuals import holm  # noqa: E402
 from calib.stages.run import load_model  # noqa: E402
-from calib.pack import fabric_anisotropy, make_packing  # noqa: E402
+from calib.model.pack import fabric_anisotropy, make_packing  # noqa: E402
 from calib.run import run_jobs  # noqa: E402
 
 METHODS = ("grow-settle", "carve")
@@ -108,7 +108,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--cut-seeds", type=int, action="append", default=None, help="cuts per method, per --spec")
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--block-fraction", type=float, default=None,
-                    help=f"solid fraction of the carve's blocks (default calib.block's {block.BLOCK_FRACTION})")
+                    help=f"solid fraction of the carve's blocks (default calib.model.block's {block.BLOCK_FRACTION})")
     ap.add_argument("--methods", default=",".join(METHODS), help="comma-separated packing methods")
     ap.add_argument("--out", type=Path, default=None)
     args = ap.parse_args(argv)

@@ -3,7 +3,7 @@
     python bench/convergence.py [--spec campaigns/tiny.toml] [--dp 1.0,0.75,0.6] [--seeds 5]
                                 [--set KEY=VALUE ...] [--jobs 2] [--out DIR]
 
-The spec's stiffnesses at its own particle size are restated as moduli (calib.spec.MODULI: E* = kn L / (pi R^2)
+The spec's stiffnesses at its own particle size are restated as moduli (calib.model.spec.MODULI: E* = kn L / (pi R^2)
 for contacts, E*_bond = pb_kn L for bonds, and the kn/ks ratios), so that the coarsest size reproduces the spec
 exactly, and every size of --dp is cut with those moduli: contact springs scale with R, pb_kn with 1/R, strengths
 (stresses), density, blade and fixture stay. Each size gets --seeds packings (seeds 1..N). Prints per size the
@@ -24,7 +24,7 @@ REPO = Path(__file__).resolve().parents[1]
 if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
 
-from calib import simulate, spec  # noqa: E402
+from calib.model import simulate, spec  # noqa: E402
 from calib.io import write_csv_atomic, write_json  # noqa: E402
 from calib.run import run_jobs  # noqa: E402
 from calib.stages.run import default_store, load_with_overrides  # noqa: E402
@@ -32,7 +32,7 @@ from calib.stages.run import default_store, load_with_overrides  # noqa: E402
 
 def as_moduli(p) -> dict[str, float]:
     """The moduli and ratios that give the spec's own stiffnesses at its particle size (inverse of
-    calib.spec.derive_stiffnesses)."""
+    calib.model.spec.derive_stiffnesses)."""
     R = p["particle_diameter_mm"] * 1e-3 / 2
     out = {}
     for mod, (ratio, (kn, ks), _) in spec.MODULI.items():

@@ -25,7 +25,7 @@ REPO = Path(__file__).resolve().parents[1]
 if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
 
-from calib import simulate  # noqa: E402
+from calib.model import simulate  # noqa: E402
 from calib.io import write_csv_atomic, write_json  # noqa: E402
 from calib.run import run_jobs  # noqa: E402
 from calib.stages.run import default_store, load_with_overrides  # noqa: E402

@@ -23,7 +23,7 @@ REPO = Path(__file__).resolve().parents[1]
 if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
 
-from calib import block, spec  # noqa: E402
+from calib.model import block, spec  # noqa: E402
 
 KERNEL = "Haswell"
 

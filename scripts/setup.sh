@@ -27,5 +27,5 @@ if [ ! -f "$stamp" ] || [ "$(cat "$stamp")" != "$want" ]; then
   fi
   echo "$want" > "$stamp"
 fi
-.venv/bin/python -m calib.engine >/dev/null
+.venv/bin/python -m calib.model.engine >/dev/null
 echo "setup: ready ($(.venv/bin/calib --help >/dev/null && echo calib ok), engine $(readlink engine/build/calib-lmp))"

@@ -5,7 +5,7 @@ from pathlib import Path
 
 import pytest
 
-from calib import engine
+from calib.model import engine
 from calib.errors import EngineError
 
 ROOT = Path(__file__).resolve().parents[1]

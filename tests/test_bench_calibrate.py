@@ -56,7 +56,7 @@ def test_emulator_is_deterministic_smooth_plus_roughness_and_boxes_straddle_the_
     """The emulator of one packing: fitted to run tables found under a folder (seed-1 rows only, duplicates once),
     the same point gives the same force twice, its smooth part follows the power law it was fitted to, and every
     sub-box it draws has the target inside its emulated range."""
-    from calib.campaign import load
+    from calib.model.campaign import load
 
     camp = load(ROOT / "campaigns" / "bench_paper.toml")
     facs = tuple(camp.factors)

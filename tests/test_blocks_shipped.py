@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from calib import block, spec
+from calib.model import block, spec
 from calib.errors import EngineError
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -42,7 +42,7 @@ def cpu_flags() -> set[str]:
 
 def kernels_in(env: dict[str, str]) -> list[str]:
     """The BLAS kernels numpy and scipy load in a fresh interpreter with this environment."""
-    code = "import calib.block as b; print(' '.join(b.blas_kernels()))"
+    code = "import calib.model.block as b; print(' '.join(b.blas_kernels()))"
     return subprocess.run([sys.executable, "-c", code], cwd=ROOT, env=env, capture_output=True, text=True,
                           check=True).stdout.split()
 
@@ -133,7 +133,7 @@ def test_the_shipped_tiny_block_is_what_calib_computes_with_its_kernel():
     kernel = info["blas"][0].rsplit("-", 1)[1]
     if not KERNEL_FLAGS.get(kernel, {"?"}) <= cpu_flags():
         pytest.skip(f"this CPU cannot run OpenBLAS's {kernel} kernel")
-    code = ("import sys, numpy as np\nfrom calib import block, spec\n"
+    code = ("import sys, numpy as np\nfrom calib.model import block, spec\n"
             f"g = block.BlockGeometry.of(spec.defaults() | {TINY!r})\n"
             "x, r, _ = block.pack_block(g)\nx0, r0, _, _ = block.load_block(g, None)\n"
             "print(g.computed_key() == g.key(), np.array_equal(x, x0) and np.array_equal(r, r0))\n")
@@ -169,7 +169,7 @@ def test_golden_tiny_run_under_every_blas_kernel_this_cpu_runs(exe, tmp_path):
                              capture_output=True, text=True)
         assert res.returncode == 0, f"OPENBLAS_CORETYPE={names[0]} (loads {arch}): {res.stdout[-2000:]}"
         assert not (tmp_path / arch / "packings").exists()  # the block came from calib, nothing was computed
-        code = ("from calib import block, spec\n"
+        code = ("from calib.model import block, spec\n"
                 f"print(block.BlockGeometry.of(spec.defaults() | {TINY!r}).computed_key())")
         keys.add(subprocess.run([sys.executable, "-c", code], cwd=ROOT, env=env, capture_output=True, text=True,
                                 check=True).stdout.strip())

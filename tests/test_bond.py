@@ -7,7 +7,7 @@ follow the prescribed motion exactly, so there is no dynamics: the timestep only
 The measurement is independent of the bond code's own output: forces and torques are those LIGGGHTS holds in its
 per-atom arrays at output time (`dump custom ... fx fy fz tqx tqy tqz`), after fix external has added the bond force
 in post_force (fix move does not touch f or torque; checked below). Expected values are hand formulas with
-calib.physics.BondGeometry / breaking_loads. The bond dump (`calib_bond dump`) is only used where the test is
+calib.model.physics.BondGeometry / breaking_loads. The bond dump (`calib_bond dump`) is only used where the test is
 about the bond's own bookkeeping (bond counts).
 
 Verified on this LIGGGHTS 3.8: `fix move rotate` sets omega (= 2 pi / period about the axis) as well as x and v,
@@ -25,7 +25,7 @@ import pandas as pd
 import pytest
 
 from tests.decks import PREAMBLE, contacts
-from calib.physics import BondGeometry, breaking_loads
+from calib.model.physics import BondGeometry, breaking_loads
 
 pytestmark = pytest.mark.engine
 

@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from calib import simulate, spec
+from calib.model import simulate, spec
 from calib.errors import SpecError
 from tests.test_bond import (DT, GEOM, bond_lines, dump_line, force, header, pos, read_breaks, read_dump,
                              run_engine)

@@ -12,7 +12,7 @@ import math
 
 import pytest
 
-from calib import simulate, spec
+from calib.model import simulate, spec
 from calib.errors import SpecError
 from tests.test_bond import DT, GEOM, REL, bond_lines, header, read_breaks, run_engine
 

@@ -18,9 +18,9 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from calib import engine
+from calib.model import engine
 from calib.errors import EngineError
-from calib.physics import BondGeometry
+from calib.model.physics import BondGeometry
 
 pytestmark = pytest.mark.engine
 

@@ -9,11 +9,11 @@ import typer
 from typer.testing import CliRunner
 
 from calib.calibrate import CalibrationInputError, calibrate, parse_factor
-from calib.campaign import load
+from calib.model.campaign import load
 from calib.cli.calibrate import register
 from calib.design.factors import Factor
 from calib.errors import CalibError
-from calib.seeds import rng
+from calib.model.seeds import rng
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY = ROOT / "campaigns" / "tiny_campaign.toml"

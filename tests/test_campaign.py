@@ -3,7 +3,7 @@ from pathlib import Path
 
 import pytest
 
-from calib import campaign
+from calib.model import campaign
 from calib.errors import SpecError
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -2,7 +2,7 @@
 import subprocess
 import sys
 
-HEAVY = ("pandas", "statsmodels", "matplotlib", "scipy", "dask", "calib.stages.workflow", "calib.simulate")
+HEAVY = ("pandas", "statsmodels", "matplotlib", "scipy", "dask", "calib.stages.workflow", "calib.model.simulate")
 
 
 def test_help_imports_no_heavy_module():

@@ -186,7 +186,7 @@ def test_spec_not_utf8(tmp_path, verb):
 
 # ------------------------------------------------------------------ `calib run` refused every campaign
 def test_run_accepts_a_campaign_file(tmp_path):
-    from calib import campaign
+    from calib.model import campaign
     from calib.stages.run import load_with_overrides
 
     for name in ("tiny_campaign.toml", "loop_tiny.toml", "zheng2021_campaign.toml", "loop_paper.toml"):

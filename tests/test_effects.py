@@ -8,10 +8,11 @@ import numpy as np
 import pytest
 from scipy.spatial import cKDTree
 
-from calib import effects, simulate, spec
+from calib import effects
+from calib.model import simulate, spec
 from calib.effects import rind
 from calib.errors import SpecError
-from calib.pack import Packing, make_packing
+from calib.model.pack import Packing, make_packing
 
 TINY = {"diameter_mm": 6.0, "length_mm": 16.0, "particle_diameter_mm": 1.0, "section_mm": 0.0}
 PAPER = {"diameter_mm": 15.0, "length_mm": 20.0, "particle_diameter_mm": 1.8, "section_mm": 0.0}

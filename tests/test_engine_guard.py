@@ -12,7 +12,7 @@ import sys
 
 import pytest
 
-from calib import engine
+from calib.model import engine
 
 
 def test_starts_liggghts_through_calib():

@@ -19,7 +19,7 @@ from pathlib import Path
 
 import pytest
 
-from calib import engine
+from calib.model import engine
 from tests.test_loop_fakes import make_specimens
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -104,7 +104,7 @@ def test_an_engine_outlives_the_thread_that_asked_for_it():
 def test_a_started_process_dies_with_its_parent_even_by_sigkill():
     """A parent asks for a child from a pool thread, is SIGKILLed, and the child is gone within GONE_WITHIN_S."""
     tag = uuid.uuid4().hex
-    code = ("import threading, time\nfrom calib import engine\n"
+    code = ("import threading, time\nfrom calib.model import engine\n"
             "t = threading.Thread(target=lambda: engine.start(['sleep', '60']))\nt.start(); t.join()\n"
             "print('started', flush=True)\ntime.sleep(60)\n")
     parent = subprocess.Popen([sys.executable, "-c", code], cwd=ROOT, env={**os.environ, TAG: tag},
@@ -124,7 +124,7 @@ def test_a_started_process_dies_with_its_parent_even_by_sigkill():
 
 def test_a_process_whose_parent_is_gone_before_it_execs_exits(tmp_path):
     """die_with_parent in a child whose parent has already died: it exits at once instead of running orphaned."""
-    code = ("import os, sys\nfrom calib import engine\n"
+    code = ("import os, sys\nfrom calib.model import engine\n"
             "pid = os.fork()\n"
             "if pid == 0:\n    engine.die_with_parent(-1)\n    open(sys.argv[1], 'w').write('ran')\n    os._exit(0)\n"
             "os.waitpid(pid, 0)\n")

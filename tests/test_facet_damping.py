@@ -16,7 +16,7 @@ import re
 import numpy as np
 import pytest
 
-from calib import physics, simulate
+from calib.model import physics, simulate
 from calib.stages.run import load_model, load_with_overrides
 from tests.test_timestep import BETA_S, KS, M, ROOT, TINY, bounded, diverged, kicked_ball, params
 

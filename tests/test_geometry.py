@@ -1,4 +1,4 @@
-"""Tests for calib.geometry: analytic blade/support geometry, mesh checks, bad files, LIGGGHTS acceptance."""
+"""Tests for calib.model.geometry: analytic blade/support geometry, mesh checks, bad files, LIGGGHTS acceptance."""
 
 from __future__ import annotations
 
@@ -16,7 +16,7 @@ import pytest
 
 from tests.decks import PREAMBLE
 from calib.errors import CalibError, InputError
-from calib.geometry import (
+from calib.model.geometry import (
     bevel_height_mm,
     check_closed_mesh,
     load_stl,
@@ -40,7 +40,7 @@ def tris_of(mesh: meshio.Mesh) -> np.ndarray:
 
 
 def volume(mesh: meshio.Mesh) -> float:
-    """Signed volume by the divergence theorem, written independently of calib.geometry."""
+    """Signed volume by the divergence theorem, written independently of calib.model.geometry."""
     p = mesh.points[tris_of(mesh)]
     return float(sum(np.dot(a, np.cross(b, c)) for a, b, c in p) / 6.0)
 
@@ -289,14 +289,14 @@ def test_check_half_inward_two_part_mesh():
 def test_shipped_blade_is_current(tmp_path):
     (fresh,) = write_default_geometry(tmp_path)
     assert fresh.name == SHIPPED.name
-    assert SHIPPED.read_text() == fresh.read_text(), "regenerate with: python -m calib.geometry blades/"
+    assert SHIPPED.read_text() == fresh.read_text(), "regenerate with: python -m calib.model.geometry blades/"
     info = mesh_info(load_stl(SHIPPED), str(SHIPPED))
     assert info["volume_mm3"] == pytest.approx(40 * (3 * 5.598076211353316 / 2 + 30), rel=1e-12)
 
 
 def test_module_main_regenerates(tmp_path):
     out = subprocess.run(
-        [sys.executable, "-m", "calib.geometry", str(tmp_path)], capture_output=True, text=True, timeout=60
+        [sys.executable, "-m", "calib.model.geometry", str(tmp_path)], capture_output=True, text=True, timeout=60
     )
     assert out.returncode == 0, out.stderr
     assert (tmp_path / "wedge_3mm_30deg.stl").read_text() == SHIPPED.read_text()

@@ -23,7 +23,7 @@ from calib import loop
 from calib.cli import app
 from calib.data import PAPER_DIR
 from calib.run import run_jobs
-from calib.simulate import build_job
+from calib.model.simulate import build_job
 from calib.stages.run import load_with_overrides
 from tests.test_loop_fakes import fake_f_max, fake_simulator, make_specimens
 

@@ -2,13 +2,13 @@
 
 Velocity Verlet with the dashpot on the half-step velocity u steps one mode (w, damping ratio z) as
 u+ = u - dt w^2 x+ - 2 z w dt u, x+ = x + dt u: bounded while w^2 dt^2/4 + z w dt <= 1,
-dt <= (2/w)(sqrt(1 + z^2) - z) (calib.physics.damped_limit). LIGGGHTS' contacts (pair and wall gran, computed after
+dt <= (2/w)(sqrt(1 + z^2) - z) (calib.model.physics.damped_limit). LIGGGHTS' contacts (pair and wall gran, computed after
 nve/sphere's first half-kick and drift) and calib's explicit bond dashpot (fix external post_force) both see u.
 The exact bond dashpot (pb_dashpot = "exact") relaxes u by a = exp(-2 z w dt) instead: u+ = a u - dt w^2 x+,
-bounded while w^2 dt^2 <= 2 (1 + a) (calib.physics.exact_limit; >= sqrt(2)/w for any z).
+bounded while w^2 dt^2 <= 2 (1 + a) (calib.model.physics.exact_limit; >= sqrt(2)/w for any z).
 
-Kicked on the engine, each at 0.97 x and 1.03 x the limit calib computes for it (calib.physics.stable_dt on the
-springs and dashpots of calib.physics.particle_springs, as stiffest_mode uses them): a ball pressed on a facet,
+Kicked on the engine, each at 0.97 x and 1.03 x the limit calib computes for it (calib.model.physics.stable_dt on the
+springs and dashpots of calib.model.physics.particle_springs, as stiffest_mode uses them): a ball pressed on a facet,
 kicked along the normal (the facet's shear + spin mode: tests/test_timestep.py); two free bonded balls kicked apart
 (bond normal, mass m/2) and sideways (bond shear + spin, the contact point's mass m/7), with the explicit and the
 exact bond dashpot, the latter also at a damping ratio of 7.5 where it is limited by its spring alone.
@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from calib import physics
+from calib.model import physics
 from tests.decks import PREAMBLE, contacts
 from tests.test_timestep import (BETA_N, D, KN, M, R, RHO, bounded, diverged, floor_stl, kicked_ball, params,
                                  radius)
@@ -197,7 +197,7 @@ def test_exact_bond_dashpot_runs_where_the_explicit_one_diverges(exe, tmp_path):
 
 
 def test_the_cut_deck_asks_for_exact_bond_dashpots_only_when_set():
-    from calib import simulate
+    from calib.model import simulate
     from calib.stages.run import load_with_overrides
     from tests.test_timestep import TINY
 
@@ -211,7 +211,7 @@ def test_the_cut_deck_asks_for_exact_bond_dashpots_only_when_set():
 
 
 def test_pb_dashpot_takes_explicit_or_exact_only():
-    from calib import spec
+    from calib.model import spec
     from calib.errors import SpecError
 
     assert spec.defaults()["pb_dashpot"] == "explicit"

@@ -15,11 +15,10 @@ CALIB = Path(__file__).resolve().parents[1] / "calib"
 
 LAYERS = [
     {"errors"},
-    {"__init__", "io", "seeds", "deck", "job"},                                # plain helpers, no model
-    {"physics", "geometry", "engine", "plots", "schema", "anova", "effects", "data", "block"},
-    {"spec", "design"},                                                        # the run spec; pure designs
-    {"campaign", "pack", "stats"},
-    {"simulate", "manifest"},                                                  # one run as a Job; manifests
+    {"__init__", "io"},                                                        # plain helpers, no model
+    {"plots", "effects", "data"},
+    {"design"},                                                                # pure designs, their ANOVA
+    {"model", "stats"},                                                        # one run: spec, packing, Job, engine
     {"run"},                                                                   # the runner, the row runner
     {"stages", "calibrate", "loop"},                                           # the workflows
     {"cli"},
@@ -71,10 +70,10 @@ def test_every_import_points_down():
 
 
 @pytest.mark.parametrize("source, expected", [
-    ("from .. import spec\nfrom ..run import run_jobs\n", {"spec", "run"}),
-    ("from ..errors import SpecError\nimport calib.pack\n", {"errors", "pack"}),
+    ("from ..model import spec\nfrom ..run import run_jobs\n", {"model", "run"}),
+    ("from ..errors import SpecError\nimport calib.model.pack\n", {"errors", "model"}),
     ("def f():\n    from calib.loop.driver import drive\n", {"loop"}),
-    ("from calib import simulate, spec\n", {"simulate", "spec"}),
+    ("from calib import model, plots\nfrom .. import stats\n", {"model", "plots", "stats"}),
     ("from . import workflow\nimport calib\n", set()),
 ])
 def test_imports_are_read_relative_and_absolute(tmp_path, source, expected, monkeypatch):

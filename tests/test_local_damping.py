@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from tests.decks import PREAMBLE, contacts
-from calib import engine, simulate, spec
+from calib.model import engine, simulate, spec
 from calib.errors import SpecError
 
 pytestmark = pytest.mark.engine

@@ -3,7 +3,7 @@
 "Measured" data are made with the engine: the tiny model carrying the moisture effect (moisture_strength_slope =
 -0.06 per %, i.e. bonds x1.5 stronger at 10 % and x0.46 at 30 % moisture than at 17.2 %), one straw packing
 (seed 7, not a seed calib simulates with) per condition, cut at moisture 10/17/30 %; four specimens per condition
-whose curves are that run's curve x a lognormal 5 % specimen-to-specimen scatter (calib.seeds.rng). calib gets
+whose curves are that run's curve x a lognormal 5 % specimen-to-specimen scatter (calib.model.seeds.rng). calib gets
 only those files and the model WITHOUT the effect; it must select moisture, and the error must fall. The same
 with no effect (scatter only): calib must select none.
 
@@ -25,9 +25,10 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from calib import loop, seeds
+from calib import loop
+from calib.model import seeds
 from calib.loop.measured import write_specimens
-from calib.simulate import force_table
+from calib.model.simulate import force_table
 
 ROOT = Path(__file__).resolve().parents[1]
 SPEC = ROOT / "campaigns" / "loop_tiny.toml"

@@ -13,7 +13,8 @@ from typing import Any, Callable, Mapping, Sequence
 import numpy as np
 import pandas as pd
 
-from calib import effects, seeds
+from calib import effects
+from calib.model import seeds
 from calib.loop.measured import write_specimens
 
 

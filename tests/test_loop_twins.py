@@ -31,7 +31,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from calib import loop, seeds
+from calib import loop
+from calib.model import seeds
 from calib.loop.measured import write_specimens
 from tests.test_loop_engine import contact_curve
 

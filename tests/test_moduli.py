@@ -1,10 +1,10 @@
-"""Stiffnesses stated as moduli (PFC 5's deformability method, calib.spec.MODULI) against hand formulas."""
+"""Stiffnesses stated as moduli (PFC 5's deformability method, calib.model.spec.MODULI) against hand formulas."""
 import math
 from pathlib import Path
 
 import pytest
 
-from calib import spec
+from calib.model import spec
 from calib.errors import SpecError
 
 ROOT = Path(__file__).resolve().parents[1]

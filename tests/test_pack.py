@@ -1,4 +1,4 @@
-"""Carved packings (calib.block): geometry of the carve, replicate independence, packing facts, fixture placement."""
+"""Carved packings (calib.model.block): geometry of the carve, replicate independence, packing facts, fixture placement."""
 from __future__ import annotations
 
 import itertools
@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from calib import block, simulate, spec
-from calib.pack import Packing, fabric_anisotropy, make_packing
+from calib.model import block, simulate, spec
+from calib.model.pack import Packing, fabric_anisotropy, make_packing
 
 TINY = {"diameter_mm": 6.0, "length_mm": 16.0, "particle_diameter_mm": 1.0}
 SMALL = {"diameter_mm": 4.0, "length_mm": 8.0, "particle_diameter_mm": 1.0}  # blocks of ~1100 spheres, not ~4000
@@ -79,7 +79,7 @@ def test_carved_packing_facts(tiny_spec):
     """The carved packing's requirements: solid fraction >= 0.58, largest overlap <= 0.5 % dp, fabric anisotropy <= 0.05; and the block
     itself is at BLOCK_FRACTION with no overlap above its tolerance (checked here, not read from its json). On the
     tiny straw's block in the shared packing cache (the block every tiny run is carved from)."""
-    from calib.pack import cache_root
+    from calib.model.pack import cache_root
 
     pk = make_packing(tiny_spec | {"seed": 1})
     assert pk.info["solid_fraction"] >= 0.58
@@ -126,7 +126,7 @@ def test_fixture_rests_on_the_straw_extremes(tiny_spec):
 def test_packings_of_a_campaign_are_computed_in_parallel_and_equal_serial(small_spec, small_cache, tmp_path):
     """Two blocks (seeds 1 and 5) computed by two processes give the packings a serial call gives (the serial
     blocks: this run's small cache, computed in this process)."""
-    from calib.pack import make_packings
+    from calib.model.pack import make_packings
 
     params = [small_spec | {"seed": s} for s in (1, 5, 2)]
     par = make_packings(params, n_jobs=2, cache=tmp_path / "par")

@@ -7,7 +7,7 @@ import pandas as pd
 import pytest
 from typer.testing import CliRunner
 
-from calib import pack, spec
+from calib.model import pack, spec
 from calib.cli import app
 
 ROOT = Path(__file__).resolve().parents[1]

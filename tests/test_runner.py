@@ -95,12 +95,14 @@ def test_job_is_picklable_hashable_and_copies_its_inputs():
     assert again == job and again.key == key and len({job, again}) == 1
 
 
-def test_key_recipe_is_unchanged():
-    """The run store is addressed by this recipe: a changed one would lose every run stored before."""
-    from calib.job import job_key
+@pytest.mark.parametrize("parser", ["calib.model.simulate:parse_run", "calib.simulate:parse_run"])
+def test_key_recipe_is_unchanged(parser):
+    """The run store is addressed by this recipe: a changed one would lose every run stored before. The parser of
+    calib's model is keyed by its path before calib/model/ (calib.simulate), so runs stored then are found."""
+    from calib.model.job import job_key
 
     key = job_key({"cut.in": "run 1\n", "straw.data": "x"}, ("-in", "cut.in"),
-                  "calib-lmp-0123456789abcdef+liggghts-3.8.0+repack1-9", 7, "calib.simulate:parse_run")
+                  "calib-lmp-0123456789abcdef+liggghts-3.8.0+repack1-9", 7, parser)
     assert key == "0ac01a50b223101e19cf258269326ff14ca5026362ff9f78cc1dcb5e90dd0f49"
 
 
@@ -108,7 +110,7 @@ def _lattice_packing(d_mm: float, length_mm: float, dp_mm: float):
     """Spheres on a cubic lattice of pitch dp inside the straw: a packing made without the engine or a block."""
     import numpy as np
 
-    from calib.pack import Packing
+    from calib.model.pack import Packing
 
     r, h = (d_mm - dp_mm) / 2, (length_mm - dp_mm) / 2
     g = np.arange(-h, h + 1e-9, dp_mm)
@@ -121,7 +123,7 @@ def test_a_rendered_job_gets_its_engine_when_it_runs_with_the_key_runs_were_stor
     """build_job renders the deck without the engine; run_jobs gives the job the build (here CALIB_ENGINE) and its
     id, and its key is the key of the job build_job made when it put the engine in itself, so a run stored under
     that key is found (reused, the engine never started: it is not even executable)."""
-    from calib import engine, simulate, spec
+    from calib.model import engine, simulate, spec
     from calib.run import with_engine
 
     def no_engine(*a, **k):
@@ -158,7 +160,7 @@ def test_a_rendered_job_gets_its_engine_when_it_runs_with_the_key_runs_were_stor
 def test_stored_runs_keep_their_keys(values, key):
     """Jobs of the tiny campaign (a fixed packing, a fixed engine build) keep the keys their runs were stored under
     whatever calib's modules are called, so a store made by an earlier calib is still found."""
-    from calib import simulate, spec
+    from calib.model import simulate, spec
 
     s = spec.load(REPO / "campaigns" / "tiny.toml").with_values(values)
     job = simulate.build_job(s, packing=_lattice_packing(6.0, 16.0, 1.0))
@@ -476,7 +478,7 @@ def test_each_engine_gets_its_own_mpi_session_directory_removed_after_it(tmp_pat
 def test_jobs_0_keeps_every_core_busy_for_the_cuts_and_the_packings(monkeypatch, tmp_path: Path, inv: Path) -> None:
     """--jobs 0 (every verb's default) means one engine per core, in run_jobs and for simulate_rows' packings; it
     used to reach run_jobs as None, which ran one engine at a time."""
-    from calib import campaign
+    from calib.model import campaign
     from calib.run import local
     from calib.run import rows as rowsmod
 

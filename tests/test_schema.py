@@ -1,4 +1,4 @@
-"""calib.schema: the one validator of a TOML table of typed keys (run-spec sections, campaign stage tables, [loop])."""
+"""calib.model.schema: the one validator of a TOML table of typed keys (run-spec sections, campaign stage tables, [loop])."""
 from __future__ import annotations
 
 import ast
@@ -9,9 +9,10 @@ from pathlib import Path
 
 import pytest
 
-from calib import campaign, loop, spec
+from calib import loop
+from calib.model import campaign, spec
 from calib.errors import SpecError
-from calib.schema import KINDS, REQUIRED, Field, validate_table
+from calib.model.schema import KINDS, REQUIRED, Field, validate_table
 
 ROOT = Path(__file__).resolve().parents[1]
 DEFAULT = {"real": 1.5, "pos": 1.0, "nonneg": 0.0, "ratio": 0.5, "frac": 0.2, "number": 199.0, "int": -2, "int0": 0,
@@ -133,11 +134,11 @@ def test_one_wording_for_the_three_callers(tmp_path):
 
 
 def test_schema_depends_on_the_standard_library_and_errors_only():
-    tree = ast.parse((ROOT / "calib" / "schema.py").read_text())
+    tree = ast.parse((ROOT / "calib" / "model" / "schema.py").read_text())
     mods = {a.name.split(".")[0] for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names}
     mods |= {"." * n.level + n.module if n.level else n.module.split(".")[0]
              for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)}
-    assert {m for m in mods if m not in sys.stdlib_module_names and m != "__future__"} == {".errors"}
+    assert {m for m in mods if m not in sys.stdlib_module_names and m != "__future__"} == {"..errors"}
 
 
 NEEDS = {"name": Field(REQUIRED, "str", "the factor's run-spec key"), "low": Field(None, "real", "the range's bottom")}

@@ -10,9 +10,9 @@ import pytest
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
-from calib import simulate, spec
+from calib.model import simulate, spec
 from calib.errors import InputError
-from calib.pack import Packing, make_packing
+from calib.model.pack import Packing, make_packing
 from calib.run import run_jobs
 from calib.stages.run import default_store
 

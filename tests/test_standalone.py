@@ -61,7 +61,8 @@ def test_python_m_calib_data_prints_the_path(tmp_path):
 
 def test_campaign_paths_resolve_inside_the_repository(tmp_path, monkeypatch):
     """The campaigns' measured tables resolve relative to the campaign file, from any working folder."""
-    from calib import campaign, loop
+    from calib import loop
+    from calib.model import campaign
 
     monkeypatch.chdir(tmp_path)
     camp, cfg = loop.load(ROOT / "campaigns" / "loop_paper.toml")

@@ -6,9 +6,9 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from calib import simulate, spec
+from calib.model import simulate, spec
 from calib.errors import SpecError
-from calib.pack import make_packing
+from calib.model.pack import make_packing
 from calib.run import run_jobs
 from calib.stages.run import default_store
 

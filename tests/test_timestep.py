@@ -1,4 +1,4 @@
-"""calib's timestep rule (calib.physics.timestep) against direct computations and the real engine.
+"""calib's timestep rule (calib.model.physics.timestep) against direct computations and the real engine.
 
 1. Mode masses: a shear spring at a sphere's surface moves and spins it (1/m_mode = 1/m1 + r1^2/I1 + ...), checked
    against the eigenvalues of the 6-dof sphere on a facet and the 12-dof sphere pair (numpy); bond shear and bond
@@ -21,7 +21,7 @@ import numpy as np
 import pytest
 
 from tests.decks import PREAMBLE
-from calib import physics, simulate, spec
+from calib.model import physics, simulate, spec
 from calib.errors import SpecError
 from calib.run import run_jobs
 from calib.stages.run import load_with_overrides

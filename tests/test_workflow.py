@@ -65,7 +65,7 @@ def test_ccd_on_the_papers_table(tmp_path):
 
 def test_ccd_alpha_out_from_the_campaign(tmp_path):
     """[ccd].alpha_out sets elimination's alpha when --alpha-out is not given; --alpha-out wins."""
-    from calib.campaign import load
+    from calib.model.campaign import load
     from calib.stages import workflow
 
     spec = tmp_path / "c.toml"
@@ -170,7 +170,7 @@ def test_steepest_direction_from_screening(tmp_path, monkeypatch):
         "direction = { pb_ten = 1.0, ball_facet_kn = 0.2 }\n", "")
     spec = tmp_path / "c.toml"
     spec.write_text(text.replace('measured = "campaigns/tiny_measured.csv"', f'measured = "{TINY.parent}/tiny_measured.csv"'))
-    from calib.campaign import load
+    from calib.model.campaign import load
 
     camp = load(spec)
     workflow.single_factor(camp, tmp_path)

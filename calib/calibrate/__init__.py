@@ -4,7 +4,7 @@ The workflow of the paper (screening -> steepest ascent -> CCD -> verification) 
 ``calibrate`` spends them where they help: in coded units (``Factor``'s coded <-> actual map, so log factors are
 searched in log space), it
 
-1. runs a space-filling start (a Latin hypercube seeded through ``calib.seeds.rng``);
+1. runs a space-filling start (a Latin hypercube seeded through ``calib.model.seeds.rng``);
 2. fits a Gaussian process (scikit-learn, Matern 5/2 + WhiteKernel so seed noise is modelled, ``normalize_y``) to
    log F_max;
 3. picks the next ``batch`` points at once by maximising the probability that the seed-averaged F_max lies within

@@ -139,7 +139,7 @@ class CalibrationResult:
 def write_outputs(res: CalibrationResult, camp, out: Path | str) -> Path:
     """OUT/calibrate/: calibrate.json, calibrate.csv, calibrate.png, manifest.json."""
     from ..io import write_csv_atomic, write_json
-    from ..manifest import base_manifest
+    from ..model.manifest import base_manifest
     from ..plots import pyplot, save
 
     d = Path(out) / STAGE

@@ -13,7 +13,7 @@ import numpy as np
 import pandas as pd
 
 from ..design.factors import Factor, coded_to_actual
-from ..seeds import rng as seeded_rng
+from ..model.seeds import rng as seeded_rng
 from . import acquisition as acq
 from .base import RESPONSE, STOP_BUDGET, STOP_MET, CalibrationInputError, Simulate, coded_row, fmt, point_key
 from .consistent import consistent_set

@@ -8,7 +8,7 @@ from typing import Sequence
 import numpy as np
 from scipy.stats import qmc
 
-from ..seeds import replicate_seed
+from ..model.seeds import replicate_seed
 
 
 def _qmc_engine(cls, d: int, gen: np.random.Generator, **kw):

@@ -82,7 +82,7 @@ def resolve_factors(camp, factors) -> tuple[Factor, ...]:
 
 def parse_factor(text: str, camp=None) -> Factor | str:
     """``NAME`` (a campaign factor) or ``NAME:LOW:HIGH[:log|linear]`` (a model parameter with a range)."""
-    from .. import spec as specmod
+    from ..model import spec as specmod
 
     parts = text.split(":")
     name = parts[0].strip()
@@ -116,7 +116,7 @@ def _check_engine_factors(camp, facs: Sequence[Factor], simulate: Simulate | Non
         return
     if camp is None:
         raise CalibrationInputError("calibrate: give a campaign (or a simulate function)")
-    from .. import spec as specmod
+    from ..model import spec as specmod
 
     for f in facs:
         if f.name not in specmod.FLAT:

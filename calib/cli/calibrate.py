@@ -64,7 +64,7 @@ def calibrate(
     """Calibrate F_max to the target in a fraction of the runs (Gaussian process + batch acquisition), with the
     set of parameter values consistent with the target."""
     from ..calibrate import calibrate as run_calibration, parse_factor
-    from ..campaign import load
+    from ..model.campaign import load
 
     check_jobs(jobs)
     camp = load(spec)

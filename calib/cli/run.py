@@ -26,7 +26,7 @@ def run(spec: Path = SPEC, out: Path = typer.Option(..., "--out", help="output f
 
 def build_engine(force: bool = typer.Option(False, "--force")) -> None:
     """Compile calib-lmp (the LIGGGHTS driver with calib's parallel-bond model)."""
-    from .. import engine
+    from ..model import engine
 
     typer.echo(str(engine.build(force=force)))
 

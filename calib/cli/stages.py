@@ -17,7 +17,7 @@ DROP = typer.Option(False, "--drop-bad-rows",
 
 
 def _camp(spec: Optional[Path]):
-    from ..campaign import load
+    from ..model.campaign import load
 
     return load(spec) if spec is not None else None
 

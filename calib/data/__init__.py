@@ -15,7 +15,7 @@ The tables (calib/data/paper/):
 - ``table8_verification.csv``: measured vs simulated peak cutting force at 13/15/17 mm (the measured values are
   means; the 15 mm value is the mean of 30 specimens).
 
-calib/data/blocks/ holds the first block of every shipped straw, from which carved packings are cut (calib.block,
+calib/data/blocks/ holds the first block of every shipped straw, from which carved packings are cut (calib.model.block,
 docs/packing.md).
 """
 from __future__ import annotations

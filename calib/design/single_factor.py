@@ -16,7 +16,7 @@ import pandas as pd
 
 from calib.design.factors import Factor
 from calib.errors import SpecError, StatsError
-from calib.anova import one_way_anova
+from calib.design.anova import one_way_anova
 
 DEFAULT_SEEDS = (1, 2, 3)
 

@@ -54,7 +54,7 @@ def physical() -> list[str]:
 
 
 def spec_keys() -> dict[str, tuple[float, str, str]]:
-    """[effects] keys for calib.spec: key -> (default = off value, kind, description)."""
+    """[effects] keys for calib.model.spec: key -> (default = off value, kind, description)."""
     out = {}
     for eff in registry().values():
         for key, (off, lo, hi) in eff.parameters.items():

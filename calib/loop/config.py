@@ -10,7 +10,7 @@ from pathlib import Path
 from typing import Any, Mapping, Sequence
 
 from ..errors import SpecError
-from ..schema import Field, validate_table
+from ..model.schema import Field, validate_table
 from .measured import DEFAULT_RESOLUTION, FEATURES, MeasuredConfig
 from .residuals import CovariateMap
 
@@ -51,7 +51,7 @@ class LoopConfig:
     @classmethod
     def from_mapping(cls, data: Mapping[str, Any] | None, where: str = "[loop]") -> "LoopConfig":
         """The parsed ``[loop]`` table, validated; ``where`` starts every error message."""
-        from ..spec import FLAT
+        from ..model.spec import FLAT
 
         data = dict(data or {})
         kw = _measured_keys(data.pop("measured", {}), data.pop("resolution", {}), where)
@@ -197,7 +197,7 @@ def _check_power_keys(cfg: LoopConfig, where: str) -> None:
 
 def load(path: Path) -> tuple[Any, LoopConfig]:
     """A campaign TOML with a [loop] section -> (Campaign, LoopConfig), from one parse of the file."""
-    from .. import campaign as campmod, spec as specmod
+    from ..model import campaign as campmod, spec as specmod
 
     path = Path(path)
     data = specmod.read_toml(path)

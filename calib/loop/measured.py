@@ -36,7 +36,7 @@ import numpy as np
 import pandas as pd
 
 from ..errors import InputError, SpecError
-from ..schema import Field, validate_table
+from ..model.schema import Field, validate_table
 
 FEATURES = ("f_max_N", "displacement_at_f_max_mm", "stiffness_N_mm", "energy_mJ")
 LABELS = {"f_max_N": "F_max (N)", "displacement_at_f_max_mm": "displacement at F_max (mm)",

@@ -55,8 +55,8 @@ def _standard_errors(table: pd.DataFrame, meas: Measured, feature: str, ybar, n)
 
 
 def _new_seeds(seeds: Sequence[int], used: set[int], k: int) -> list[int]:
-    """The next k replicate seeds (calib.seeds.replicate_seed) not yet used at a condition; ``used`` is updated."""
-    from ..seeds import replicate_seed
+    """The next k replicate seeds (calib.model.seeds.replicate_seed) not yet used at a condition; ``used`` is updated."""
+    from ..model.seeds import replicate_seed
 
     out: list[int]
     out, j = [], 0

@@ -50,7 +50,7 @@ class CovariateMap:
     def from_mapping(cls, data: Mapping[str, Any] | None, where: str = "[loop.covariates]") -> "CovariateMap":
         """``{covariate = "spec_key"}`` or ``{covariate = {key = "spec_key", factor = 1e-3}}``, added to the
         defaults; ``covariate = ""`` removes a default mapping."""
-        from ..spec import FLAT
+        from ..model.spec import FLAT
 
         out = dict(DEFAULT_MAP)
         for cov, val in (data or {}).items():

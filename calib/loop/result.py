@@ -300,7 +300,7 @@ def _clean(obj: Any) -> Any:
 def write_outputs(result: LoopResult, camp, out: Path) -> Path:
     """OUT/loop/: loop.json, manifest.json (with summary_lines), CSV tables and PNG figures."""
     from ..io import write_csv_atomic, write_json
-    from ..manifest import base_manifest as _base_manifest
+    from ..model.manifest import base_manifest as _base_manifest
 
     d = Path(out) / "loop"
     d.mkdir(parents=True, exist_ok=True)

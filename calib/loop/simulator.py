@@ -16,8 +16,8 @@ Simulate = Callable[[pd.DataFrame, str], pd.DataFrame]
 def engine_simulator(camp, out: Path, n_jobs: int = 0, store: Path | None = None, quiet: bool = True,
                      scheduler: str | None = None) -> Simulate:
     """simulate(rows, stage) on the engine: calib.run.rows.simulate_rows (content-addressed, cached), plus the
-    curve features of each run's force series (calib.simulate.force_table)."""
-    from ..simulate import force_table
+    curve features of each run's force series (calib.model.simulate.force_table)."""
+    from ..model.simulate import force_table
     from ..run.rows import simulate_rows
 
     def simulate(rows: pd.DataFrame, stage: str) -> pd.DataFrame:

@@ -29,7 +29,7 @@ from typing import Any, Callable, Iterator, Mapping, Sequence
 
 from calib.errors import CalibError
 from calib.run import local, store
-from calib.job import Job
+from calib.model.job import Job
 
 _CANCEL_POLL_S = 0.5
 

@@ -2,7 +2,7 @@
 
 Threads are enough: each only waits on its engine subprocess, which does the heavy work. Every engine
 starts in its own session (process group) so a timeout or Ctrl-C kills it and everything it spawned
-(mpirun ranks...), and nothing else; and it is SIGKILLed if calib dies, even by SIGKILL (calib.engine.start).
+(mpirun ranks...), and nothing else; and it is SIGKILLed if calib dies, even by SIGKILL (calib.model.engine.start).
 """
 
 from __future__ import annotations
@@ -22,10 +22,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Mapping, Sequence, cast
 
-from calib.engine import private_mpi_session, start
+from calib.model.engine import private_mpi_session, start
 from calib.errors import CalibError, EngineError
 from calib.run import store
-from calib.job import Job, load_parser
+from calib.model.job import Job, load_parser
 
 GRACE_S = 2.0
 """Seconds between SIGTERM and SIGKILL when stopping an engine (lets mpirun tidy up)."""

@@ -9,7 +9,7 @@ import sys
 from typing import TYPE_CHECKING, Any, Mapping, TextIO, cast
 
 from calib.run import store
-from calib.job import Job
+from calib.model.job import Job
 
 if TYPE_CHECKING:
     from rich.progress import Progress, TaskID

@@ -11,12 +11,12 @@ from typing import TYPE_CHECKING, Any, Mapping
 import numpy as np
 import pandas as pd
 
-from calib import simulate
-from calib.pack import cache_root, make_packings
+from calib.model import simulate
+from calib.model.pack import cache_root, make_packings
 from calib.run import engines_at_once, run_jobs, write_results
 
 if TYPE_CHECKING:
-    from calib.campaign import Campaign
+    from calib.model.campaign import Campaign
 
 RESPONSE = "f_max_N"
 GEOMETRY_KEYS = ("diameter_mm", "length_mm", "particle_diameter_mm", "size_spread", "seed", "pack_method", "gap")

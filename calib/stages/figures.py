@@ -72,7 +72,7 @@ def unit_of(name: str) -> str:
     for suf, unit in _UNIT_SUFFIX:
         if name.endswith(suf):
             return unit
-    from ..spec import FLAT, SCHEMA
+    from ..model.spec import FLAT, SCHEMA
 
     sec = FLAT.get(name)
     if sec is None:

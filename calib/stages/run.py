@@ -10,9 +10,9 @@ from typing import Any, Mapping, cast
 import numpy as np
 import pandas as pd
 
-from .. import engine, geometry, simulate, spec as specmod
+from ..model import engine, geometry, simulate, spec as specmod
 from ..errors import EngineError
-from ..pack import read_dump
+from ..model.pack import read_dump
 from ..run import run_jobs, with_engine
 from ..run.rows import default_store
 
@@ -73,7 +73,7 @@ def write_vtk(run_dir: Path, out: Path) -> None:
         meshio.write(out / "vtk" / "bonds.vtu", meshio.Mesh(xyz, [("line", cells)],
                      cell_data={"broken": [np.array([int(b) for _, _, b in pairs])]}))
     meta = json.loads((run_dir / "params.json").read_text())
-    from ..geometry import load_stl
+    from ..model.geometry import load_stl
 
     blade = load_stl(run_dir / "blade.stl", units="m")
     series = pd.read_csv(run_dir / "series.csv")
@@ -87,7 +87,7 @@ def write_vtk(run_dir: Path, out: Path) -> None:
 def load_model(path: Path) -> specmod.RunSpec:
     """The model of a run spec, or of a campaign file (its model sections; the campaign's own are validated and
     otherwise unused: [campaign], [[factor]], the stage tables, [loop])."""
-    from .. import campaign
+    from ..model import campaign
 
     if campaign.is_campaign(specmod.read_toml(path)):
         return campaign.load(path).model

@@ -3,8 +3,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from .. import simulate, spec
-from ..pack import make_packing
+from ..model import simulate, spec
+from ..model.pack import make_packing
 
 TINY = Path(__file__).resolve().parents[2] / "campaigns" / "tiny.toml"
 

@@ -7,7 +7,7 @@ from typing import Sequence
 import numpy as np
 import pandas as pd
 
-from calib.anova import OneWayAnova, one_way_anova
+from calib.design.anova import OneWayAnova, one_way_anova
 from calib.stats.optimize import Optimum, Region, TargetContour, choose_point, resolve_region, target_contour
 from calib.stats.rsm import (RSMResult, adequacy, anova_table, fit_quadratic, fit_statistics, parse_term,
                              prediction_intervals, quadratic_terms, term_label)

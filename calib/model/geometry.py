@@ -5,7 +5,7 @@ the files with ``scale 0.001`` because LIGGGHTS runs in SI units.  A mesh that i
 not a closed, consistently outward-oriented surface makes LIGGGHTS contact
 detection silently wrong, so every file is checked before it is used.
 
-Regenerate the shipped blade files with ``python -m calib.geometry blades/``.
+Regenerate the shipped blade files with ``python -m calib.model.geometry blades/``.
 """
 
 from __future__ import annotations
@@ -359,9 +359,9 @@ def write_default_geometry(directory: str | os.PathLike) -> list[Path]:
 
 
 def _main(argv: list[str]) -> int:
-    """``python -m calib.geometry DIR``: regenerate the shipped blade files in DIR."""
+    """``python -m calib.model.geometry DIR``: regenerate the shipped blade files in DIR."""
     if len(argv) != 1 or argv[0] in ("-h", "--help"):
-        print("usage: python -m calib.geometry DIR   (writes the default blade STLs into DIR)", file=sys.stderr)
+        print("usage: python -m calib.model.geometry DIR   (writes the default blade STLs into DIR)", file=sys.stderr)
         return 2
     for path in write_default_geometry(argv[0]):
         info = mesh_info(load_stl(path), str(path))

@@ -14,11 +14,11 @@ from pathlib import Path
 from types import MappingProxyType
 from typing import Any, Mapping
 
-from .errors import SpecError
+from ..errors import SpecError
 from .schema import Field, validate_table
 
-# section -> key -> Field(default, kind, description), checked by calib.schema.validate_table. kind: "pos" (>0 float),
-# "nonneg", "frac" (0..1), "int+", "str", "bool", "ratio" (critical damping ratio >= 0), "real" (calib.schema.KINDS).
+# section -> key -> Field(default, kind, description), checked by calib.model.schema.validate_table. kind: "pos" (>0 float),
+# "nonneg", "frac" (0..1), "int+", "str", "bool", "ratio" (critical damping ratio >= 0), "real" (calib.model.schema.KINDS).
 SCHEMA: dict[str, dict[str, Field]] = {
     "straw": {
         "diameter_mm": Field(15.0, "pos", "straw diameter d"),
@@ -117,7 +117,7 @@ SCHEMA: dict[str, dict[str, Field]] = {
 }
 
 def _effects_schema() -> dict[str, Field]:
-    from .effects import spec_keys
+    from ..effects import spec_keys
 
     return {key: Field(*f) for key, f in spec_keys().items()}
 
@@ -167,7 +167,7 @@ class RunSpec:
         p = Path(self.params["stl"])
         if p.is_absolute():
             return p
-        for root in (self.base_dir, Path.cwd(), Path(__file__).resolve().parents[1]):
+        for root in (self.base_dir, Path.cwd(), Path(__file__).resolve().parents[2]):
             if (root / p).exists():
                 return root / p
         return self.base_dir / p
@@ -243,7 +243,7 @@ def validate_consistency(spec: RunSpec, where: str = "", explicit: set[str] | No
         raise SpecError(f"{where}[blade].units must be 'mm' or 'm', got {p['units']!r}")
     if p["size_spread"] > 0.3:
         raise SpecError(f"{where}[straw].size_spread must be <= 0.3 (a narrow size range), got {p['size_spread']}")
-    from .effects import combine
+    from ..effects import combine
 
     try:
         combine(p)  # an effect's own consistency rules (e.g. one rind thickness), refused on load

@@ -19,9 +19,9 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any, Callable, Iterator, Sequence
 
-from .errors import EngineError
+from ..errors import EngineError
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 SOURCE = ROOT / "engine" / "calib_lmp.cpp"
 BUILD_DIR = ROOT / "engine" / "build"
 MPI_INC = "/usr/lib/x86_64-linux-gnu/openmpi/include"
@@ -215,10 +215,10 @@ def engine_id(exe: Path | None = None) -> str:
 
 def versions(exe: Path | None = None) -> dict[str, str]:
     """Versions for manifests; `exe` is the binary a run used (default: the current build)."""
-    from . import __version__
+    from .. import __version__
 
     return {"calib": __version__, "liggghts": liggghts_version(), "calib_lmp": engine_id(exe)}
 
 
-if __name__ == "__main__":  # python -m calib.engine  -> build
+if __name__ == "__main__":  # python -m calib.model.engine  -> build
     print(build())

@@ -10,7 +10,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from . import deck, engine
-from .errors import SpecError
+from ..errors import SpecError
 
 if TYPE_CHECKING:
     from .campaign import Campaign

@@ -48,7 +48,7 @@ from scipy.optimize import minimize
 from scipy.spatial import cKDTree
 
 from . import seeds
-from .errors import EngineError
+from ..errors import EngineError
 
 log = logging.getLogger(__name__)
 
@@ -99,7 +99,7 @@ class BlockGeometry:
         return folder.name if folder else self.computed_key()
 
 
-SHIPPED_DIR = Path(__file__).resolve().parent / "data" / "blocks"
+SHIPPED_DIR = Path(__file__).resolve().parents[1] / "data" / "blocks"
 
 
 def _recipe_text(recipe: Mapping[str, Any]) -> str:

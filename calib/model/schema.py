@@ -14,7 +14,7 @@ import math
 from collections.abc import Callable, Iterable, Mapping
 from typing import Any, NamedTuple, cast
 
-from .errors import SpecError
+from ..errors import SpecError
 
 
 class _Required:

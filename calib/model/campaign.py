@@ -16,11 +16,11 @@ from pathlib import Path
 from typing import Any, Mapping
 
 from . import spec as specmod
-from .design.factors import Factor
-from .errors import SpecError
+from ..design.factors import Factor
+from ..errors import SpecError
 from .schema import REQUIRED, Field, validate_table
 
-# section -> key -> Field(default, kind, description), checked by calib.schema.validate_table ("number": kept as
+# section -> key -> Field(default, kind, description), checked by calib.model.schema.validate_table ("number": kept as
 # written, an integer stays one; "list"/"table": their items are checked below or by the stage)
 STAGE_SCHEMA: dict[str, dict[str, Field]] = {
     "campaign": {
@@ -104,7 +104,7 @@ class Campaign:
         p = Path(path)
         if p.is_absolute():
             return p
-        for root in (Path.cwd(), self.path.resolve().parent, Path(__file__).resolve().parents[1]):
+        for root in (Path.cwd(), self.path.resolve().parent, Path(__file__).resolve().parents[2]):
             if (root / p).exists():
                 return root / p
         return p

@@ -24,7 +24,7 @@ from typing import Any, Callable, Mapping
 
 import numpy as np
 
-from .errors import SpecError
+from ..errors import SpecError
 
 # The particles with the most springs in snapshots of the shipped models' cuts (docs/physics.md): (facet springs,
 # ball-ball contacts, bonds). On the blade's edge LIGGGHTS counts the contact once per face: two facet springs.

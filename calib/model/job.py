@@ -22,9 +22,12 @@ KEY_SCHEMA = "calib.run.job/1"
 never mistaken for new ones."""
 
 ENGINE = "calib-lmp"
-"""argv[0] and engine_id of a job for calib's own engine build, rendered without the engine (calib.simulate.build_job):
+"""argv[0] and engine_id of a job for calib's own engine build, rendered without the engine (calib.model.simulate.build_job):
 the runner puts the build's path and id in when the job runs (`Job.with_engine`, calib.run.run_jobs), so the key is the
 key of the job with the build in it."""
+
+MODEL = "calib.model."
+"""Package of calib's model modules; their parsers are keyed by their path before this package (`_parser_key`)."""
 
 RESERVED_FILES = frozenset({"log.txt", "summary.json", "failed.json", ".calib-owner.json"})
 """Names the runner writes itself in a run folder; a job may not supply them."""
@@ -87,10 +90,16 @@ def job_key(files: Mapping[str, str], args: tuple[str, ...], engine_id: str, see
         "args": list(args),
         "engine_id": engine_id,
         "seed": int(seed),
-        "parser": parser,
+        "parser": _parser_key(parser),
     }
     blob = json.dumps(payload, sort_keys=True, separators=(",", ":"), ensure_ascii=False)
     return hashlib.sha256(blob.encode("utf-8")).hexdigest()
+
+
+def _parser_key(parser: str) -> str:
+    """The parser as keys name it: a parser of calib's model by the module path it had before calib/model/ held
+    the model (calib.model.simulate:parse_run as calib.simulate:parse_run), so runs stored then are still found."""
+    return "calib." + parser.removeprefix(MODEL) if parser.startswith(MODEL) else parser
 
 
 def _validate(job: Job) -> None:

@@ -1,7 +1,7 @@
 """Straw packings: a dense random packing of spheres filling the straw cylinder, one per (geometry, dp, seed).
 
 Two methods ([straw].pack_method):
-- "carve" (default, calib.block): each specimen is carved out of a dense periodic block that is computed once per
+- "carve" (default, calib.model.block): each specimen is carved out of a dense periodic block that is computed once per
   particle size class and cached; a new seed costs a carve (milliseconds), not a packing.
 - "grow-settle" (templates/pack.in.j2, LIGGGHTS): insert N spheres at 1/1.5 of their size in a closed cylinder of
   height H, grow them to size (frictionless, damped), release the top and settle under gravity, keep the slab of
@@ -30,7 +30,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from . import block, deck, engine, seeds
-from .errors import EngineError
+from ..errors import EngineError
 from .geometry import box, write_stl
 
 TARGET_FRACTION = 0.60
@@ -183,7 +183,7 @@ def make_packing(p: Mapping[str, Any], cache: Path | None = None) -> Packing:
 
 def carved_packing(p: Mapping[str, Any], cache: Path | None = None) -> Packing:
     """Specimen `seed` of the whole straw (length_mm; a section is cropped from it as from any packing), carved out
-    of its cached block (calib.block); the facts of the carve are measured here (milliseconds)."""
+    of its cached block (calib.model.block); the facts of the carve are measured here (milliseconds)."""
     length_mm = float(p["length_mm"])
     g = block.BlockGeometry.of(p)
     bx, brad, binfo, folder = block.load_block(g, cache or cache_root())
@@ -273,7 +273,7 @@ def grow_settle_packing(p: Mapping[str, Any], cache: Path | None = None) -> Pack
         xyz, radius, vel = xyz[order], radius[order], vel[order]
         info = measure(xyz, radius, vel, {**p, "density": PACK_DENSITY})
         info.update({"seed": p["seed"], "inserted": params["n"], "pack_wall_s": round(time.time() - t0, 2),
-                     "key": key, "method": "grow-settle-trim (calib.pack)"})
+                     "key": key, "method": "grow-settle-trim (calib.model.pack)"})
         if info["solid_fraction"] < MIN_SOLID_FRACTION:
             raise EngineError(f"packing reached solid fraction {info['solid_fraction']:.3f} < "
                               f"{MIN_SOLID_FRACTION}: straw too thin for dp? ([straw] diameter_mm / "

@@ -23,12 +23,13 @@ from typing import Any, Mapping
 import numpy as np
 import pandas as pd
 
-from . import deck, effects, geometry, physics, plots, spec as specmod
-from .errors import EngineError, InputError
+from .. import effects, plots
+from . import deck, geometry, physics, spec as specmod
+from ..errors import EngineError, InputError
 from .pack import Packing, make_packing
 from .job import ENGINE, Job
 
-PARSER = "calib.simulate:parse_run"
+PARSER = "calib.model.simulate:parse_run"
 LOST_TOLERANCE = 0.01  # fragments thrown out of the box by the cut; more than 1 % of the straw is a failed run
 
 
@@ -179,7 +180,7 @@ def sim_box(p: Mapping[str, Any], blade_info: Mapping[str, Any],
 def build_job(spec: specmod.RunSpec, stage: str = "run", label: Mapping[str, Any] | None = None,
               packing: Packing | None = None) -> Job:
     """Everything one engine run needs, as a content-addressed Job (packing computed or reused first). Pure of the
-    engine: the job names calib's engine build (`calib.job.ENGINE`), found when it runs (`Job.with_engine`)."""
+    engine: the job names calib's engine build (`calib.model.job.ENGINE`), found when it runs (`Job.with_engine`)."""
     p = dict(spec.params)
     physics.timestep(stiffest_bond_params(p))  # refuse an unstable dt before any work
     packing = crop_packing(packing or make_packing(p), p)
@@ -281,7 +282,7 @@ def parse_run(run_dir: Path) -> dict[str, Any]:
 
 def write_products(run_dir: Path, out: Path, summary: Mapping[str, Any]) -> None:
     """The user-facing files of `calib run` in OUT: decks, log, force.csv, breaks.csv, force.png, summary.json."""
-    from .io import atomic_write_text, write_csv_atomic
+    from ..io import atomic_write_text, write_csv_atomic
 
     out.mkdir(parents=True, exist_ok=True)
     meta = json.loads((run_dir / "params.json").read_text())
