@@ -81,7 +81,7 @@ bench-diameter: setup
 		--out $(OUT)/bench-diameter
 
 bench-runner: setup
-	$(VENV)/python bench/bench_runner.py --jobs 2 --n 8 --factory calib.stages.tiny_jobs:make
+	$(VENV)/python bench/bench_runner.py --jobs 2 --n 8 --factory bench.runner_jobs:tiny
 
 quasi-static: setup
 	$(VENV)/python bench/quasi_static.py --spec campaigns/zheng2021.toml

@@ -1,14 +1,15 @@
 """Runner overhead benchmark: how much of the campaign's wall time the engines actually run.
 
     python bench/bench_runner.py --jobs 2 --n 8
-    python bench/bench_runner.py --jobs 4 --factory mypkg.tiny:jobs   # real tiny LIGGGHTS runs
+    python bench/bench_runner.py --jobs 2 --factory bench.runner_jobs:tiny   # real tiny LIGGGHTS runs
     python bench/bench_runner.py --scheduler tcp://head:8786 --jobs 8 # on a dask cluster
 
 efficiency = sum(engine wall of every run, as timed by the runner around the subprocess)
              / (jobs x campaign wall)
 where ``jobs`` is the number of engine slots (--jobs). 1.0 means the slots were never idle.
 A factory is ``module:function`` called as ``function(n, workdir)`` and returning a list of
-calib.run.Job; every run happens in a fresh temp root, so nothing is reused.
+calib.run.Job (bench/runner_jobs.py has the default stand-in runs and the tiny straw's); every run happens in a
+fresh temp root, so nothing is reused.
 """
 
 from __future__ import annotations
@@ -26,14 +27,8 @@ if str(REPO) not in sys.path:
 
 import pandas  # noqa: E402,F401  (imported up front: a one-off import is not runner overhead)
 
+from bench.runner_jobs import sleepers  # noqa: E402
 from calib.run import Job, run_jobs  # noqa: E402
-
-
-def fake_jobs(n: int, workdir: Path, sleep_s: float = 1.0) -> list[Job]:
-    """Default factory: ``n`` fake-engine runs that each sleep ``sleep_s`` (distinct keys)."""
-    from tests.fake_engine import make_job
-
-    return [make_job(f"bench{i}", sleep=sleep_s) for i in range(n)]
 
 
 def load_factory(spec: str):
@@ -59,7 +54,7 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--jobs", type=int, default=2, help="engine slots (n_jobs, or dask worker threads)")
     ap.add_argument("--n", type=int, default=None, help="number of runs (default 4 x jobs)")
-    ap.add_argument("--sleep", type=float, default=1.0, help="seconds each fake run sleeps")
+    ap.add_argument("--sleep", type=float, default=1.0, help="seconds each stand-in run sleeps")
     ap.add_argument("--factory", default=None, help="module:function(n, workdir) -> list[Job]")
     ap.add_argument("--scheduler", default=None, help="dask scheduler address (default: local pool)")
     ap.add_argument("--progress", action="store_true", help="show the progress bar")
@@ -69,7 +64,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.factory:
             jobs = list(load_factory(args.factory)(n, Path(work)))
         else:
-            jobs = fake_jobs(n, Path(work), args.sleep)
+            jobs = sleepers(n, Path(work), args.sleep)
         res = measure(jobs, args.jobs, args.scheduler, quiet=not args.progress)
     print(f"runs={res['runs']} slots={res['slots']} campaign_wall={res['campaign_wall_s']:.2f}s "
           f"engine_wall_sum={res['engine_wall_s']:.2f}s counts={res['counts']}")
