@@ -46,10 +46,12 @@ import pandas as pd  # noqa: E402
 
 from calib.calibrate import (EngineSimulator, calibrate, call_simulate as _call_simulate,  # noqa: E402
                              parse_factor, resolve_factors)
+from calib.calibrate.settings import build  # noqa: E402
 from calib.model.campaign import load  # noqa: E402
 from calib.design.factors import coded_to_actual  # noqa: E402
 from calib.errors import CalibError  # noqa: E402
 from calib.model.seeds import rng  # noqa: E402
+from calib.run.execution import Execution  # noqa: E402
 
 DEFAULT_SPEC = REPO / "campaigns" / "tiny_campaign.toml"
 PAPER_STAGES = ("single_factor", "steepest", "ccd", "ccd_verify")
@@ -92,7 +94,7 @@ def patched_workflow(simulate):
 
     real = workflow.simulate_rows
 
-    def fake(camp, rows, stage, out, fixed, n_jobs, store, quiet, scheduler=None):
+    def fake(camp, rows, stage, out, fixed, execution):
         t = simulate(rows.assign(**{k: v for k, v in fixed.items() if k not in rows.columns}))
         for col, val in (("reason", ""), ("cut_complete", True), ("wall_s", 0.0), ("run_dir", "")):
             t[col] = val
@@ -108,6 +110,11 @@ def patched_workflow(simulate):
 
 
 # ------------------------------------------------------------------ (a) calib calibrate
+def execution(args) -> Execution:
+    """The engine runs' execution: --jobs engines at once, --store, no progress bar."""
+    return Execution(jobs=args.jobs, store=args.store, quiet=True)
+
+
 def first_within(f: np.ndarray, target: float, tol: float):
     hit = np.flatnonzero(np.abs(np.asarray(f, float) - target) <= tol * target)
     return int(hit[0]) + 1 if len(hit) else None
@@ -115,8 +122,8 @@ def first_within(f: np.ndarray, target: float, tol: float):
 
 def method_calib(camp, facs, args, out: Path, simulate) -> dict:
     t0 = time.time()
-    res = calibrate(camp, out, factors=facs, target=args.target, tol=args.tol, budget=args.budget, batch=args.jobs,
-                    n_jobs=args.jobs, store=args.store, quiet=True, simulate=simulate, one_packing=args.one_packing)
+    res = calibrate(build(camp, out, factors=facs, target=args.target, tol=args.tol, budget=args.budget,
+                          batch=args.jobs, execution=execution(args), simulate=simulate, one_packing=args.one_packing))
     f = res.runs["f_max_N"].to_numpy(float)
     return {"method": "calib calibrate", "runs": res.runs_used, "first_within": first_within(f, args.target, args.tol),
             "error": res.final_error, "stopped": res.stopped_because, "wall_s": time.time() - t0,
@@ -133,10 +140,9 @@ def method_paper(camp, facs, args, out: Path) -> dict:
     camp2 = dataclasses.replace(camp, factors=tuple(facs))
     stopped, note = "verification done", ""
     try:
-        workflow.single_factor(camp2, out, n_jobs=args.jobs, store=args.store, quiet=True)
-        workflow.steepest(camp2, out, target=args.target, n_jobs=args.jobs, store=args.store, quiet=True)
-        res = workflow.ccd(camp2, out, optimize=True, target=args.target, n_jobs=args.jobs, store=args.store,
-                           quiet=True)
+        workflow.single_factor(camp2, out, execution=execution(args))
+        workflow.steepest(camp2, out, target=args.target, execution=execution(args))
+        res = workflow.ccd(camp2, out, optimize=True, target=args.target, execution=execution(args))
         opt, info = res.opt, res.info
     except CalibError as exc:
         stopped, note, info = "stopped early", f"{type(exc).__name__}: {exc}", {}
@@ -261,7 +267,7 @@ def check(camp, answer: dict | None, args, out: Path, simulate) -> tuple[float |
     rows = pd.DataFrame([{**answer, "seed": s} for s in seeds])
     out.mkdir(parents=True, exist_ok=True)
     if isinstance(simulate, EngineSimulator):
-        simulate = EngineSimulator(camp, out, n_jobs=args.jobs, store=args.store, quiet=True)
+        simulate = EngineSimulator(camp, out, execution(args))
     f, status, _ = _call_simulate(simulate, rows)
     ok = np.asarray(f, float)[np.isfinite(f)]
     if not len(ok):
@@ -332,7 +338,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.response == "analytic":
             sim = analytic_response(camp, facs)
         else:
-            sim = EngineSimulator(camp, d, n_jobs=args.jobs, store=args.store, quiet=True)
+            sim = EngineSimulator(camp, d, execution(args))
         try:
             if m == "calib":
                 r = method_calib(camp, facs, args, d, sim)

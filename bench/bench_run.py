@@ -39,7 +39,8 @@ from bench.quasi_static import mean_ci  # noqa: E402
 from calib.model import simulate, spec  # noqa: E402
 from calib.io import write_csv_atomic, write_json  # noqa: E402
 from calib.run import run_jobs  # noqa: E402
-from calib.stages.run import default_store, load_with_overrides  # noqa: E402
+from calib.run.execution import default_store  # noqa: E402
+from calib.stages.run import load_with_overrides  # noqa: E402
 
 
 def cases(s: spec.RunSpec, new: dict, seeds: list[int], diameters: list[float]) -> list[tuple[str, float, int, dict]]:

@@ -36,6 +36,7 @@ import pandas as pd  # noqa: E402
 
 from bench_calibrate import method_grainlearning, point_eps  # noqa: E402
 from calib.calibrate import RESPONSE, Surrogate, calibrate  # noqa: E402
+from calib.calibrate.settings import build  # noqa: E402
 from calib.model.campaign import load  # noqa: E402
 from calib.design.factors import Factor, actual_to_coded, coded_to_actual  # noqa: E402
 from calib.errors import CalibError  # noqa: E402
@@ -146,8 +147,8 @@ def main(argv: list[str] | None = None) -> int:
           f"{100 * emu.rough:.1f} % per point; {len(boxes)} boxes of coded half-width {args.width}", flush=True)
     rows = []
     for k, (c, sub) in enumerate(boxes, start=1):
-        res = calibrate(None, None, factors=sub, target=args.target, tol=args.tol, budget=args.budget,
-                        batch=args.jobs, simulate=emu, seeds=[seed], quiet=True, one_packing=True, design_seed=k)
+        res = calibrate(build(None, None, factors=sub, target=args.target, tol=args.tol, budget=args.budget,
+                              batch=args.jobs, simulate=emu, seeds=[seed], one_packing=True, design_seed=k))
         gl = method_grainlearning(camp, list(sub), args, Path("/nonexistent"), emu)
         f_ans = float(emu(pd.DataFrame([res.chosen_actual]).assign(seed=seed))[RESPONSE][0])
         row = {"box": k, **{f"{n}_centre_coded": float(ci) for n, ci in zip(names, c)},

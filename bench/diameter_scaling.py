@@ -26,7 +26,8 @@ if str(REPO) not in sys.path:
 from calib.model import simulate, spec  # noqa: E402
 from calib.io import write_csv_atomic  # noqa: E402
 from calib.run import run_jobs  # noqa: E402
-from calib.stages.run import default_store, load_model  # noqa: E402
+from calib.run.execution import default_store  # noqa: E402
+from calib.stages.run import load_model  # noqa: E402
 
 
 def exponent(d: np.ndarray, f: np.ndarray) -> tuple[float, float, float]:

@@ -28,7 +28,8 @@ if str(REPO) not in sys.path:
 from calib.model import simulate  # noqa: E402
 from calib.io import write_csv_atomic, write_json  # noqa: E402
 from calib.run import run_jobs  # noqa: E402
-from calib.stages.run import default_store, load_with_overrides  # noqa: E402
+from calib.run.execution import default_store  # noqa: E402
+from calib.stages.run import load_with_overrides  # noqa: E402
 
 CRITERION = 0.03
 

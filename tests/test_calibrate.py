@@ -9,11 +9,13 @@ import typer
 from typer.testing import CliRunner
 
 from calib.calibrate import CalibrationInputError, calibrate, parse_factor
+from calib.calibrate.settings import build
 from calib.model.campaign import load
 from calib.cli.calibrate import register
 from calib.design.factors import Factor
 from calib.errors import CalibError
 from calib.model.seeds import rng
+from calib.run.execution import Execution
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY = ROOT / "campaigns" / "tiny_campaign.toml"
@@ -52,8 +54,8 @@ def truth_contour(target=100.0):
 def met(tmp_path_factory):
     sim = Analytic()
     out = tmp_path_factory.mktemp("cal")
-    res = calibrate(None, out, factors=FACTORS, target=100.0, budget=30, batch=2, simulate=sim, seeds=[1, 2, 3],
-                    quiet=True)
+    res = calibrate(build(None, out, factors=FACTORS, target=100.0, budget=30, batch=2, simulate=sim,
+                          seeds=[1, 2, 3]))
     return res, sim, out
 
 
@@ -94,8 +96,7 @@ def test_outputs(met):
 
 def test_batches_keep_every_core_busy():
     sim = Analytic()
-    res = calibrate(None, None, factors=FACTORS, target=1e4, budget=15, batch=4, n_init=4, simulate=sim,
-                    quiet=True)
+    res = calibrate(build(None, None, factors=FACTORS, target=1e4, budget=15, batch=4, n_init=4, simulate=sim))
     assert sim.calls == [4, 4, 4, 3]  # start, full batches, the last cut to the budget
     sizes = res.runs.groupby("batch").size().tolist()
     assert sizes == sim.calls
@@ -106,7 +107,7 @@ def test_batches_keep_every_core_busy():
 
 def test_unreachable_target_spends_the_budget():
     sim = Analytic()
-    res = calibrate(None, None, factors=FACTORS, target=1e4, budget=12, batch=2, simulate=sim, quiet=True)
+    res = calibrate(build(None, None, factors=FACTORS, target=1e4, budget=12, batch=2, simulate=sim))
     assert res.stopped_because == "budget spent"
     assert res.runs_used == 12 == sum(sim.calls)
     assert res.consistent["n_consistent"] == 0
@@ -118,15 +119,15 @@ def test_failed_runs_are_counted_and_left_out():
     def flaky(rows):
         return [np.nan if r.kn > 5e4 else truth(r.kn, r.ks) for r in rows.itertuples()]
 
-    res = calibrate(None, None, factors=FACTORS, target=100.0, budget=20, batch=2, n_init=8, simulate=flaky,
-                    quiet=True)
+    res = calibrate(build(None, None, factors=FACTORS, target=100.0, budget=20, batch=2, n_init=8,
+                          simulate=flaky))
     failed = res.runs[res.runs["status"] == "failed"]
     assert len(failed) >= 1 and res.final_error <= res.tol
 
 
 def test_log_factor_searched_in_log_space():
-    res = calibrate(None, None, factors=[Factor("a", 1.0, 100.0)], target=50.0, budget=20, batch=3,
-                    simulate=lambda rows: 50 * (rows["a"] / 10.0) ** 1.5, quiet=True)
+    res = calibrate(build(None, None, factors=[Factor("a", 1.0, 100.0)], target=50.0, budget=20, batch=3,
+                          simulate=lambda rows: 50 * (rows["a"] / 10.0) ** 1.5))
     assert res.stopped_because == "target met"
     assert res.chosen_actual["a"] == pytest.approx(10.0, rel=0.03)
     assert res.runs["a_coded"].between(-1, 1).all()
@@ -145,7 +146,7 @@ def test_log_factor_searched_in_log_space():
 def test_bad_input_raises_one_line(kw, words):
     camp = load(TINY)
     with pytest.raises(CalibrationInputError) as e:
-        calibrate(camp, None, simulate=Analytic(), quiet=True, **kw)
+        calibrate(build(camp, None, simulate=Analytic(), **kw))
     assert isinstance(e.value, CalibError) and words in str(e.value) and "\n" not in str(e.value)
 
 
@@ -206,11 +207,11 @@ def test_one_packing_on_the_engine_is_deterministic(tmp_path):
     """--one-packing rests on the engine being deterministic on one packing: the chosen run, computed again from
     scratch (a fresh store), gives the same F_max to the last digit, and every run used seed 1."""
     camp = load(TINY)
-    res = calibrate(camp, tmp_path / "a", budget=6, batch=2, n_init=4, n_jobs=2, store=tmp_path / "s1",
-                    quiet=True, one_packing=True)
+    res = calibrate(build(camp, tmp_path / "a", budget=6, batch=2, n_init=4, one_packing=True,
+                          execution=Execution(jobs=2, store=tmp_path / "s1", quiet=True)))
     assert set(res.runs["seed"]) == {camp.seeds[0]} and res.simulated_n == 1
-    again = calibrate(camp, tmp_path / "b", budget=4, batch=2, n_init=4, n_jobs=2, store=tmp_path / "s2",
-                      quiet=True, one_packing=True)
+    again = calibrate(build(camp, tmp_path / "b", budget=4, batch=2, n_init=4, one_packing=True,
+                            execution=Execution(jobs=2, store=tmp_path / "s2", quiet=True)))
     first4 = res.runs.head(4)
     assert np.array_equal(first4["f_max_N"].to_numpy(), again.runs["f_max_N"].to_numpy())
     assert np.array_equal(first4[[f"{f.name}_coded" for f in res.factors]].to_numpy(),
@@ -218,11 +219,11 @@ def test_one_packing_on_the_engine_is_deterministic(tmp_path):
 
 
 def test_fresh_seeds_give_every_run_its_own_seed():
-    res = calibrate(None, None, factors=FACTORS, target=100.0, budget=10, batch=2, simulate=Analytic(), quiet=True,
-                    seeds=[1, 2], fresh_seeds=True)
+    res = calibrate(build(None, None, factors=FACTORS, target=100.0, budget=10, batch=2, simulate=Analytic(),
+                          seeds=[1, 2], fresh_seeds=True))
     assert res.runs["seed"].is_unique
-    cycled = calibrate(None, None, factors=FACTORS, target=1e4, budget=10, batch=2, simulate=Analytic(), quiet=True,
-                       seeds=[1, 2])
+    cycled = calibrate(build(None, None, factors=FACTORS, target=1e4, budget=10, batch=2, simulate=Analytic(),
+                             seeds=[1, 2]))
     assert set(cycled.runs.loc[cycled.runs["role"] != "replicate", "seed"]) <= {1, 2, 1001, 1002}
 
 
@@ -239,8 +240,8 @@ class LuckyAnalytic(Analytic):
 def test_a_lucky_run_alone_does_not_stop_it():
     """10 % seed scatter, 2 % tol: a single run within tol (here made so) does not make the seed-averaged response
     90 % sure in 16 runs, so the rule (P >= confidence AND a run within tol) must spend the budget."""
-    res = calibrate(None, None, factors=FACTORS, target=100.0, budget=16, batch=2,
-                    simulate=LuckyAnalytic(noise=0.10), quiet=True)
+    res = calibrate(build(None, None, factors=FACTORS, target=100.0, budget=16, batch=2,
+                          simulate=LuckyAnalytic(noise=0.10)))
     lucky = (res.runs["f_max_N"] - 100).abs() <= 2
     assert lucky.any()
     assert res.stopped_because == "budget spent" and res.runs_used == 16
@@ -253,8 +254,8 @@ def test_one_packing_runs_one_seed_never_replicates_and_stops_at_a_run_within_to
     seed, no point is run twice, and it stops at the first batch that holds a run within tol; that run is the
     answer, and its error is the run's own."""
     sim = Analytic(noise=0.05)
-    res = calibrate(None, None, factors=FACTORS, target=250.0, budget=30, batch=2, simulate=sim, seeds=[7, 8],
-                    quiet=True, one_packing=True)
+    res = calibrate(build(None, None, factors=FACTORS, target=250.0, budget=30, batch=2, simulate=sim,
+                          seeds=[7, 8], one_packing=True))
     t = res.runs
     assert set(t["seed"]) == {7}
     assert not t["role"].str.contains("replicate").any()
@@ -270,5 +271,5 @@ def test_one_packing_runs_one_seed_never_replicates_and_stops_at_a_run_within_to
 
 def test_one_packing_and_fresh_seeds_are_refused():
     with pytest.raises(CalibrationInputError, match="--one-packing"):
-        calibrate(None, None, factors=FACTORS, target=100.0, budget=10, simulate=Analytic(), quiet=True,
-                  fresh_seeds=True, one_packing=True)
+        calibrate(build(None, None, factors=FACTORS, target=100.0, budget=10, simulate=Analytic(),
+                        fresh_seeds=True, one_packing=True))

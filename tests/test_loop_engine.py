@@ -64,7 +64,7 @@ def _specimens(folder: Path, table: pd.DataFrame, stream: str) -> Path:
 
 @pytest.fixture(scope="module")
 def loops(tmp_path_factory):
-    from calib.stages.run import default_store
+    from calib.run.execution import Execution, default_store
     from calib.stages.workflow import simulate_rows
 
     tmp = tmp_path_factory.mktemp("loop_engine")
@@ -72,13 +72,14 @@ def loops(tmp_path_factory):
     camp, cfg = loop.load(SPEC)
     truth = pd.DataFrame([{"case": case, "moisture_pct": m, "moisture_strength_slope": slope, "seed": TRUTH_SEED}
                           for case, slope in (("effect", TRUTH_SLOPE), ("none", 0.0)) for m in MOISTURE])
-    runs = simulate_rows(camp, truth, "truth", tmp / "truth", {}, 2, store, True)
+    runs = simulate_rows(camp, truth, "truth", tmp / "truth", {}, Execution(jobs=2, store=store, quiet=True))
     assert (runs["status"] != "failed").all(), runs["reason"].tolist()
     data = {case: _specimens(tmp / f"measured_{case}", runs[runs["case"] == case], f"scatter-{case}")
             for case in ("effect", "none")}
     out = {}
     for case in ("effect", "none"):
-        res = loop.run_loop(camp, data[case], tmp / f"out_{case}", cfg, n_jobs=2, store=store, quiet=True)
+        res = loop.run_loop(camp, data[case], tmp / f"out_{case}", cfg,
+                            execution=Execution(jobs=2, store=store, quiet=True))
         out[case] = (res, json.loads((tmp / f"out_{case}" / "loop" / "loop.json").read_text()), tmp / f"out_{case}")
     out["truth_runs"] = len(truth)
     return out

@@ -70,9 +70,11 @@ def lab_twin(camp, name: str, folder: Path, store: Path) -> tuple[Path, int]:
             meta.append({"specimen": f"{name}-{ci + 1}-{j + 1}", "diameter_mm": d, "moisture_pct": 17.2,
                          "blade_speed_mm_min": 60.0, "variety": "tiny", col: x,
                          "scale": float(np.exp(CURVE_SCATTER * g.standard_normal()))})
+    from calib.run.execution import Execution
     from calib.stages.workflow import simulate_rows
 
-    runs = simulate_rows(camp, pd.DataFrame(rows), f"truth-{name}", folder / "truth", {}, 2, store, True)
+    runs = simulate_rows(camp, pd.DataFrame(rows), f"truth-{name}", folder / "truth", {},
+                         Execution(jobs=2, store=store, quiet=True))
     assert (runs["status"] != "failed").all(), runs["reason"].tolist()
     curves = {}
     for m, (_, r) in zip(meta, runs.iterrows()):
@@ -85,7 +87,7 @@ def lab_twin(camp, name: str, folder: Path, store: Path) -> tuple[Path, int]:
 @pytest.fixture(scope="module")
 def twin(tmp_path_factory):
     """twin(name) -> (LoopResult, loop.json, truth runs), each twin made and looped once per session."""
-    from calib.stages.run import default_store
+    from calib.run.execution import Execution, default_store
 
     store = Path(os.environ.get("CALIB_LOOP_TEST_STORE") or default_store())
     camp, cfg = loop.load(SPEC)
@@ -96,7 +98,7 @@ def twin(tmp_path_factory):
         if name not in done:
             tmp = tmp_path_factory.mktemp(f"twin_{name}")
             data, n_truth = lab_twin(camp, name, tmp, store)
-            res = loop.run_loop(camp, data, tmp / "out", cfg, n_jobs=2, store=store, quiet=True)
+            res = loop.run_loop(camp, data, tmp / "out", cfg, execution=Execution(jobs=2, store=store, quiet=True))
             done[name] = (res, json.loads((tmp / "out" / "loop" / "loop.json").read_text()), n_truth)
         return done[name]
 

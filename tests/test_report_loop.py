@@ -193,11 +193,12 @@ def test_a_figure_without_a_known_caption_gets_one(tmp_path):
 
 def test_the_calibration_is_a_document(tmp_path):
     from calib.calibrate import calibrate
+    from calib.calibrate.settings import build
 
     from .test_calibrate import FACTORS, Analytic
 
-    res = calibrate(None, tmp_path, factors=FACTORS, target=100.0, budget=14, batch=4, simulate=Analytic(),
-                    seeds=[1, 2], quiet=True)
+    res = calibrate(build(None, tmp_path, factors=FACTORS, target=100.0, budget=14, batch=4, simulate=Analytic(),
+                          seeds=[1, 2]))
     assert calib(["report", tmp_path]).code == 0
     doc = Doc((tmp_path / "report.html").read_text())
     d = doc.sections["calibrate"]["decision"]

@@ -481,6 +481,7 @@ def test_jobs_0_keeps_every_core_busy_for_the_cuts_and_the_packings(monkeypatch,
     from calib.model import campaign
     from calib.run import local
     from calib.run import rows as rowsmod
+    from calib.run.execution import Execution
 
     seen: dict[str, int] = {}
 
@@ -506,5 +507,6 @@ def test_jobs_0_keeps_every_core_busy_for_the_cuts_and_the_packings(monkeypatch,
     camp = campaign.load(REPO / "campaigns" / "tiny_campaign.toml")
     for jobs, want in ((0, 7), (3, 3)):
         with pytest.raises(Stop):
-            rowsmod.simulate_rows(camp, pd.DataFrame({"seed": [1, 2]}), "s", tmp_path, {}, jobs, tmp_path, True)
+            rowsmod.simulate_rows(camp, pd.DataFrame({"seed": [1, 2]}), "s", tmp_path, {},
+                                  Execution(jobs=jobs, store=tmp_path, quiet=True))
         assert seen.pop("packings") == want

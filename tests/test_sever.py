@@ -14,7 +14,7 @@ from calib.model import simulate, spec
 from calib.errors import InputError
 from calib.model.pack import Packing, make_packing
 from calib.run import run_jobs
-from calib.stages.run import default_store
+from calib.run.execution import default_store
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY = ROOT / "campaigns" / "tiny.toml"

@@ -154,7 +154,7 @@ def test_steepest_direction_from_screening(tmp_path, monkeypatch):
     """Without [steepest].direction the path climbs along the screening's first-order slopes, toward the target."""
     from calib.stages import workflow
 
-    def fake(camp, rows, stage, out, fixed, n_jobs, store, quiet, scheduler=None):
+    def fake(camp, rows, stage, out, fixed, execution):
         t = rows.reset_index(drop=True).copy()
         p = {**{f.name: f.base for f in camp.factors}, **fixed}
         kn = t["ball_facet_kn"] if "ball_facet_kn" in t else p["ball_facet_kn"]

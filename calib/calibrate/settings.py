@@ -1,6 +1,7 @@
 """The calibration's settings, built from the arguments and the campaign, and checked in one place."""
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -9,12 +10,14 @@ from typing import Any, Mapping, Sequence
 from ..design.factors import Factor
 from ..errors import SpecError
 from ..run import engines_at_once
+from ..run.execution import Execution
 from .base import CalibrationInputError, Simulate
 
 
 @dataclass(frozen=True)
 class Settings:
-    """Everything a calibration needs, checked: the factors, the target and stop rule, the budget, the seeds."""
+    """Everything a calibration needs, checked: the factors, the target and stop rule, the budget, the seeds, and
+    the execution of its engine runs (``execution.jobs`` resolved: the engines at once, the default batch)."""
 
     camp: Any
     out: Path | None
@@ -25,7 +28,6 @@ class Settings:
     budget: int
     batch: int
     n_init: int
-    jobs: int
     measured_sd: float | None
     seeds: tuple[int, ...]
     design_seed: int
@@ -33,10 +35,8 @@ class Settings:
     fresh_seeds: bool
     one_packing: bool
     simulate: Simulate | None
-    store: Path | None
-    quiet: bool
     fixed: Mapping[str, Any] | None
-    scheduler: str | None
+    execution: Execution
 
     @property
     def names(self) -> list[str]:
@@ -48,8 +48,7 @@ class Settings:
             return self.simulate
         from .simulator import EngineSimulator
 
-        return EngineSimulator(self.camp, self.out or Path("."), n_jobs=self.jobs, store=self.store,
-                               quiet=self.quiet, fixed=self.fixed, scheduler=self.scheduler)
+        return EngineSimulator(self.camp, self.out or Path("."), self.execution, self.fixed)
 
 
 def resolve_factors(camp, factors) -> tuple[Factor, ...]:
@@ -168,20 +167,29 @@ def _sizes(camp, budget, batch: int | None, n_init: int | None, n_jobs: int, d: 
     return budget, jobs, batch, _start_size(n_init, budget, batch, d)
 
 
-def build(camp, out, *, factors, target, tol, confidence, budget, batch, n_init, simulate, n_jobs, store, quiet,
-          measured_sd, seeds, design_seed, log_response, fixed, scheduler, fresh_seeds, one_packing) -> Settings:
-    """``calibrate``'s arguments checked and completed from the campaign (a CalibrationInputError names the fix)."""
+def build(camp, out: Path | str | None, *, factors=None, target: float | None = None, tol: float = 0.02,
+          confidence: float = 0.9, budget: int = 20, batch: int | None = None, n_init: int | None = None,
+          simulate: Simulate | None = None, execution: Execution = Execution(), measured_sd: float | None = None,
+          seeds: Sequence[int] | None = None, design_seed: int | None = None, log_response: bool = True,
+          fixed: Mapping[str, Any] | None = None, fresh_seeds: bool = False, one_packing: bool = False) -> Settings:
+    """A calibration's settings, checked and completed from the campaign (a CalibrationInputError names the fix).
+
+    ``batch`` defaults to ``execution.jobs`` (or [campaign].jobs, else every core). ``n_init`` defaults to
+    ``max(3 * n_factors, batch)`` rounded up to a multiple of ``batch`` (at most ``budget``). Runs cycle through
+    ``seeds`` (default the campaign's); ``fresh_seeds`` gives every run its own seed instead, ``one_packing`` runs
+    every point on the first seed's packing (calib.calibrate's docstring). ``simulate`` replaces the engine;
+    ``out=None`` writes nothing."""
     facs = resolve_factors(camp, factors)
     _check_engine_factors(camp, facs, simulate)
     target = float(target if target is not None else (camp.target if camp is not None else float("nan")))
     _check_rule(target, tol, confidence, measured_sd, fresh_seeds, one_packing)
-    budget, jobs, batch, n_init = _sizes(camp, budget, batch, n_init, n_jobs, len(facs))
+    budget, jobs, batch, n_init = _sizes(camp, budget, batch, n_init, execution.jobs, len(facs))
     seeds = list(seeds if seeds is not None else (camp.seeds if camp is not None else [1, 2, 3]))
     if one_packing:
         seeds = seeds[:1]
     return Settings(camp=camp, out=Path(out) if out is not None else None, factors=facs, target=target, tol=tol,
-                    confidence=confidence, budget=budget, batch=batch, n_init=n_init, jobs=jobs,
+                    confidence=confidence, budget=budget, batch=batch, n_init=n_init,
                     measured_sd=measured_sd, seeds=tuple(seeds),
                     design_seed=int(design_seed if design_seed is not None else seeds[0]),
                     log_response=log_response, fresh_seeds=fresh_seeds, one_packing=one_packing, simulate=simulate,
-                    store=store, quiet=quiet, fixed=fixed, scheduler=scheduler)
+                    fixed=fixed, execution=dataclasses.replace(execution, jobs=jobs))

@@ -7,6 +7,7 @@ from typing import Any, Mapping
 import numpy as np
 import pandas as pd
 
+from ..run.execution import Execution
 from .base import RESPONSE, STAGE, CalibrationInputError, Simulate
 
 
@@ -17,19 +18,15 @@ class EngineSimulator:
     batch (``simulate_rows`` alone would leave only the last batch there).
     """
 
-    def __init__(self, camp, out: Path, n_jobs: int = 0, store: Path | None = None, quiet: bool = False,
-                 fixed: Mapping[str, Any] | None = None, scheduler: str | None = None):
-        self.camp, self.out, self.n_jobs, self.store, self.quiet = camp, Path(out), n_jobs, store, quiet
-        self.fixed = dict(fixed or {})
-        self.scheduler = scheduler
+    def __init__(self, camp, out: Path, execution: Execution, fixed: Mapping[str, Any] | None = None):
+        self.camp, self.out, self.execution, self.fixed = camp, Path(out), execution, dict(fixed or {})
         self.records: list[pd.DataFrame] = []
 
     def __call__(self, rows: pd.DataFrame) -> pd.DataFrame:
         from ..run import write_results
         from ..run.rows import simulate_rows
 
-        table = simulate_rows(self.camp, rows, STAGE, self.out, self.fixed, self.n_jobs, self.store,
-                              self.quiet, self.scheduler)
+        table = simulate_rows(self.camp, rows, STAGE, self.out, self.fixed, self.execution)
         d = self.out / STAGE
         try:
             self.records.append(pd.read_csv(d / "results.csv"))

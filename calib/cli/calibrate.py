@@ -8,7 +8,7 @@ from typing import Iterator, List, Optional
 
 import typer
 
-from .options import JOBS, QUIET, SCHED, STORE, check_jobs
+from .options import JOBS, QUIET, SCHED, STORE, check_jobs, execution
 
 
 class _Progress(logging.Handler):
@@ -64,16 +64,18 @@ def calibrate(
     """Calibrate F_max to the target in a fraction of the runs (Gaussian process + batch acquisition), with the
     set of parameter values consistent with the target."""
     from ..calibrate import calibrate as run_calibration, parse_factor
+    from ..calibrate.settings import build
     from ..model.campaign import load
 
     check_jobs(jobs)
     camp = load(spec)
+    ex = execution(camp, jobs, store, quiet, scheduler)
     facs = [parse_factor(f, camp) for f in factor] if factor else None
+    settings = build(camp, out, factors=facs, target=target, tol=tol, confidence=confidence, budget=budget,
+                     batch=batch, n_init=n_init, execution=ex, measured_sd=measured_sd, fresh_seeds=fresh_seeds,
+                     one_packing=one_packing)
     with progress(quiet):
-        res = run_calibration(camp, out, factors=facs, target=target, tol=tol, confidence=confidence,
-                              budget=budget, batch=batch, n_init=n_init, n_jobs=jobs, store=store, quiet=quiet,
-                              measured_sd=measured_sd, scheduler=scheduler, fresh_seeds=fresh_seeds,
-                              one_packing=one_packing)
+        res = run_calibration(settings)
     for line in res.summary_lines():
         typer.echo(line)
     typer.echo(f"-> {out}/calibrate/ (calibrate.json, calibrate.csv, calibrate.png, manifest.json)")

@@ -7,7 +7,7 @@ from typing import List, Optional
 
 import typer
 
-from .options import JOBS, QUIET, SCHED, STORE, campaign_jobs, check_jobs
+from .options import JOBS, QUIET, SCHED, STORE, check_jobs, execution
 
 
 def loop(spec: Path = typer.Argument(..., help="campaign TOML (with an optional [loop] section)"),
@@ -28,8 +28,7 @@ def loop(spec: Path = typer.Argument(..., help="campaign TOML (with an optional 
     check_jobs(jobs)
     camp, cfg = loopmod.load(spec)
     cfg = cfg.with_cli(map_, feature)
-    res = loopmod.run_loop(camp, measured, out, cfg, n_jobs=campaign_jobs(camp, jobs),
-                           store=store, quiet=quiet, scheduler=scheduler)
+    res = loopmod.run_loop(camp, measured, out, cfg, execution=execution(camp, jobs, store, quiet, scheduler))
     for line in res.summary_lines():
         typer.echo(line)
     typer.echo(f"-> {Path(out) / 'loop' / 'loop.json'}")

@@ -6,7 +6,7 @@ from typing import List, Optional
 
 import typer
 
-from .options import QUIET, STORE
+from .options import QUIET, STORE, execution
 
 SPEC = typer.Argument(..., help="run-spec TOML, or a campaign TOML (its model sections are run)", exists=False)
 SET = typer.Option(None, "--set", help="override a parameter: KEY=VALUE (repeatable)")
@@ -19,7 +19,7 @@ def run(spec: Path = SPEC, out: Path = typer.Option(..., "--out", help="output f
     from ..stages.run import load_with_overrides, run_spec, summary_line
 
     s = load_with_overrides(spec, set_)
-    summary = run_spec(s, out, store=store, quiet=quiet, vtk=vtk or None)
+    summary = run_spec(s, out, execution(None, 1, store, quiet), vtk=vtk or None)
     typer.echo(summary_line(summary))
     typer.echo(f"wrote {out}/summary.json, force.csv, breaks.csv, force.png")
 

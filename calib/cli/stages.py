@@ -7,7 +7,7 @@ from typing import List, Optional
 
 import typer
 
-from .options import JOBS, QUIET, SCHED, STORE, campaign_jobs
+from .options import JOBS, QUIET, SCHED, STORE, execution
 
 OUT = typer.Option(..., "--out", help="campaign output folder (each stage writes OUT/<stage>/)")
 RESULTS = typer.Option(None, "--results", help="analyse this stored results CSV instead of running the engine")
@@ -34,8 +34,8 @@ def single_factor(spec: Optional[Path] = typer.Argument(None), out: Path = OUT, 
     from ..stages import workflow
 
     camp = _camp(spec)
-    res = workflow.single_factor(camp, out, results=results, n_jobs=campaign_jobs(camp, jobs), store=store,
-                                 quiet=quiet, scheduler=scheduler, drop_bad_rows=drop_bad_rows)
+    res = workflow.single_factor(camp, out, results=results, execution=execution(camp, jobs, store, quiet, scheduler),
+                                 drop_bad_rows=drop_bad_rows)
     _warn(res.warnings)
     typer.echo(res.to_frame().to_string())
     typer.echo(f"significant: {', '.join(res.significant) or 'none'}  -> {out}/single_factor/")
@@ -49,8 +49,8 @@ def steepest(spec: Optional[Path] = typer.Argument(None), out: Path = OUT, resul
     from ..stages import workflow
 
     camp = _camp(spec)
-    res = workflow.steepest(camp, out, results=results, target=target, n_jobs=campaign_jobs(camp, jobs),
-                            store=store, quiet=quiet, scheduler=scheduler, drop_bad_rows=drop_bad_rows)
+    res = workflow.steepest(camp, out, results=results, target=target,
+                            execution=execution(camp, jobs, store, quiet, scheduler), drop_bad_rows=drop_bad_rows)
     _warn(res.warnings)
     typer.echo(res.to_frame().to_string(index=False))
     typer.echo(f"best step {res.best_step}; CCD levels {res.ccd_levels}  -> {out}/steepest/")
@@ -76,8 +76,8 @@ def ccd(spec: Optional[Path] = typer.Argument(None), out: Path = OUT, results: O
 
     camp = _camp(spec)
     res = workflow.ccd(camp, out, results=results, optimize=optimize, target=target,
-                       factor_cols=tuple(factor_cols or ("A_coded", "B_coded")), n_jobs=campaign_jobs(camp, jobs),
-                       store=store, quiet=quiet, elimination=elimination, scheduler=scheduler,
+                       factor_cols=tuple(factor_cols or ("A_coded", "B_coded")),
+                       execution=execution(camp, jobs, store, quiet, scheduler), elimination=elimination,
                        drop_bad_rows=drop_bad_rows, alpha_out=alpha_out, region=region)
     _warn(res.warnings)
     for line in res.summary_lines():
@@ -93,8 +93,8 @@ def verify(spec: Path = typer.Argument(...), out: Path = OUT,
     from ..stages import workflow
 
     camp = _camp(spec)
-    t = workflow.verify(camp, out, measured=measured, results=results, n_jobs=campaign_jobs(camp, jobs),
-                        store=store, quiet=quiet, scheduler=scheduler, drop_bad_rows=drop_bad_rows)
+    t = workflow.verify(camp, out, measured=measured, results=results,
+                        execution=execution(camp, jobs, store, quiet, scheduler), drop_bad_rows=drop_bad_rows)
     _warn(t.attrs.get("warnings"))
     typer.echo(t.to_string(index=False))
 

@@ -34,6 +34,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from ..run.execution import Execution
 from . import driver
 from .attribution import Attribution, Candidate, attribute, candidate, candidates, inert, paired_difference
 from .config import LoopConfig, load
@@ -48,13 +49,14 @@ from .simulator import Simulate, engine_simulator
 
 
 def run_loop(camp, measured: Path | str | Measured | None, out: Path, config: LoopConfig | None = None,
-             simulate: Simulate | None = None, n_jobs: int = 0, store: Path | None = None, quiet: bool = True,
-             scheduler: str | None = None, write: bool = True) -> LoopResult:
+             simulate: Simulate | None = None, execution: Execution = Execution(quiet=True),
+             write: bool = True) -> LoopResult:
     """The whole loop (module docstring); writes OUT/loop/ (loop.json, manifest.json, tables, figures). Without
-    ``simulate``, this module's ``engine_simulator`` runs the engine (replace it here to run something else)."""
+    ``simulate``, this module's ``engine_simulator`` runs the engine with ``execution`` (replace it here to run
+    something else)."""
 
     def simulator() -> Simulate:
-        return simulate or engine_simulator(camp, Path(out) / "loop" / "runs", n_jobs, store, quiet, scheduler)
+        return simulate or engine_simulator(camp, Path(out) / "loop" / "runs", execution)
 
     return driver.drive(camp, measured, out, config, simulator, write)
 

@@ -8,20 +8,20 @@ from typing import Any, Callable
 
 import pandas as pd
 
+from ..run.execution import Execution
 from .measured import FEATURES, curve_features
 
 Simulate = Callable[[pd.DataFrame, str], pd.DataFrame]
 
 
-def engine_simulator(camp, out: Path, n_jobs: int = 0, store: Path | None = None, quiet: bool = True,
-                     scheduler: str | None = None) -> Simulate:
+def engine_simulator(camp, out: Path, execution: Execution) -> Simulate:
     """simulate(rows, stage) on the engine: calib.run.rows.simulate_rows (content-addressed, cached), plus the
     curve features of each run's force series (calib.model.simulate.force_table)."""
     from ..model.simulate import force_table
     from ..run.rows import simulate_rows
 
     def simulate(rows: pd.DataFrame, stage: str) -> pd.DataFrame:
-        table = simulate_rows(camp, rows, stage, Path(out), {}, n_jobs, store, quiet, scheduler)
+        table = simulate_rows(camp, rows, stage, Path(out), {}, execution)
         feats = []
         for _, r in table.iterrows():
             row: dict[str, Any] = {k: math.nan for k in FEATURES[1:]}

@@ -4,7 +4,6 @@ Every stage that runs the engine calls ``simulate_rows``; identical runs are reu
 """
 from __future__ import annotations
 
-import os
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Mapping
 
@@ -12,8 +11,9 @@ import numpy as np
 import pandas as pd
 
 from calib.model import simulate
-from calib.model.pack import cache_root, make_packings
+from calib.model.pack import make_packings
 from calib.run import engines_at_once, run_jobs, write_results
+from calib.run.execution import Execution
 
 if TYPE_CHECKING:
     from calib.model.campaign import Campaign
@@ -22,16 +22,11 @@ RESPONSE = "f_max_N"
 GEOMETRY_KEYS = ("diameter_mm", "length_mm", "particle_diameter_mm", "size_spread", "seed", "pack_method", "gap")
 
 
-def default_store() -> Path:
-    """The run store shared by every command (identical runs are never computed twice)."""
-    return Path(os.environ.get("CALIB_STORE", cache_root() / "store"))
-
-
 def simulate_rows(camp: Campaign, rows: pd.DataFrame, stage: str, out: Path, fixed: Mapping[str, Any],
-                  n_jobs: int, store: Path | None, quiet: bool, scheduler: str | None = None) -> pd.DataFrame:
+                  execution: Execution) -> pd.DataFrame:
     """Run one simulation per row (model + fixed + the row's parameter columns + seed); results joined to rows.
 
-    ``n_jobs`` engines (and packings) at once; 0 means every core. The runner's record goes to
+    ``execution.jobs`` engines (and packings) at once; 0 means every core. The runner's record goes to
     OUT/<stage>/results.csv; failed runs are listed in ``attrs["warnings"]``."""
     params = [c for c in rows.columns if c in camp.model.params and c != "seed"]
     specs = []
@@ -41,11 +36,13 @@ def simulate_rows(camp: Campaign, rows: pd.DataFrame, stage: str, out: Path, fix
         values["seed"] = int(r["seed"])
         specs.append(camp.model.with_values(values, where=f"{stage}: "))
     geos = {tuple(s.params[k] for k in GEOMETRY_KEYS): s.params for s in specs}
-    packings = dict(zip(geos, make_packings(list(geos.values()), n_jobs=engines_at_once(n_jobs))))
+    packings = dict(zip(geos, make_packings(list(geos.values()), engines_at_once(execution.jobs),
+                                             execution.cache)))
     jobs = [simulate.build_job(s, stage=stage, label={c: r[c] for c in rows.columns if c != "seed"},
                                packing=packings[tuple(s.params[k] for k in GEOMETRY_KEYS)])
             for s, (_, r) in zip(specs, rows.iterrows())]
-    report = run_jobs(jobs, store or default_store(), n_jobs=n_jobs, quiet=quiet, scheduler=scheduler)
+    report = run_jobs(jobs, execution.root, n_jobs=execution.jobs, quiet=execution.quiet,
+                      scheduler=execution.scheduler)
     (out / stage).mkdir(parents=True, exist_ok=True)
     write_results(report, out / stage)
     res = report.rows

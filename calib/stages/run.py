@@ -14,17 +14,18 @@ from ..model import engine, geometry, simulate, spec as specmod
 from ..errors import EngineError
 from ..model.pack import read_dump
 from ..run import run_jobs, with_engine
-from ..run.rows import default_store
+from ..run.execution import Execution
 
 
-def run_spec(spec: specmod.RunSpec, out: Path, store: Path | None = None, quiet: bool = False,
+def run_spec(spec: specmod.RunSpec, out: Path, execution: Execution = Execution(),
              vtk: bool | None = None) -> dict[str, Any]:
-    """Run one simulation (or reuse it) and write decks, log, force.csv, breaks.csv, force.png, summary.json."""
+    """Run one simulation (or reuse it) and write decks, log, force.csv, breaks.csv, force.png, summary.json (one
+    run: of ``execution``, only the store and quiet matter)."""
     out = Path(out)
     geometry.load_stl(spec.blade_path(), units=spec.units)  # a bad blade STL fails now, not after the packing
     engine.calib_lmp()  # a missing engine fails now, not after the packing
     [job] = with_engine([simulate.build_job(spec)])
-    report = run_jobs([job], store or default_store(), n_jobs=1, quiet=quiet)
+    report = run_jobs([job], execution.root, n_jobs=1, quiet=execution.quiet)
     row = report.rows.iloc[0]
     if row["status"] == "failed":
         raise EngineError(f"engine run failed: {row['reason']} (log: {row['run_dir']}/log.txt)")

@@ -23,6 +23,7 @@ from ..errors import SpecError, StatsError
 from ..io import write_csv_atomic, write_json
 from ..model.manifest import base_manifest, read_manifest
 from ..plots import pyplot, save
+from ..run.execution import Execution
 from ..run.results import RESULT_COLUMNS
 from ..run.rows import RESPONSE, simulate_rows
 from ..model.seeds import replicate_seed
@@ -31,9 +32,8 @@ from . import figures
 
 
 # ------------------------------------------------------------------ single factor
-def single_factor(camp: Campaign | None, out: Path, results: Path | None = None, n_jobs: int = 0,
-                  store: Path | None = None, quiet: bool = False, factors: Sequence[Factor] | None = None,
-                  scheduler: str | None = None, drop_bad_rows: bool = False):
+def single_factor(camp: Campaign | None, out: Path, results: Path | None = None, execution: Execution = Execution(),
+                  factors: Sequence[Factor] | None = None, drop_bad_rows: bool = False):
     """Screening: each factor swept over its levels, the others at base; one-way ANOVA per factor.
 
     With ``results``, a bad number in the table is an InputError unless ``drop_bad_rows`` (the rows left out are
@@ -55,7 +55,7 @@ def single_factor(camp: Campaign | None, out: Path, results: Path | None = None,
         st = camp.stage("single_factor")
         rows = one_at_a_time(factors, {f.name: cast(float, f.base) for f in factors},  # campaign factors: base set
                              n_levels=st["levels"], seeds=camp.seeds)
-        table = simulate_rows(camp, rows, "single_factor", out, {}, n_jobs, store, quiet, scheduler)
+        table = simulate_rows(camp, rows, "single_factor", out, {}, execution)
     alpha = camp.stage("single_factor")["alpha"] if camp else 0.05
     res = analyse_single_factor(table, factors, response=RESPONSE,
                                 cut_col="cut_complete" if "cut_complete" in table else None, alpha=alpha)
@@ -80,8 +80,7 @@ def single_factor(camp: Campaign | None, out: Path, results: Path | None = None,
 
 # ------------------------------------------------------------------ steepest ascent
 def steepest(camp: Campaign | None, out: Path, results: Path | None = None, target: float | None = None,
-             n_jobs: int = 0, store: Path | None = None, quiet: bool = False, scheduler: str | None = None,
-             drop_bad_rows: bool = False):
+             execution: Execution = Execution(), drop_bad_rows: bool = False):
     """Steepest ascent along the significant factors; best step and the CCD's centre and +-1 levels.
 
     With ``results``, the factor columns are the table's numeric columns; a bad number in them or in the
@@ -132,7 +131,7 @@ def steepest(camp: Campaign | None, out: Path, results: Path | None = None, targ
         path = steepest_path(base, direction, n_steps=st["n_steps"], factors=facs, start=st["start"])
         rows = pd.concat([path.assign(seed=s) for s in camp.seeds], ignore_index=True)
         rows = rows.drop(columns=[c for c in rows.columns if c.endswith("_coded") or c == "offset"])
-        table = simulate_rows(camp, rows, "steepest", out, fixed, n_jobs, store, quiet, scheduler)
+        table = simulate_rows(camp, rows, "steepest", out, fixed, execution)
         res = analyse_steepest(table, target, response=RESPONSE, factors=names)
     d.mkdir(parents=True, exist_ok=True)
     write_csv_atomic(res.to_frame(), d / "steepest.csv")
@@ -251,12 +250,12 @@ def _ccd_info(model: RSMResult, opt: Optimum | None, notes: Sequence[str], elim:
 
 
 def _ccd_verification(camp: Campaign, point: Mapping[str, float], target: float, out: Path, fixed: dict[str, Any],
-                      n_jobs: int, store: Path | None, quiet: bool, scheduler: str | None) -> dict[str, Any]:
+                      execution: Execution) -> dict[str, Any]:
     """Simulate [ccd].verify_replicates runs at the chosen point (actual values): their mean, SD, count and
     relative error against the target."""
     reps = camp.stage("ccd")["verify_replicates"]
     rows = pd.DataFrame([{**point, "seed": s} for s in (camp.seeds * reps)[:reps]])
-    ver = simulate_rows(camp, rows, "ccd_verify", out, fixed, n_jobs, store, quiet, scheduler)
+    ver = simulate_rows(camp, rows, "ccd_verify", out, fixed, execution)
     ok = ver[ver["status"] != "failed"][RESPONSE]
     return {"mean": float(ok.mean()), "sd": float(ok.std(ddof=1)) if len(ok) > 1 else None,
             "n": int(len(ok)), "relative_error": float(abs(ok.mean() - target) / target)}
@@ -276,10 +275,9 @@ def _write_ccd(d: Path, table: pd.DataFrame, model: RSMResult, opt: Optimum | No
 
 
 def ccd(camp: Campaign | None, out: Path, results: Path | None = None, optimize: bool = True,
-        target: float | None = None, factor_cols: Sequence[str] = ("A_coded", "B_coded"), n_jobs: int = 0,
-        store: Path | None = None, quiet: bool = False, elimination: bool | None = None,
-        scheduler: str | None = None, drop_bad_rows: bool = False, alpha_out: float | None = None,
-        region: str | None = None) -> CcdOutcome:
+        target: float | None = None, factor_cols: Sequence[str] = ("A_coded", "B_coded"),
+        execution: Execution = Execution(), elimination: bool | None = None, drop_bad_rows: bool = False,
+        alpha_out: float | None = None, region: str | None = None) -> CcdOutcome:
     """Rotatable CCD, full quadratic (statsmodels formula), Design-Expert's ANOVA and fit statistics, lack of fit,
     target contour, chosen point (with its 95 % confidence and prediction intervals) and the adequacy check.
 
@@ -300,7 +298,7 @@ def ccd(camp: Campaign | None, out: Path, results: Path | None = None, optimize:
         if camp is None:
             raise SpecError("ccd needs the campaign SPEC (or --results)")
         facs, fixed = _ccd_factors(camp, out)
-        table = simulate_rows(camp, _ccd_design(camp, facs), "ccd", out, fixed, n_jobs, store, quiet, scheduler)
+        table = simulate_rows(camp, _ccd_design(camp, facs), "ccd", out, fixed, execution)
         factor_cols = [f"{f.name}_coded" for f in facs]
     model, opt = analyse_ccd_table(table, factor_cols=tuple(factor_cols), response=RESPONSE,
                                    target=target if optimize else None, elimination=elim, factors=facs,
@@ -308,8 +306,8 @@ def ccd(camp: Campaign | None, out: Path, results: Path | None = None, optimize:
     _write_ccd(d, table, model, opt)
     info = _ccd_info(model, opt, notes, elim, alpha, fixed)
     if optimize and opt is not None and camp is not None and results is None and opt.actual:
-        info["verification"] = _ccd_verification(camp, opt.actual, cast(float, target), out, fixed, n_jobs, store,
-                                                  quiet, scheduler)  # optimize: target is set
+        info["verification"] = _ccd_verification(camp, opt.actual, cast(float, target), out, fixed,
+                                                  execution)  # optimize: target is set
     figures.write_ccd(d, model, opt, table, facs)
     res = CcdOutcome(model, opt, info)
     man = base_manifest(camp, "ccd")
@@ -324,8 +322,7 @@ def ccd(camp: Campaign | None, out: Path, results: Path | None = None, optimize:
 
 # ------------------------------------------------------------------ verification
 def verify(camp: Campaign, out: Path, measured: Path | None = None, results: Path | None = None,
-           n_jobs: int = 0, store: Path | None = None, quiet: bool = False, scheduler: str | None = None,
-           drop_bad_rows: bool = False):
+           execution: Execution = Execution(), drop_bad_rows: bool = False):
     """The calibrated parameters at every measured condition: simulated vs measured, relative error, parity.
 
     A bad number in the measured or results table is an InputError unless ``drop_bad_rows``; the returned
@@ -349,7 +346,7 @@ def verify(camp: Campaign, out: Path, measured: Path | None = None, results: Pat
     else:
         rows = pd.DataFrame([{cond: float(c), "seed": s} for c in meas[cond] for s in
                              (camp.seeds * st["replicates"])[:st["replicates"]]])
-        table = simulate_rows(camp, rows, "verify", out, calibrated, n_jobs, store, quiet, scheduler)
+        table = simulate_rows(camp, rows, "verify", out, calibrated, execution)
     ok = table[table.get("status", pd.Series(["ok"] * len(table))) != "failed"]
     sim = ok.groupby(cond)[RESPONSE].agg(["mean", "std", "count"]).reset_index()
     t = meas[[cond, st["measured_column"]]].rename(columns={st["measured_column"]: "measured_N"})
