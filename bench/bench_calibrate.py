@@ -44,14 +44,14 @@ if str(REPO) not in sys.path:
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
-from calib.calibrate import (EngineSimulator, calibrate, call_simulate as _call_simulate,  # noqa: E402
-                             parse_factor, resolve_factors)
+from calib.calibrate import calibrate, call_simulate as _call_simulate, parse_factor, resolve_factors  # noqa: E402
 from calib.calibrate.settings import build  # noqa: E402
 from calib.model.campaign import load  # noqa: E402
 from calib.design.factors import coded_to_actual  # noqa: E402
 from calib.errors import CalibError  # noqa: E402
 from calib.model.seeds import rng  # noqa: E402
 from calib.run.execution import Execution  # noqa: E402
+from calib.run.rows import EngineSimulator  # noqa: E402
 
 DEFAULT_SPEC = REPO / "campaigns" / "tiny_campaign.toml"
 PAPER_STAGES = ("single_factor", "steepest", "ccd", "ccd_verify")
@@ -77,10 +77,10 @@ def analytic_response(camp, facs, noise: float = 0.02):
             v *= (float(row[fac.name]) / fac.center) ** w
         return v * (1 + noise * point_eps(row["seed"], "bench-noise", row, facs))
 
-    def simulate(rows: pd.DataFrame) -> pd.DataFrame:
+    def simulate(rows: pd.DataFrame, stage: str) -> pd.DataFrame:
         t = rows.reset_index(drop=True).copy()
         t["f_max_N"] = [f(r) for _, r in t.iterrows()]
-        t["status"] = "ok"
+        t["status"], t["reason"] = "ok", ""
         return t
 
     return simulate
@@ -95,8 +95,8 @@ def patched_workflow(simulate):
     real = workflow.simulate_rows
 
     def fake(camp, rows, stage, out, fixed, execution):
-        t = simulate(rows.assign(**{k: v for k, v in fixed.items() if k not in rows.columns}))
-        for col, val in (("reason", ""), ("cut_complete", True), ("wall_s", 0.0), ("run_dir", "")):
+        t = simulate(rows.assign(**{k: v for k, v in fixed.items() if k not in rows.columns}), stage)
+        for col, val in (("cut_complete", True), ("wall_s", 0.0), ("run_dir", "")):
             t[col] = val
         (Path(out) / stage).mkdir(parents=True, exist_ok=True)
         write_csv_atomic(t.assign(stage=stage), Path(out) / stage / "results.csv")

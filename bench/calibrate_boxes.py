@@ -81,11 +81,11 @@ class Emulator:
         X = np.column_stack([actual_to_coded(actual[f.name].to_numpy(float), f) for f in self.factors])
         return np.exp(self.sur.predict(X)[0])
 
-    def __call__(self, rows: pd.DataFrame) -> pd.DataFrame:
+    def __call__(self, rows: pd.DataFrame, stage: str) -> pd.DataFrame:
         t = rows.reset_index(drop=True).copy()
         eps = [point_eps(self.seed, "emulator", r, self.factors) for _, r in t.iterrows()]
         t[RESPONSE] = self.smooth(t) * (1 + self.rough * np.asarray(eps))
-        t["status"] = "ok"
+        t["status"], t["reason"] = "ok", ""
         return t
 
 
@@ -150,7 +150,7 @@ def main(argv: list[str] | None = None) -> int:
         res = calibrate(build(None, None, factors=sub, target=args.target, tol=args.tol, budget=args.budget,
                               batch=args.jobs, simulate=emu, seeds=[seed], one_packing=True, design_seed=k))
         gl = method_grainlearning(camp, list(sub), args, Path("/nonexistent"), emu)
-        f_ans = float(emu(pd.DataFrame([res.chosen_actual]).assign(seed=seed))[RESPONSE][0])
+        f_ans = float(emu(pd.DataFrame([res.chosen_actual]).assign(seed=seed), "check")[RESPONSE][0])
         row = {"box": k, **{f"{n}_centre_coded": float(ci) for n, ci in zip(names, c)},
                "calib_runs": res.runs_used, "calib_met": res.stopped_because == "target met",
                "calib_error": abs(f_ans - args.target) / args.target,

@@ -71,7 +71,7 @@ def test_emulator_is_deterministic_smooth_plus_roughness_and_boxes_straddle_the_
     assert len(runs) == 30
     emu = boxes.Emulator.fit(runs, facs, 1)
     pt = pd.DataFrame({"pb_ten": [6e6, 6e6], "pb_coh": [1.2e7, 1.2e7], "seed": 1})
-    a, b = emu(pt)["f_max_N"]
+    a, b = emu(pt, "calibrate")["f_max_N"]
     assert a == b
     assert emu.smooth(pt)[0] == pytest.approx(199.0 * 1.2 ** 0.6 * 1.2 ** 0.3, rel=0.01)
     for _, sub in boxes.sub_boxes(facs, emu, 199.0, 5, 0.5, 1):

@@ -37,10 +37,16 @@ class Analytic:
     def __init__(self, noise=0.02):
         self.noise, self.calls = noise, []
 
-    def __call__(self, rows):
-        assert list(rows.columns) == ["kn", "ks", "seed"]
+    def __call__(self, rows, stage):
+        assert list(rows.columns) == ["kn", "ks", "seed"] and stage == "calibrate"
         self.calls.append(len(rows))
-        return [truth(r.kn, r.ks) * (1 + self.noise * eps(r.seed, r.kn, r.ks)) for r in rows.itertuples()]
+        return answer(rows, [truth(r.kn, r.ks) * (1 + self.noise * eps(r.seed, r.kn, r.ks)) for r in rows.itertuples()])
+
+
+def answer(rows, f_max):
+    """A simulate's answer: the rows with ``f_max_N``, and status and reason as the engine's row runner gives them."""
+    f_max = np.asarray(f_max, float)
+    return rows.assign(f_max_N=f_max, status=np.where(np.isfinite(f_max), "ok", "failed"), reason="")
 
 
 def truth_contour(target=100.0):
@@ -116,8 +122,8 @@ def test_unreachable_target_spends_the_budget():
 
 
 def test_failed_runs_are_counted_and_left_out():
-    def flaky(rows):
-        return [np.nan if r.kn > 5e4 else truth(r.kn, r.ks) for r in rows.itertuples()]
+    def flaky(rows, stage):
+        return answer(rows, [np.nan if r.kn > 5e4 else truth(r.kn, r.ks) for r in rows.itertuples()])
 
     res = calibrate(build(None, None, factors=FACTORS, target=100.0, budget=20, batch=2, n_init=8,
                           simulate=flaky))
@@ -127,7 +133,7 @@ def test_failed_runs_are_counted_and_left_out():
 
 def test_log_factor_searched_in_log_space():
     res = calibrate(build(None, None, factors=[Factor("a", 1.0, 100.0)], target=50.0, budget=20, batch=3,
-                          simulate=lambda rows: 50 * (rows["a"] / 10.0) ** 1.5))
+                          simulate=lambda rows, stage: answer(rows, 50 * (rows["a"] / 10.0) ** 1.5)))
     assert res.stopped_because == "target met"
     assert res.chosen_actual["a"] == pytest.approx(10.0, rel=0.03)
     assert res.runs["a_coded"].between(-1, 1).all()
@@ -230,10 +236,10 @@ def test_fresh_seeds_give_every_run_its_own_seed():
 class LuckyAnalytic(Analytic):
     """Analytic, except that the first run of the third batch hits the target exactly (a lucky run, by design)."""
 
-    def __call__(self, rows):
-        out = super().__call__(rows)
+    def __call__(self, rows, stage):
+        out = super().__call__(rows, stage)
         if len(self.calls) == 3:
-            out[0] = 100.0
+            out.loc[out.index[0], "f_max_N"] = 100.0
         return out
 
 

@@ -18,24 +18,24 @@ Uncertainty: on a dense sample of the region, the set of parameter values consis
 correlation between factors within it and a plain statement ("unidentifiable along a contour, r = -0.95").
 
 Outputs in OUT/calibrate/: calibrate.json, calibrate.csv (every run), calibrate.png, manifest.json and the runner's
-results.csv (every run's full record). ``simulate`` maps a DataFrame of actual parameter values plus ``seed`` to
-F_max (an array, or a DataFrame with ``f_max_N`` and ``status``); by default it runs the engine through
-``calib.run.rows.simulate_rows``.
+results.csv (every run's full record). ``simulate`` is a ``calib.run.rows.Simulate``: it maps a DataFrame of actual
+parameter values plus ``seed`` (and the stage, "calibrate") to the rows with ``f_max_N``, ``status`` and ``reason``;
+by default ``calib.run.rows.EngineSimulator`` runs the engine.
 
 Modules: ``settings`` (arguments checked into frozen ``Settings``), ``seeding`` (start design, seed per run),
 ``surrogate`` (the GP), ``acquisition`` (where to run next), ``search`` (the state of one calibration),
 ``consistent`` (the consistent set and what it identifies), ``result`` (``CalibrationResult`` and its files),
-``plot`` (its figure), ``simulator`` (the engine as ``simulate``), ``driver`` (``calibrate``).
+``plot`` (its figure), ``simulator`` (reading a ``simulate``'s answer), ``driver`` (``calibrate``).
 """
 from .acquisition import RERUN_RADIUS
-from .base import RESPONSE, STAGE, STOP_BUDGET, STOP_MET, CalibrationInputError, Simulate
+from .base import RESPONSE, STAGE, STOP_BUDGET, STOP_MET, CalibrationInputError
 from .driver import calibrate
 from .result import CalibrationResult, write_outputs
 from .search import Search
 from .settings import Settings, parse_factor, resolve_factors
-from .simulator import EngineSimulator, call_simulate
+from .simulator import call_simulate
 from .surrogate import NOISE_PRIOR_LOG_SD, NOISE_PRIOR_REL_SD, Surrogate
 
-__all__ = ["RESPONSE", "STAGE", "STOP_MET", "STOP_BUDGET", "Simulate", "CalibrationInputError", "NOISE_PRIOR_REL_SD",
+__all__ = ["RESPONSE", "STAGE", "STOP_MET", "STOP_BUDGET", "CalibrationInputError", "NOISE_PRIOR_REL_SD",
            "NOISE_PRIOR_LOG_SD", "Surrogate", "CalibrationResult", "resolve_factors", "parse_factor",
-           "EngineSimulator", "call_simulate", "calibrate", "write_outputs", "RERUN_RADIUS", "Settings", "Search"]
+           "call_simulate", "calibrate", "write_outputs", "RERUN_RADIUS", "Settings", "Search"]

@@ -1,10 +1,9 @@
 """Names every part of the calibration shares: the response column, stop reasons, the input error, point keys."""
 from __future__ import annotations
 
-from typing import Any, Callable, Mapping, Sequence
+from typing import Any, Mapping, Sequence
 
 import numpy as np
-import pandas as pd
 
 from ..design.factors import Factor
 from ..errors import CalibError
@@ -13,8 +12,6 @@ RESPONSE = "f_max_N"
 STAGE = "calibrate"
 STOP_MET = "target met"
 STOP_BUDGET = "budget spent"
-
-Simulate = Callable[[pd.DataFrame], Any]
 
 
 class CalibrationInputError(CalibError):

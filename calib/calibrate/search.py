@@ -14,8 +14,9 @@ import pandas as pd
 
 from ..design.factors import Factor, coded_to_actual
 from ..model.seeds import rng as seeded_rng
+from ..run.rows import Simulate
 from . import acquisition as acq
-from .base import RESPONSE, STOP_BUDGET, STOP_MET, CalibrationInputError, Simulate, coded_row, fmt, point_key
+from .base import RESPONSE, STOP_BUDGET, STOP_MET, CalibrationInputError, coded_row, fmt, point_key
 from .consistent import consistent_set
 from .result import CalibrationResult
 from .seeding import lhs, next_seed, sobol, start_design

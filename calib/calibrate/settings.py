@@ -11,7 +11,8 @@ from ..design.factors import Factor
 from ..errors import SpecError
 from ..run import engines_at_once
 from ..run.execution import Execution
-from .base import CalibrationInputError, Simulate
+from ..run.rows import EngineSimulator, Simulate
+from .base import CalibrationInputError
 
 
 @dataclass(frozen=True)
@@ -46,8 +47,6 @@ class Settings:
         """The ``simulate`` given, else the engine (one run per row, records kept in OUT/calibrate/)."""
         if self.simulate is not None:
             return self.simulate
-        from .simulator import EngineSimulator
-
         return EngineSimulator(self.camp, self.out or Path("."), self.execution, self.fixed)
 
 

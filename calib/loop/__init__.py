@@ -22,9 +22,9 @@ Steps (each a pure function of plain data in the submodules):
 4. ``recalibrate``: the chosen effect's strength (1-D, PCHIP interpolant of a few simulated strengths) and the
    calibrated parameters re-fitted; errors per condition, RMSE, and leave-one-condition-out.
 
-``run_loop(..., simulate=f)`` takes any ``f(rows, stage) -> table`` (rows: ``condition``, flat spec keys, ``seed``;
-table: the rows plus ``status`` and feature columns such as ``f_max_N``); the default runs the engine through
-calib.run.rows.simulate_rows, content-addressed and cached.
+``run_loop(..., simulate=f)`` takes any ``calib.run.rows.Simulate``, ``f(rows, stage) -> table`` (rows:
+``condition``, flat spec keys, ``seed``; table: the rows plus ``status`` and feature columns such as ``f_max_N``);
+the default runs the engine through calib.run.rows.EngineSimulator, content-addressed and cached.
 
 Modules: ``config`` (LoopConfig, load), ``driver`` (the steps in order), ``runner`` (simulations at the measured
 conditions), ``packings`` (packings on demand), ``simulator`` (the engine's simulate), ``result`` (LoopResult,
@@ -35,6 +35,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from ..run.execution import Execution
+from ..run.rows import Simulate
 from . import driver
 from .attribution import Attribution, Candidate, attribute, candidate, candidates, inert, paired_difference
 from .config import LoopConfig, load
@@ -45,7 +46,7 @@ from .power import Detectability, Packings
 from .recalibrate import Recalibration, StrengthResponse, errors, fit, grid_strengths, loco
 from .residuals import CovariateMap, CovariateTests, Residuals, condition_values, covariate_tests, yardstick
 from .result import LoopResult, write_outputs
-from .simulator import Simulate, engine_simulator
+from .simulator import engine_simulator
 
 
 def run_loop(camp, measured: Path | str | Measured | None, out: Path, config: LoopConfig | None = None,
@@ -66,4 +67,4 @@ __all__ = ["LoopConfig", "LoopResult", "load", "run_loop", "engine_simulator", "
            "Attribution", "Candidate", "attribute", "candidate", "candidates", "inert", "paired_difference",
            "DEFAULT_RESOLUTION", "FEATURES", "LABELS", "Measured", "curve_features", "unit_of",
            "Detectability", "Packings", "Recalibration", "StrengthResponse", "errors", "fit", "grid_strengths",
-           "loco", "CovariateTests", "Residuals", "condition_values", "covariate_tests", "yardstick", "Simulate"]
+           "loco", "CovariateTests", "Residuals", "condition_values", "covariate_tests", "yardstick"]

@@ -30,7 +30,7 @@ from .residuals import CovariateTests, Residuals, condition_values, covariate_te
 from .result import LoopResult, write_outputs
 from .validate import Inputs as ValidationInputs, Validation, nested_loo
 from .runner import Journal, Runner
-from .simulator import Simulate
+from ..run.rows import Simulate
 
 
 @dataclass(frozen=True)

@@ -9,7 +9,7 @@ import numpy as np
 import pandas as pd
 
 from ..errors import StatsError
-from .simulator import Simulate
+from ..run.rows import Simulate
 
 Variant = tuple[dict[str, Any], dict[str, Any]]  # (tag columns, spec values)
 

@@ -1,11 +1,12 @@
 """The row runner: one engine run per row of a table (a campaign's model, fixed values and the row's parameters).
 
-Every stage that runs the engine calls ``simulate_rows``; identical runs are reused from the run store.
+Every stage that runs the engine calls ``simulate_rows``; identical runs are reused from the run store. ``Simulate``
+is what the calibration and the loop run their rows with; ``EngineSimulator`` is the engine's.
 """
 from __future__ import annotations
 
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Mapping
+from typing import TYPE_CHECKING, Any, Mapping, Protocol
 
 import numpy as np
 import pandas as pd
@@ -20,6 +21,13 @@ if TYPE_CHECKING:
 
 RESPONSE = "f_max_N"
 GEOMETRY_KEYS = ("diameter_mm", "length_mm", "particle_diameter_mm", "size_spread", "seed", "pack_method", "gap")
+
+
+class Simulate(Protocol):
+    """Runs a table's rows (parameter columns and ``seed``) as ``stage``: the rows come back, one per row in order,
+    with ``f_max_N`` (and any other response), ``status`` ("ok" or "failed") and ``reason`` (why a run failed)."""
+
+    def __call__(self, rows: pd.DataFrame, stage: str) -> pd.DataFrame: ...
 
 
 def simulate_rows(camp: Campaign, rows: pd.DataFrame, stage: str, out: Path, fixed: Mapping[str, Any],
@@ -53,3 +61,24 @@ def simulate_rows(camp: Campaign, rows: pd.DataFrame, stage: str, out: Path, fix
     if len(failed):
         table.attrs["warnings"] = [f"{len(failed)} run(s) failed: {failed['reason'].iloc[0]}"]
     return table
+
+
+class EngineSimulator:
+    """``Simulate`` on the engine: ``simulate_rows`` into OUT/<stage>/ with the ``fixed`` values and ``execution``.
+
+    Keeps the runner's full record of every call per stage and rewrites OUT/<stage>/results.csv with all of them
+    (``simulate_rows`` alone would leave only the last call's there)."""
+
+    def __init__(self, camp: Campaign, out: Path, execution: Execution, fixed: Mapping[str, Any] | None = None):
+        self.camp, self.out, self.execution, self.fixed = camp, Path(out), execution, dict(fixed or {})
+        self.records: dict[str, list[pd.DataFrame]] = {}
+
+    def __call__(self, rows: pd.DataFrame, stage: str) -> pd.DataFrame:
+        table = simulate_rows(self.camp, rows, stage, self.out, self.fixed, self.execution)
+        d = self.out / stage
+        try:
+            self.records.setdefault(stage, []).append(pd.read_csv(d / "results.csv"))
+            write_results(pd.concat(self.records[stage], ignore_index=True), d)
+        except Exception:  # the full record is a convenience; the caller only needs `table`
+            pass
+        return table
