@@ -46,9 +46,9 @@ import pandas as pd  # noqa: E402
 
 from calib.calibrate import calibrate, call_simulate as _call_simulate, parse_factor, resolve_factors  # noqa: E402
 from calib.calibrate.settings import build  # noqa: E402
-from calib.model.campaign import load  # noqa: E402
 from calib.design.factors import coded_to_actual  # noqa: E402
 from calib.errors import CalibError  # noqa: E402
+from calib.model.campaign import load  # noqa: E402
 from calib.model.seeds import rng  # noqa: E402
 from calib.run.execution import Execution  # noqa: E402
 from calib.run.rows import EngineSimulator  # noqa: E402

@@ -29,8 +29,8 @@ if str(REPO) not in sys.path:
 
 from calib.model import engine  # noqa: E402
 from calib.model import spec as specmod  # noqa: E402
-from calib.run import with_engine  # noqa: E402
 from calib.model.simulate import build_job  # noqa: E402
+from calib.run import with_engine  # noqa: E402
 
 DEFAULT_SPEC = REPO / "campaigns" / "zheng2021.toml"
 GOAL_RATIO = 0.5  # bond time / pair time

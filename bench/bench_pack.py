@@ -27,12 +27,12 @@ REPO = Path(__file__).resolve().parents[1]
 if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
 
-from calib.model import block, simulate, spec  # noqa: E402
 from calib.io import write_csv_atomic  # noqa: E402
 from calib.loop.residuals import holm  # noqa: E402
-from calib.stages.run import load_model  # noqa: E402
+from calib.model import block, simulate, spec  # noqa: E402
 from calib.model.pack import fabric_anisotropy, make_packing  # noqa: E402
 from calib.run import run_jobs  # noqa: E402
+from calib.stages.run import load_model  # noqa: E402
 
 METHODS = ("grow-settle", "carve")
 

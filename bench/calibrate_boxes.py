@@ -37,9 +37,9 @@ import pandas as pd  # noqa: E402
 from bench_calibrate import method_grainlearning, point_eps  # noqa: E402
 from calib.calibrate import RESPONSE, Surrogate, calibrate  # noqa: E402
 from calib.calibrate.settings import build  # noqa: E402
-from calib.model.campaign import load  # noqa: E402
 from calib.design.factors import Factor, actual_to_coded, coded_to_actual  # noqa: E402
 from calib.errors import CalibError  # noqa: E402
+from calib.model.campaign import load  # noqa: E402
 from calib.model.seeds import rng  # noqa: E402
 
 

@@ -5,8 +5,8 @@ from pathlib import Path
 
 import pytest
 
-from calib.model import engine
 from calib.errors import EngineError
+from calib.model import engine
 
 ROOT = Path(__file__).resolve().parents[1]
 

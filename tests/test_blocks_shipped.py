@@ -15,8 +15,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from calib.model import block, spec
 from calib.errors import EngineError
+from calib.model import block, spec
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY = {"diameter_mm": 6.0, "length_mm": 16.0, "particle_diameter_mm": 1.0, "seed": 1}

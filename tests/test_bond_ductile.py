@@ -13,8 +13,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from calib.model import simulate, spec
 from calib.errors import SpecError
+from calib.model import simulate, spec
 from tests.test_bond import (DT, GEOM, bond_lines, dump_line, force, header, pos, read_breaks, read_dump,
                              run_engine)
 

@@ -12,8 +12,8 @@ import math
 
 import pytest
 
-from calib.model import simulate, spec
 from calib.errors import SpecError
+from calib.model import simulate, spec
 from tests.test_bond import DT, GEOM, REL, bond_lines, header, read_breaks, run_engine
 
 pytestmark = pytest.mark.engine

@@ -18,8 +18,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from calib.model import engine
 from calib.errors import EngineError
+from calib.model import engine
 from calib.model.physics import BondGeometry
 
 pytestmark = pytest.mark.engine

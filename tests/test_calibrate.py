@@ -10,10 +10,10 @@ from typer.testing import CliRunner
 
 from calib.calibrate import CalibrationInputError, calibrate, parse_factor
 from calib.calibrate.settings import build
-from calib.model.campaign import load
 from calib.cli.calibrate import register
 from calib.design.factors import Factor
 from calib.errors import CalibError
+from calib.model.campaign import load
 from calib.model.seeds import rng
 from calib.run.execution import Execution
 

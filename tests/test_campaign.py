@@ -3,8 +3,8 @@ from pathlib import Path
 
 import pytest
 
-from calib.model import campaign
 from calib.errors import SpecError
+from calib.model import campaign
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -9,9 +9,9 @@ import pytest
 from scipy.spatial import cKDTree
 
 from calib import effects
-from calib.model import simulate, spec
 from calib.effects import rind
 from calib.errors import SpecError
+from calib.model import simulate, spec
 from calib.model.pack import Packing, make_packing
 
 TINY = {"diameter_mm": 6.0, "length_mm": 16.0, "particle_diameter_mm": 1.0, "section_mm": 0.0}

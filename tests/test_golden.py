@@ -22,8 +22,8 @@ from typer.testing import CliRunner
 from calib import loop
 from calib.cli import app
 from calib.data import PAPER_DIR
-from calib.run import run_jobs
 from calib.model.simulate import build_job
+from calib.run import run_jobs
 from calib.stages.run import load_with_overrides
 from tests.test_loop_fakes import fake_f_max, fake_simulator, make_specimens
 

@@ -211,8 +211,8 @@ def test_the_cut_deck_asks_for_exact_bond_dashpots_only_when_set():
 
 
 def test_pb_dashpot_takes_explicit_or_exact_only():
-    from calib.model import spec
     from calib.errors import SpecError
+    from calib.model import spec
 
     assert spec.defaults()["pb_dashpot"] == "explicit"
     assert spec.from_mapping({"bond": {"pb_dashpot": "exact"}}).params["pb_dashpot"] == "exact"

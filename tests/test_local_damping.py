@@ -13,8 +13,8 @@ import numpy as np
 import pytest
 
 from tests.decks import PREAMBLE, contacts
-from calib.model import engine, simulate, spec
 from calib.errors import SpecError
+from calib.model import engine, simulate, spec
 
 pytestmark = pytest.mark.engine
 

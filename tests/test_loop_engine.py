@@ -26,8 +26,8 @@ import pandas as pd
 import pytest
 
 from calib import loop
-from calib.model import seeds
 from calib.loop.measured import write_specimens
+from calib.model import seeds
 from calib.model.simulate import force_table
 
 ROOT = Path(__file__).resolve().parents[1]

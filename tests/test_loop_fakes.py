@@ -14,8 +14,8 @@ import numpy as np
 import pandas as pd
 
 from calib import effects
-from calib.model import seeds
 from calib.loop.measured import write_specimens
+from calib.model import seeds
 
 
 def fake_f_max(p: Mapping[str, Any], seed: int, noise: float = 0.03) -> float:

@@ -32,8 +32,8 @@ import pandas as pd
 import pytest
 
 from calib import loop
-from calib.model import seeds
 from calib.loop.measured import write_specimens
+from calib.model import seeds
 from tests.test_loop_engine import contact_curve
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -4,8 +4,8 @@ from pathlib import Path
 
 import pytest
 
-from calib.model import spec
 from calib.errors import SpecError
+from calib.model import spec
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY = ROOT / "campaigns" / "tiny.toml"

@@ -10,9 +10,9 @@ import pandas as pd
 import pytest
 from scipy import stats
 
-from calib.model.campaign import load
 from calib.data import PAPER_DIR
 from calib.design.single_factor import one_at_a_time
+from calib.model.campaign import load
 
 from .clirun import calib
 

@@ -7,8 +7,8 @@ import pandas as pd
 import pytest
 from typer.testing import CliRunner
 
-from calib.model import pack, spec
 from calib.cli import app
+from calib.model import pack, spec
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY = ROOT / "campaigns" / "tiny.toml"

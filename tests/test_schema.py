@@ -10,8 +10,8 @@ from pathlib import Path
 import pytest
 
 from calib import loop
-from calib.model import campaign, spec
 from calib.errors import SpecError
+from calib.model import campaign, spec
 from calib.model.schema import KINDS, REQUIRED, Field, validate_table
 
 ROOT = Path(__file__).resolve().parents[1]

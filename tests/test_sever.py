@@ -10,8 +10,8 @@ import pytest
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
-from calib.model import simulate, spec
 from calib.errors import InputError
+from calib.model import simulate, spec
 from calib.model.pack import Packing, make_packing
 from calib.run import run_jobs
 from calib.run.execution import default_store

@@ -6,8 +6,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from calib.model import simulate, spec
 from calib.errors import SpecError
+from calib.model import simulate, spec
 from calib.model.pack import make_packing
 from calib.run import run_jobs
 from calib.run.execution import default_store

@@ -21,8 +21,8 @@ import numpy as np
 import pytest
 
 from tests.decks import PREAMBLE
-from calib.model import physics, simulate, spec
 from calib.errors import SpecError
+from calib.model import physics, simulate, spec
 from calib.run import run_jobs
 from calib.stages.run import load_with_overrides
 

@@ -154,12 +154,12 @@ def _start_size(n_init: int | None, budget: int, batch: int, d: int) -> int:
     return n_init
 
 
-def _sizes(camp, budget, batch: int | None, n_init: int | None, n_jobs: int, d: int) -> tuple[int, int, int, int]:
+def _sizes(camp, budget, batch: int | None, n_init: int | None, jobs: int, d: int) -> tuple[int, int, int, int]:
     """(budget, engines at once, batch, n_init): batch defaults to the engines, engines to the campaign or cores."""
     if int(budget) != budget or budget < 1:
         raise CalibrationInputError(f"calibrate: --budget must be a whole number of runs >= 1, got {budget}")
     budget = int(budget)
-    jobs = engines_at_once(n_jobs or (camp.settings["campaign"]["jobs"] if camp is not None else 0))
+    jobs = engines_at_once(jobs or (camp.settings["campaign"]["jobs"] if camp is not None else 0))
     batch = int(batch if batch is not None else jobs)
     if batch < 1:
         raise CalibrationInputError(f"calibrate: --batch must be >= 1, got {batch}")

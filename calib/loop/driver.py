@@ -21,6 +21,7 @@ from . import recalibrate as _recalibrate, residuals as _residuals
 from .attribution import Attribution, Candidate, attribute, candidate, candidates, inert, neutral
 from .compare import (Comparison, Effect, Level, Signature, Structure, compare, decide, eiv_fit, level_test,
                       paired_change, separating_condition, signature_noise, structure)
+from ..run.rows import Simulate
 from .config import LoopConfig
 from .measured import FEATURES, Measured, load_measured
 from .packings import add_packings
@@ -28,9 +29,8 @@ from .power import Detectability, Packings, detectability
 from .recalibrate import Recalibration, StrengthResponse, errors, fit, grid_strengths, loco, strength_interval
 from .residuals import CovariateTests, Residuals, condition_values, covariate_tests, yardstick
 from .result import LoopResult, write_outputs
-from .validate import Inputs as ValidationInputs, Validation, nested_loo
 from .runner import Journal, Runner
-from ..run.rows import Simulate
+from .validate import Inputs as ValidationInputs, Validation, nested_loo
 
 
 @dataclass(frozen=True)

@@ -47,8 +47,8 @@ import scipy
 from scipy.optimize import minimize
 from scipy.spatial import cKDTree
 
-from . import seeds
 from ..errors import EngineError
+from . import seeds
 
 log = logging.getLogger(__name__)
 

@@ -15,9 +15,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping
 
-from . import spec as specmod
 from ..design.factors import Factor
 from ..errors import SpecError
+from . import spec as specmod
 from .schema import REQUIRED, Field, validate_table
 
 # section -> key -> Field(default, kind, description), checked by calib.model.schema.validate_table ("number": kept as

@@ -22,9 +22,9 @@ KEY_SCHEMA = "calib.run.job/1"
 never mistaken for new ones."""
 
 ENGINE = "calib-lmp"
-"""argv[0] and engine_id of a job for calib's own engine build, rendered without the engine (calib.model.simulate.build_job):
-the runner puts the build's path and id in when the job runs (`Job.with_engine`, calib.run.run_jobs), so the key is the
-key of the job with the build in it."""
+"""argv[0] and engine_id of a job for calib's own engine build, rendered without the engine
+(calib.model.simulate.build_job): the runner puts the build's path and id in when the job runs (`Job.with_engine`,
+calib.run.run_jobs), so the key is the key of the job with the build in it."""
 
 MODEL = "calib.model."
 """Package of calib's model modules; their parsers are keyed by their path before this package (`_parser_key`)."""

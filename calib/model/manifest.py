@@ -9,8 +9,8 @@ import json
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from . import deck, engine
 from ..errors import SpecError
+from . import deck, engine
 
 if TYPE_CHECKING:
     from .campaign import Campaign

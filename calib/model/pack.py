@@ -29,8 +29,8 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 from scipy.spatial import cKDTree
 
-from . import block, deck, engine, seeds
 from ..errors import EngineError
+from . import block, deck, engine, seeds
 from .geometry import box, write_stl
 
 TARGET_FRACTION = 0.60

@@ -24,10 +24,10 @@ import numpy as np
 import pandas as pd
 
 from .. import effects, plots
-from . import deck, geometry, physics, spec as specmod
 from ..errors import EngineError, InputError
-from .pack import Packing, make_packing
+from . import deck, geometry, physics, spec as specmod
 from .job import ENGINE, Job
+from .pack import Packing, make_packing
 
 PARSER = "calib.model.simulate:parse_run"
 LOST_TOLERANCE = 0.01  # fragments thrown out of the box by the cut; more than 1 % of the straw is a failed run

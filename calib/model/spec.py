@@ -17,8 +17,9 @@ from typing import Any, Mapping
 from ..errors import SpecError
 from .schema import Field, validate_table
 
-# section -> key -> Field(default, kind, description), checked by calib.model.schema.validate_table. kind: "pos" (>0 float),
-# "nonneg", "frac" (0..1), "int+", "str", "bool", "ratio" (critical damping ratio >= 0), "real" (calib.model.schema.KINDS).
+# section -> key -> Field(default, kind, description), checked by calib.model.schema.validate_table. kind: "pos"
+# (>0 float), "nonneg", "frac" (0..1), "int+", "str", "bool", "ratio" (critical damping ratio >= 0), "real"
+# (calib.model.schema.KINDS).
 SCHEMA: dict[str, dict[str, Field]] = {
     "straw": {
         "diameter_mm": Field(15.0, "pos", "straw diameter d"),

@@ -15,10 +15,10 @@ import os
 from pathlib import Path
 from typing import Any, Sequence
 
-from calib.model import engine
 from calib.errors import SpecError
-from calib.run import store
+from calib.model import engine
 from calib.model.job import Job, job_key, load_parser
+from calib.run import store
 from calib.run.results import RunReport, check_labels, make_report, write_results
 
 __all__ = ["Job", "RunReport", "engines_at_once", "run_jobs", "with_engine", "write_results", "job_key"]

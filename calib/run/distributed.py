@@ -28,8 +28,8 @@ from pathlib import Path
 from typing import Any, Callable, Iterator, Mapping, Sequence
 
 from calib.errors import CalibError
-from calib.run import local, store
 from calib.model.job import Job
+from calib.run import local, store
 
 _CANCEL_POLL_S = 0.5
 

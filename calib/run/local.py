@@ -22,10 +22,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Mapping, Sequence, cast
 
-from calib.model.engine import private_mpi_session, start
 from calib.errors import CalibError, EngineError
-from calib.run import store
+from calib.model.engine import private_mpi_session, start
 from calib.model.job import Job, load_parser
+from calib.run import store
 
 GRACE_S = 2.0
 """Seconds between SIGTERM and SIGKILL when stopping an engine (lets mpirun tidy up)."""

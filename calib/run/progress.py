@@ -8,8 +8,8 @@ from __future__ import annotations
 import sys
 from typing import TYPE_CHECKING, Any, Mapping, TextIO, cast
 
-from calib.run import store
 from calib.model.job import Job
+from calib.run import store
 
 if TYPE_CHECKING:
     from rich.progress import Progress, TaskID

@@ -11,8 +11,8 @@ from typing import TYPE_CHECKING, Any, Mapping, Sequence
 
 from calib.errors import SpecError
 from calib.io import atomic_write_bytes
-from calib.run import store
 from calib.model.job import Job
+from calib.run import store
 
 if TYPE_CHECKING:  # pandas is imported lazily: dask workers import calib.run but never build reports
     import pandas as pd

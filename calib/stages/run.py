@@ -10,8 +10,8 @@ from typing import Any, Mapping, cast
 import numpy as np
 import pandas as pd
 
-from ..model import engine, geometry, simulate, spec as specmod
 from ..errors import EngineError
+from ..model import engine, geometry, simulate, spec as specmod
 from ..model.pack import read_dump
 from ..run import run_jobs, with_engine
 from ..run.execution import Execution

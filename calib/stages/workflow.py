@@ -14,19 +14,19 @@ from typing import Any, Mapping, Sequence, cast
 import numpy as np
 import pandas as pd
 
-from ..model.campaign import Campaign
 from ..design import ccd as ccdmod
 from ..design.factors import Factor, actual_to_coded
 from ..design.single_factor import analyse_single_factor, one_at_a_time
 from ..design.steepest import analyse_steepest, direction_from_screening, fit_first_order, steepest_path
 from ..errors import SpecError, StatsError
 from ..io import write_csv_atomic, write_json
+from ..model.campaign import Campaign
 from ..model.manifest import base_manifest, read_manifest
+from ..model.seeds import replicate_seed
 from ..plots import pyplot, save
 from ..run.execution import Execution
 from ..run.results import RESULT_COLUMNS
 from ..run.rows import RESPONSE, simulate_rows
-from ..model.seeds import replicate_seed
 from ..stats import Optimum, RSMResult, analyse_ccd_table
 from . import figures
 
