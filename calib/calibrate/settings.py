@@ -1,9 +1,8 @@
 """The calibration's settings, built from the arguments and the campaign, and checked in one place."""
 from __future__ import annotations
 
-import dataclasses
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
@@ -191,4 +190,4 @@ def build(camp, out: Path | str | None, *, factors=None, target: float | None = 
                     measured_sd=measured_sd, seeds=tuple(seeds),
                     design_seed=int(design_seed if design_seed is not None else seeds[0]),
                     log_response=log_response, fresh_seeds=fresh_seeds, one_packing=one_packing, simulate=simulate,
-                    fixed=fixed, execution=dataclasses.replace(execution, jobs=jobs))
+                    fixed=fixed, execution=replace(execution, jobs=jobs))
