@@ -3,7 +3,7 @@
 "Measured" data are made with the engine: the tiny model carrying the moisture effect (moisture_strength_slope =
 -0.06 per %, i.e. bonds x1.5 stronger at 10 % and x0.46 at 30 % moisture than at 17.2 %), one straw packing
 (seed 7, not a seed calib simulates with) per condition, cut at moisture 10/17/30 %; four specimens per condition
-whose curves are that run's curve x a lognormal 5 % specimen-to-specimen scatter (calib.seeds.rng). calib gets
+whose curves are that run's curve x a lognormal 5 % specimen-to-specimen scatter (calib.model.seeds.rng). calib gets
 only those files and the model WITHOUT the effect; it must select moisture, and the error must fall. The same
 with no effect (scatter only): calib must select none.
 
@@ -25,9 +25,10 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from calib import loop, seeds
+from calib import loop
 from calib.loop.measured import write_specimens
-from calib.simulate import force_table
+from calib.model import seeds
+from calib.model.simulate import force_table
 
 ROOT = Path(__file__).resolve().parents[1]
 SPEC = ROOT / "campaigns" / "loop_tiny.toml"
@@ -63,7 +64,7 @@ def _specimens(folder: Path, table: pd.DataFrame, stream: str) -> Path:
 
 @pytest.fixture(scope="module")
 def loops(tmp_path_factory):
-    from calib.stages.run import default_store
+    from calib.run.execution import Execution, default_store
     from calib.stages.workflow import simulate_rows
 
     tmp = tmp_path_factory.mktemp("loop_engine")
@@ -71,13 +72,14 @@ def loops(tmp_path_factory):
     camp, cfg = loop.load(SPEC)
     truth = pd.DataFrame([{"case": case, "moisture_pct": m, "moisture_strength_slope": slope, "seed": TRUTH_SEED}
                           for case, slope in (("effect", TRUTH_SLOPE), ("none", 0.0)) for m in MOISTURE])
-    runs = simulate_rows(camp, truth, "truth", tmp / "truth", {}, 2, store, True)
+    runs = simulate_rows(camp, truth, "truth", tmp / "truth", {}, Execution(jobs=2, store=store, quiet=True))
     assert (runs["status"] != "failed").all(), runs["reason"].tolist()
     data = {case: _specimens(tmp / f"measured_{case}", runs[runs["case"] == case], f"scatter-{case}")
             for case in ("effect", "none")}
     out = {}
     for case in ("effect", "none"):
-        res = loop.run_loop(camp, data[case], tmp / f"out_{case}", cfg, n_jobs=2, store=store, quiet=True)
+        res = loop.run_loop(camp, data[case], tmp / f"out_{case}", cfg,
+                            execution=Execution(jobs=2, store=store, quiet=True))
         out[case] = (res, json.loads((tmp / f"out_{case}" / "loop" / "loop.json").read_text()), tmp / f"out_{case}")
     out["truth_runs"] = len(truth)
     return out

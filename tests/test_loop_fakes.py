@@ -13,8 +13,9 @@ from typing import Any, Callable, Mapping, Sequence
 import numpy as np
 import pandas as pd
 
-from calib import effects, seeds
+from calib import effects
 from calib.loop.measured import write_specimens
+from calib.model import seeds
 
 
 def fake_f_max(p: Mapping[str, Any], seed: int, noise: float = 0.03) -> float:

@@ -1,11 +1,11 @@
-"""Stiffnesses stated as moduli (PFC 5's deformability method, calib.spec.MODULI) against hand formulas."""
+"""Stiffnesses stated as moduli (PFC 5's deformability method, calib.model.spec.MODULI) against hand formulas."""
 import math
 from pathlib import Path
 
 import pytest
 
-from calib import spec
 from calib.errors import SpecError
+from calib.model import spec
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY = ROOT / "campaigns" / "tiny.toml"

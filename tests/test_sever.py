@@ -10,11 +10,11 @@ import pytest
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
-from calib import simulate, spec
 from calib.errors import InputError
-from calib.pack import Packing, make_packing
+from calib.model import simulate, spec
+from calib.model.pack import Packing, make_packing
 from calib.run import run_jobs
-from calib.stages.run import default_store
+from calib.run.execution import default_store
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY = ROOT / "campaigns" / "tiny.toml"

@@ -22,9 +22,9 @@ Steps (each a pure function of plain data in the submodules):
 4. ``recalibrate``: the chosen effect's strength (1-D, PCHIP interpolant of a few simulated strengths) and the
    calibrated parameters re-fitted; errors per condition, RMSE, and leave-one-condition-out.
 
-``run_loop(..., simulate=f)`` takes any ``f(rows, stage) -> table`` (rows: ``condition``, flat spec keys, ``seed``;
-table: the rows plus ``status`` and feature columns such as ``f_max_N``); the default runs the engine through
-calib.run.rows.simulate_rows, content-addressed and cached.
+``run_loop(..., simulate=f)`` takes any ``calib.run.rows.Simulate``, ``f(rows, stage) -> table`` (rows:
+``condition``, flat spec keys, ``seed``; table: the rows plus ``status`` and feature columns such as ``f_max_N``);
+the default runs the engine through calib.run.rows.EngineSimulator, content-addressed and cached.
 
 Modules: ``config`` (LoopConfig, load), ``driver`` (the steps in order), ``runner`` (simulations at the measured
 conditions), ``packings`` (packings on demand), ``simulator`` (the engine's simulate), ``result`` (LoopResult,
@@ -34,6 +34,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from ..run.execution import Execution
+from ..run.rows import Simulate
 from . import driver
 from .attribution import Candidate, candidate, candidates, inert
 from .config import LoopConfig, load
@@ -44,17 +46,18 @@ from .power import Detectability, Packings
 from .recalibrate import Recalibration, StrengthResponse, errors, fit, grid_strengths, loco
 from .residuals import CovariateMap, CovariateTests, Residuals, condition_values, covariate_tests, yardstick
 from .result import LoopResult, write_outputs
-from .simulator import Simulate, engine_simulator
+from .simulator import engine_simulator
 
 
 def run_loop(camp, measured: Path | str | Measured | None, out: Path, config: LoopConfig | None = None,
-             simulate: Simulate | None = None, n_jobs: int = 0, store: Path | None = None, quiet: bool = True,
-             scheduler: str | None = None, write: bool = True) -> LoopResult:
+             simulate: Simulate | None = None, execution: Execution = Execution(quiet=True),
+             write: bool = True) -> LoopResult:
     """The whole loop (module docstring); writes OUT/loop/ (loop.json, manifest.json, tables, figures). Without
-    ``simulate``, this module's ``engine_simulator`` runs the engine (replace it here to run something else)."""
+    ``simulate``, this module's ``engine_simulator`` runs the engine with ``execution`` (replace it here to run
+    something else)."""
 
     def simulator() -> Simulate:
-        return simulate or engine_simulator(camp, Path(out) / "loop" / "runs", n_jobs, store, quiet, scheduler)
+        return simulate or engine_simulator(camp, Path(out) / "loop" / "runs", execution)
 
     return driver.drive(camp, measured, out, config, simulator, write)
 
@@ -64,4 +67,4 @@ __all__ = ["LoopConfig", "LoopResult", "load", "run_loop", "engine_simulator", "
            "Candidate", "candidate", "candidates", "inert",
            "DEFAULT_RESOLUTION", "FEATURES", "LABELS", "Measured", "curve_features", "unit_of",
            "Detectability", "Packings", "Recalibration", "StrengthResponse", "errors", "fit", "grid_strengths",
-           "loco", "CovariateTests", "Residuals", "condition_values", "covariate_tests", "yardstick", "Simulate"]
+           "loco", "CovariateTests", "Residuals", "condition_values", "covariate_tests", "yardstick"]

@@ -28,8 +28,8 @@ from pathlib import Path
 from typing import Any, Callable, Iterator, Mapping, Sequence
 
 from calib.errors import CalibError
+from calib.model.job import Job
 from calib.run import local, store
-from calib.job import Job
 
 _CANCEL_POLL_S = 0.5
 

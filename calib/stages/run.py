@@ -10,21 +10,22 @@ from typing import Any, Mapping, cast
 import numpy as np
 import pandas as pd
 
-from .. import engine, geometry, simulate, spec as specmod
 from ..errors import EngineError
-from ..pack import read_dump
+from ..model import engine, geometry, simulate, spec as specmod
+from ..model.pack import read_dump
 from ..run import run_jobs, with_engine
-from ..run.rows import default_store
+from ..run.execution import Execution
 
 
-def run_spec(spec: specmod.RunSpec, out: Path, store: Path | None = None, quiet: bool = False,
+def run_spec(spec: specmod.RunSpec, out: Path, execution: Execution = Execution(),
              vtk: bool | None = None) -> dict[str, Any]:
-    """Run one simulation (or reuse it) and write decks, log, force.csv, breaks.csv, force.png, summary.json."""
+    """Run one simulation (or reuse it) and write decks, log, force.csv, breaks.csv, force.png, summary.json (one
+    run: of ``execution``, only the store and quiet matter)."""
     out = Path(out)
     geometry.load_stl(spec.blade_path(), units=spec.units)  # a bad blade STL fails now, not after the packing
     engine.calib_lmp()  # a missing engine fails now, not after the packing
     [job] = with_engine([simulate.build_job(spec)])
-    report = run_jobs([job], store or default_store(), n_jobs=1, quiet=quiet)
+    report = run_jobs([job], execution.root, n_jobs=1, quiet=execution.quiet)
     row = report.rows.iloc[0]
     if row["status"] == "failed":
         raise EngineError(f"engine run failed: {row['reason']} (log: {row['run_dir']}/log.txt)")
@@ -73,7 +74,7 @@ def write_vtk(run_dir: Path, out: Path) -> None:
         meshio.write(out / "vtk" / "bonds.vtu", meshio.Mesh(xyz, [("line", cells)],
                      cell_data={"broken": [np.array([int(b) for _, _, b in pairs])]}))
     meta = json.loads((run_dir / "params.json").read_text())
-    from ..geometry import load_stl
+    from ..model.geometry import load_stl
 
     blade = load_stl(run_dir / "blade.stl", units="m")
     series = pd.read_csv(run_dir / "series.csv")
@@ -87,7 +88,7 @@ def write_vtk(run_dir: Path, out: Path) -> None:
 def load_model(path: Path) -> specmod.RunSpec:
     """The model of a run spec, or of a campaign file (its model sections; the campaign's own are validated and
     otherwise unused: [campaign], [[factor]], the stage tables, [loop])."""
-    from .. import campaign
+    from ..model import campaign
 
     if campaign.is_campaign(specmod.read_toml(path)):
         return campaign.load(path).model
