@@ -157,6 +157,16 @@ def test_one_probe_gives_the_linear_explanation():
         assert np.allclose(g, b * G) and np.allclose(u, b ** 2 * U)
 
 
+def test_the_separating_condition_without_a_measurement_cv_assumes_ten_percent():
+    from calib.loop.compare import separating_condition
+
+    a, b = np.array([1.0, 2.0, 3.0]), np.array([1.0, 2.5, 3.0])
+    said = separating_condition(["c1", "c2", "c3"], a, b, np.array([10.0, 10.0, 10.0]), float("nan"),
+                                np.array([0.001, float("nan"), 0.001]))
+    # n = (cv ybar)^2 / ((d / z)^2 - vs) with cv 0.1, ybar 10, d 0.5, z 2.8 and vs NaN at c2 taken as 0: 32
+    assert said.startswith("c2 separates them most") and "about 32 specimens" in said and "assumed" in said
+
+
 def test_signature_noise_widens_the_interval():
     r = SBAR * 0.1 + 0.6 * G
     exact = next(m for m in compare(r, V, 40.0, SBAR[:, None], None, [_effect(u=0 * U)]) if m.name == "size")

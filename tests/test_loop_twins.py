@@ -16,13 +16,12 @@ without the effect, adds packings on demand (a budget of 3 per condition), and m
 and, where it chooses, the error of the confirmation runs must fall below the error before, and the 95 % interval of
 the chosen strength must hold the planted one.
 
-The twins' straw is that model with the cheap dashpots of docs/data/bench_run_tiny (`CHEAP`: bond dashpots
-integrated exactly, no ball-facet shear dashpot, beta_s 0.25): 4-5 x fewer steps per run. It cuts at an F_max a few
-per cent from the shipped scheme's, but the truth and the model share it, so what a twin tests (the loop's statistics
-on engine data) does not depend on it.
+The twins cut that model with the cheap dashpots of docs/data/bench_run_tiny (`CHEAP`: bond dashpots integrated
+exactly, no ball-facet shear dashpot, beta_s 0.25): 4-5 x fewer steps per run, at an F_max a few per cent from the
+shipped scheme's; truth and model share the scheme. The rate twin runs in make test-all only.
 
-Engine cost: 18-24 truth runs and 30-60 loop runs per twin (the signatures on paired packings). The rate twin runs
-in make test-all only. Set CALIB_LOOP_TEST_STORE to keep the runs between sessions.
+Engine cost: 18-24 truth runs and 50-90 loop runs per twin (the signatures and sensitivities on paired packings):
+make test's four twins about 8 min on 2 cores. Set CALIB_LOOP_TEST_STORE to keep the runs between sessions.
 """
 from __future__ import annotations
 
@@ -97,15 +96,15 @@ def twin(tmp_path_factory):
 
     store = Path(os.environ.get("CALIB_LOOP_TEST_STORE") or default_store())
     camp, cfg = loop.load(SPEC)
-    camp = dataclasses.replace(camp, model=camp.model.with_values(CHEAP))
+    cheap = dataclasses.replace(camp, model=camp.model.with_values(CHEAP))
     cfg = dataclasses.replace(cfg, packing_budget=None, max_packings=len(cfg.seeds) + BUDGET)
     done: dict[str, tuple[Any, Mapping[str, Any], int]] = {}
 
     def get(name: str):
         if name not in done:
             tmp = tmp_path_factory.mktemp(f"twin_{name}")
-            data, n_truth = lab_twin(camp, name, tmp, store)
-            res = loop.run_loop(camp, data, tmp / "out", cfg, execution=Execution(jobs=2, store=store, quiet=True))
+            data, n_truth = lab_twin(cheap, name, tmp, store)
+            res = loop.run_loop(cheap, data, tmp / "out", cfg, execution=Execution(jobs=2, store=store, quiet=True))
             done[name] = (res, json.loads((tmp / "out" / "loop" / "loop.json").read_text()), n_truth)
         return done[name]
 

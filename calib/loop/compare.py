@@ -660,9 +660,10 @@ def separating_condition(labels: Sequence[str], a: np.ndarray, b: np.ndarray, yb
     if not np.any(d > 0):
         return "no measured condition separates them (their fitted patterns coincide): add a condition where they " \
                "differ, e.g. beyond the measured range"
-    i = int(np.nanargmax(d / np.sqrt(np.maximum(vs, 1e-300) + (cv_m * ybar) ** 2 / 10)))
+    cv = cv_m if math.isfinite(cv_m) and cv_m > 0 else 0.1  # unknown specimen cv: 10 % assumed, and said so
+    vs = np.nan_to_num(np.asarray(vs, float))  # a condition without a simulation se: its measurement's alone
+    i = int(np.nanargmax(d / np.sqrt(np.maximum(vs, 1e-300) + (cv * ybar) ** 2 / 10)))
     room = (d[i] / z) ** 2 - vs[i]
-    cv = cv_m if math.isfinite(cv_m) and cv_m > 0 else 0.1
     if room <= 0:
         return (f"{labels[i]} separates them most (fitted difference {d[i]:.3g}); the simulation's own se there is "
                 f"too large: add packings first")

@@ -259,14 +259,17 @@ def _not_attributed(bl: Baseline) -> str:
 # ------------------------------------------------------------------ 3. attribution
 def _sensitivity(setup: Setup, run: Runner, bl: Baseline, nuis: Sequence[str]) -> tuple[np.ndarray | None, ...]:
     """(J, J relative to the simulated means, J's paired variance): the feature's finite-difference sensitivity to
-    each parameter that re-calibration re-fits (paired to the baseline seeds); Nones when there is none."""
+    each parameter that re-calibration re-fits, paired to the baseline on at least 3 of its seeds (the signature
+    seeds, then [loop].seeds) so that its noise is measured: the unpaired bound on one packing would outweigh the
+    measurement's and hide any structure beyond the level; Nones when there is none."""
     if not nuis:
         return None, None, None
     cfg, base, h = setup.cfg, setup.base, setup.cfg.fd_step
-    fd = run("sensitivity", [({"parameter": k}, {k: base[k] * (1 + h)}) for k in nuis], setup.sig_seeds)
+    seeds = [*setup.sig_seeds, *_more_seeds(setup)][:max(3, len(setup.sig_seeds))]
+    fd = run("sensitivity", [({"parameter": k}, {k: base[k] * (1 + h)}) for k in nuis], seeds)
     parts = [paired_change(fd[fd["parameter"] == k], bl.table, cfg.feature, setup.labels) for k in nuis]
     J = np.column_stack([p[0] / h for p in parts])
-    fallback = _unpaired_var(bl, len(setup.sig_seeds))
+    fallback = _unpaired_var(bl, len(seeds))
     uJ = np.column_stack([signature_noise(p[1], p[2], fallback)[0] / h ** 2 for p in parts])
     return J, J / bl.primary.simulated[:, None], uJ
 
@@ -445,7 +448,8 @@ def _pair_contenders(setup: Setup, run: Runner, bl: Baseline, plans: Mapping[str
                      models, comp: Comparison) -> bool:
     """The effects in contention (Akaike weight at least a tenth of the best effect's) whose signature rests on an
     unpaired noise bound (fewer than 2 signature packings) are simulated on more paired packings, up to
-    [loop].max_signature_seeds from [loop].seeds: their noise is then measured, not bounded. True if any was."""
+    [loop].max_signature_seeds from [loop].seeds, at every strength simulated so far: their noise is then measured,
+    not bounded, and every probe enters the fit (_effect). True if any was."""
     eff = [m for m in models if m.kind in ("physical", "empirical") and m.name in probes.runs]
     top = max((m.weight for m in eff), default=0.0)
     done = False
@@ -453,9 +457,12 @@ def _pair_contenders(setup: Setup, run: Runner, bl: Baseline, plans: Mapping[str
         e = _effect(m.name, plans[m.name], probes, bl)
         if m.weight < 0.1 * top or e.signature.paired or not _more_seeds(setup):
             continue
-        n = _extend(setup, run, bl, plans[m.name], probes, e.signature.strength, f"signature/{m.name}/paired")
+        strengths = sorted((p[0] for p in probes.runs[m.name]), key=lambda s: -abs(s - e.off))
+        for k, s in enumerate(strengths):
+            n = _extend(setup, run, bl, plans[m.name], probes, s, f"signature/{m.name}/paired" + (f"/{k}" if k else ""))
         run.journal.statements.append(f"{m.name}: in contention (Akaike weight {m.weight:.2f}) on an unpaired noise "
-                                      f"bound; simulated on {n} paired packings per condition")
+                                      f"bound; simulated on {n} paired packings per condition"
+                                      + (f" at each of its {len(strengths)} strengths" if len(strengths) > 1 else ""))
         done = True
     return done
 
