@@ -18,7 +18,10 @@ the chosen strength must hold the planted one.
 
 The twins cut that model with the cheap dashpots of docs/data/bench_run_tiny (`CHEAP`: bond dashpots integrated
 exactly, no ball-facet shear dashpot, beta_s 0.25): 4-5 x fewer steps per run, at an F_max a few per cent from the
-shipped scheme's; truth and model share the scheme. The rate twin runs in make test-all only.
+shipped scheme's; truth and model share the scheme. The rate twin (make test-all only) cuts the shipped model: on the cheap one
+calib chose rate (0.241, 95 % CI 0.142 .. 0.342, truth 0.2) but re-calibrated pb_ten by +62 %, beyond the linear
+range of its finite-difference sensitivity, and its confirmation runs erred +16 / +5 / +39 % (RMSE 0.187 -> 0.134 N,
+not below 0.6 x before).
 
 Engine cost: 18-24 truth runs and 50-90 loop runs per twin (the signatures and sensitivities on paired packings):
 make test's four twins about 8 min on 2 cores. Set CALIB_LOOP_TEST_STORE to keep the runs between sessions.
@@ -47,6 +50,7 @@ CURVE_SCATTER = 0.03
 CALIPER_SD_MM = 0.02
 BUDGET = 3  # packings on demand per condition
 CHEAP = {"pb_dashpot": "exact", "facet_shear_damping": 0.0, "beta_s": 0.25}  # docs/data/bench_run_tiny "cheap"
+SHIPPED = ("rate",)  # the twins that cut the shipped model
 pytestmark = [pytest.mark.engine, pytest.mark.slow]
 
 # name: (covariate column, its values, the spec values of each condition's truth, specimen seed base)
@@ -103,8 +107,9 @@ def twin(tmp_path_factory):
     def get(name: str):
         if name not in done:
             tmp = tmp_path_factory.mktemp(f"twin_{name}")
-            data, n_truth = lab_twin(cheap, name, tmp, store)
-            res = loop.run_loop(cheap, data, tmp / "out", cfg, execution=Execution(jobs=2, store=store, quiet=True))
+            model = camp if name in SHIPPED else cheap
+            data, n_truth = lab_twin(model, name, tmp, store)
+            res = loop.run_loop(model, data, tmp / "out", cfg, execution=Execution(jobs=2, store=store, quiet=True))
             done[name] = (res, json.loads((tmp / "out" / "loop" / "loop.json").read_text()), n_truth)
         return done[name]
 
