@@ -37,7 +37,7 @@ TRUTH_SLOPE = -0.06
 TRUTH_SEED = 7
 N_SPECIMENS = 4
 SCATTER = 0.05
-MAX_RUNS = 54  # truth 6 + the loop (48 when measured), the empirical trend and the contenders' paired signature packings included
+MAX_RUNS = 66  # truth 6 + the loop (60 when measured: the sensitivity and the contenders' signatures on 3 paired packings)
 pytestmark = [pytest.mark.engine, pytest.mark.slow, pytest.mark.long]  # make test-all; the loop on the engine is in
 # make test through the lab-like twins (tests/test_loop_twins.py), its outputs on a fake simulator (tests/test_loop_units.py)
 
@@ -107,8 +107,8 @@ def test_undeclared_moisture_effect_is_found(loops):
                for n in effects - {"moisture"})  # each set aside, with why
     assert j["chosen"] == "moisture" and j["comparison"]["best"] == "moisture"
     # moisture carries the weight among the library's effects, its interval holds the truth
-    assert models["moisture"]["weight"] > max(m["weight"] for k, m in models.items() if k not in ("moisture",
-                                                                                                  "empirical"))
+    assert models["moisture"]["weight"] > max(m["weight"] for k, m in models.items()
+                                              if k not in ("moisture", "empirical") and m["weight"] is not None)
     lo, hi = j["strength_ci95"]
     assert lo <= -0.06 <= hi
     slope = j["parameters"]["after"]["moisture_strength_slope"]
