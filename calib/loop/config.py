@@ -34,7 +34,6 @@ class LoopConfig:
     strengths: Mapping[str, tuple[float, ...]] = field(default_factory=dict)
     grid_points: int = 2
     confirm: bool = True
-    ambiguity_margin: float = 0.1
     max_signature_seeds: int = 8
     attribute_always: bool = False
     empirical: bool = True
@@ -108,8 +107,6 @@ def _plain_fields() -> dict[str, Field]:
         ("effects", "names", "the candidate effects (default: every effect of the registry)"),
         ("grid_points", "int0", "extra strengths simulated for the chosen effect (besides off and moderate)"),
         ("confirm", "bool", "confirmation runs at the re-calibrated values"),
-        ("ambiguity_margin", "real", "two candidates' explained fractions closer than this are flagged alike in "
-                                     "the explained-fraction table"),
         ("max_signature_seeds", "int0", "paired packings a too-noisy signature may be simulated on (taken from "
                                         "[loop].seeds) before it is set aside as untestable"),
         ("attribute_always", "bool", "simulate the candidates even when the residual is not structured"),
