@@ -452,10 +452,11 @@ def _curve_fit(e: Effect, r, v, J, uJ) -> Fit:
 
     def best(lo: float, hi: float) -> tuple[float, float]:
         grid = np.linspace(lo, hi, 161)
-        k = int(np.argmin([prof(b) for b in grid]))
+        nll = [prof(b) for b in grid]
+        k = int(np.argmin(nll))
         a, c = grid[max(k - 1, 0)], grid[min(k + 1, len(grid) - 1)]
         one = minimize_scalar(prof, bounds=(a, c), method="bounded")
-        return (float(one.fun), float(one.x)) if one.fun <= prof(grid[k]) else (prof(grid[k]), float(grid[k]))
+        return (float(one.fun), float(one.x)) if one.fun <= nll[k] else (nll[k], float(grid[k]))
 
     nll_u, beta_u = best(-span, span)
     nll, beta = (nll_u, beta_u) if e.sign == 0 or e.sign * beta_u >= 0 else \
