@@ -5,7 +5,7 @@
 //
 //   calib_bond create FIXID gap G rmul L kn KN ks KS ten T coh C [betan B] [betas B] [cut_x X]
 //                     [shell_r R shell_kmul K shell_smul S] [axial_kmul K axial_smul S] [local A] [fa DEG]
-//                     [duct D] [exact 1]
+//                     [duct D] [exact 1] [spin S]
 //       Form bonds once between every pair whose surface gap is <= G (m) and install the bond force callback on the
 //       `fix FIXID all external pf/callback 1 1` defined earlier in the deck.  Bonds crossing the plane x = X are
 //       counted separately (the cut plane).
@@ -46,6 +46,10 @@
 // atom is reduced by A |F| against the sign of its velocity, F_i -= A |F_i| sign(v_i) (and M_i -= A |M_i| sign(w_i)):
 // non-viscous, it removes energy from accelerating motion only.  The callback is the deck's last post_force, so F is
 // each atom's whole unbalanced force (contacts, walls, gravity, bonds).
+// Rotational inertia scaling, `spin S` (S >= 1; 1 = off): the callback, the deck's last post_force, divides every
+// atom's whole torque by S, so nve/sphere turns it as a sphere of inertia S x 2/5 m R^2 (translation unchanged).  A
+// quasi-static device like a faster blade (PFC's density scaling, on the spin only): it slows the shear + spin modes
+// that set the timestep; valid where shown not to change F_max.  Exact dashpots and the kinetic energy use S I.
 // Serial only (boundary f f f, one process): forces on ghost atoms are not reverse-communicated by fix external.
 
 #include "lammps.h"
@@ -145,6 +149,7 @@ struct Model {
   double duct = 0;         // ductility D of the bonds (0 = brittle)
   bool exact = false;      // exact bond dashpots (c_eff at exact_dt)
   double exact_dt = 0;
+  double spin = 1;         // rotational inertia multiplier S (torques divided by S)
   double seconds = 0;     // wall time inside the bond callback
   double bond_steps = 0;  // number of bond updates done
 };
@@ -564,6 +569,10 @@ void bond_callback(void *, bigint step, int nlocal, int *, double **x, double **
   for (size_t r = broken_now.size(); r-- > 0;) b.remove(broken_now[r]);  // descending: pending indices stay put
   if (advance) g.bond_steps += (double)nb;
   if (g.local_alpha > 0) local_damping(F, V, T, W, 3 * nlocal, g.local_alpha);
+  if (g.spin != 1) {
+    const double inv = 1.0 / g.spin;
+    for (int q = 0; q < 3 * nlocal; ++q) T[q] *= inv;
+  }
 
   if (g.dump && advance && g.dump_every > 0 && step % g.dump_every == 0) {
     for (size_t k = 0; k < b.size(); ++k) {
@@ -625,12 +634,13 @@ void bond_create(LAMMPS *lmp, const std::vector<std::string> &w) {
     else if (key == "fa") g.tan_fa = std::tan(val * M_PI / 180.0);  // friction angle (degrees)
     else if (key == "duct") g.duct = val;           // ductility (plastic capacity in elastic-limit displacements)
     else if (key == "exact") g.exact = val != 0;    // exact dashpots on the bond's share of the masses
+    else if (key == "spin") g.spin = val;           // rotational inertia multiplier
     else die("calib_bond create: unknown keyword " + key);
   }
   if (kn <= 0 || ks <= 0 || ten <= 0 || coh <= 0 || rmul <= 0 || gap < 0 || shell_k <= 0 || shell_s <= 0 ||
-      axial_k <= 0 || axial_s <= 0 || !(g.local_alpha >= 0 && g.local_alpha < 1) || g.tan_fa < 0 || !(g.duct >= 0))
-    die("calib_bond create: kn, ks, ten, coh, rmul and multipliers must be > 0, gap >= 0, duct >= 0 and "
-        "0 <= local < 1");
+      axial_k <= 0 || axial_s <= 0 || !(g.local_alpha >= 0 && g.local_alpha < 1) || g.tan_fa < 0 || !(g.duct >= 0) || !(g.spin >= 1))
+    die("calib_bond create: kn, ks, ten, coh, rmul and multipliers must be > 0, gap >= 0, duct >= 0, spin >= 1 "
+        "and 0 <= local < 1");
   g.lmp = lmp;
   Atom *atom = lmp->atom;
   const int nlocal = atom->nlocal;
@@ -689,7 +699,8 @@ void bond_create(LAMMPS *lmp, const std::vector<std::string> &w) {
       const double mi = atom->rmass[i], mj = atom->rmass[j], ri = atom->radius[i], rj = atom->radius[j];
       const double ai = 0.5 * (B.d0[k] + B.dr[k]), aj = 0.5 * (B.d0[k] - B.dr[k]);
       const double inv_n = nb[i] / mi + nb[j] / mj;
-      const double inv_t = nb[i] * (1 / mi + ai * ai / (0.4 * mi * ri * ri)) + nb[j] * (1 / mj + aj * aj / (0.4 * mj * rj * rj));
+      const double Ii = 0.4 * g.spin * mi * ri * ri, Ij = 0.4 * g.spin * mj * rj * rj;
+      const double inv_t = nb[i] * (1 / mi + ai * ai / Ii) + nb[j] * (1 / mj + aj * aj / Ij);
       B.cn[k] = (float)(-std::expm1(-B.cn[k] * dt * inv_n) / (dt * inv_n));
       B.cs[k] = (float)(-std::expm1(-B.cs[k] * dt * inv_t) / (dt * inv_t));
     }
@@ -740,13 +751,13 @@ bool connected_ends(LAMMPS *lmp, double xl, double xr) {
   return false;
 }
 
-// Translational + rotational kinetic energy of every atom (solid spheres, I = 2/5 m r^2), J.
+// Translational + rotational kinetic energy of every atom (solid spheres, I = S x 2/5 m r^2, S = `spin`), J.
 double kinetic_energy(Atom *atom) {
   double ke = 0;
   for (int i = 0; i < atom->nlocal; ++i) {
     const double m = atom->rmass[i], r = atom->radius[i];
     const double *v = atom->v[i], *w = atom->omega[i];
-    ke += 0.5 * m * (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]) + 0.2 * m * r * r * (w[0] * w[0] + w[1] * w[1] + w[2] * w[2]);
+    ke += 0.5 * m * (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]) + 0.2 * g.spin * m * r * r * (w[0] * w[0] + w[1] * w[1] + w[2] * w[2]);
   }
   return ke;
 }

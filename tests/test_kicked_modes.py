@@ -11,7 +11,8 @@ Kicked on the engine, each at 0.97 x and 1.03 x the limit calib computes for it 
 springs and dashpots of calib.model.physics.particle_springs, as stiffest_mode uses them): a ball pressed on a facet,
 kicked along the normal (the facet's shear + spin mode: tests/test_timestep.py); two free bonded balls kicked apart
 (bond normal, mass m/2) and sideways (bond shear + spin, the contact point's mass m/7), with the explicit and the
-exact bond dashpot, the latter also at a damping ratio of 7.5 where it is limited by its spring alone.
+exact bond dashpot, the latter also at a damping ratio of 7.5 where it is limited by its spring alone, and both with
+the spin inertia x 10 (spin_inertia_mul: the engine divides every torque by 10).
 """
 from __future__ import annotations
 
@@ -32,14 +33,15 @@ PB_K = 2e9  # the tiny straw's pb_kn = pb_ks (Pa/m)
 GAP = 1e-6  # surface gap of the bonded pair: its contact does not act
 
 
-def pair_params(beta_n: float = 0.5, beta_s: float = 1.0, dashpot: str = "explicit") -> dict:
-    return {**params(pb_kn=PB_K, pb_ks=PB_K, pb_dashpot=dashpot), "beta_n": beta_n, "beta_s": beta_s}
+def pair_params(beta_n: float = 0.5, beta_s: float = 1.0, dashpot: str = "explicit", spin: float = 1.0) -> dict:
+    return {**params(pb_kn=PB_K, pb_ks=PB_K, pb_dashpot=dashpot, spin_inertia_mul=spin), "beta_n": beta_n,
+            "beta_s": beta_s}
 
 
 def pair_mode(p: dict, mode: str) -> tuple[float, float, physics.DampingMatrix]:
     """(w, z, mass-normalised dashpot c(dt)) of the bonded pair's normal (m/2) or shear + spin (m/7) mode, from the
     bond spring and dashpot calib's timestep rule uses."""
-    m_mode = M / 2 if mode == "normal" else physics.shear_mode_mass(M, R, M, R)
+    m_mode = M / 2 if mode == "normal" else physics.shear_mode_mass(M, R, M, R, p["spin_inertia_mul"])
 
     def part(dt: float) -> tuple[float, float]:
         bond = physics.particle_springs(p, dt)[2]
@@ -63,6 +65,7 @@ def kicked_pair(exe: str, tmp: Path, dt: float, mode: str, p: dict, steps: int =
     kick, rel = (f"{v0!r} 0 0", "vx[2]-vx[1]") if mode == "normal" else \
         (f"0 {v0!r} 0", f"vy[2]-vy[1]-{R!r}*(omegaz[1]+omegaz[2])")
     exact = " exact 1" if p["pb_dashpot"] == "exact" else ""
+    exact += f" spin {p['spin_inertia_mul']!r}" if p["spin_inertia_mul"] != 1 else ""
     deck = PREAMBLE + f"""\
 region box block -0.005 0.005 -0.005 0.005 -0.005 0.005 units box
 create_box 1 box
@@ -131,6 +134,23 @@ def test_explicit_pair_limits_are_the_damped_mode_formula():
         assert pair_limit(pair_params(dashpot="exact"), mode) == pytest.approx(physics.exact_limit(w, zeta), rel=1e-6)
 
 
+def test_spin_inertia_slows_the_shear_mode_as_the_formula_says():
+    """Spin inertia x S: the contact point's mass 1/(2/m + 2/(0.4 S m)) (m/7 at S = 1, m/2.5 at S = 10), so w falls
+    by sqrt(7/2.5) and z = beta_s sqrt(1.25); the limit grows 2.4 x. The normal mode does not change."""
+    for s, mass in ((1.0, M / 7), (10.0, M / 2.5)):
+        assert physics.shear_mode_mass(M, R, M, R, s) == pytest.approx(mass, rel=1e-12)
+    one, ten = pair_params(), pair_params(spin=10.0)
+    (w1, z1, _), (w10, z10, _) = pair_mode(one, "shear + spin"), pair_mode(ten, "shear + spin")
+    assert w1 / w10 == pytest.approx(math.sqrt(7 / 2.5), rel=1e-9) and z10 == pytest.approx(math.sqrt(1.25), rel=1e-6)
+    assert pair_limit(ten, "shear + spin") / pair_limit(one, "shear + spin") == pytest.approx(
+        physics.damped_limit(w10, z10) / physics.damped_limit(w1, z1), rel=1e-6)
+    assert pair_limit(ten, "normal") == pytest.approx(pair_limit(one, "normal"), rel=1e-12)
+    # the rule's particle block sees the same spin inertia: its shear + spin limit grows with S
+    k1, c1 = physics.particle_modes(one, (1, 0, 0))["shear + spin"]
+    k10, c10 = physics.particle_modes(ten, (1, 0, 0))["shear + spin"]
+    assert physics.stable_dt(k10, c10) > 1.5 * physics.stable_dt(k1, c1)
+
+
 def test_facet_normal_limit_of_the_ball():
     k, c = physics.particle_modes(params(), (1, 0, 0))["normal"]
     w = math.sqrt(KN / M)
@@ -169,14 +189,16 @@ def test_kicked_ball_along_the_facet_normal_follows_the_limit(exe, tmp_path):
     assert diverged(kicked_normal_ball(exe, tmp_path / "above", 1.03 * own))
 
 
-CASES = [("normal", "explicit", 1.0), ("shear + spin", "explicit", 1.0), ("normal", "exact", 1.0),
-         ("shear + spin", "exact", 1.0), ("shear + spin", "exact", 4.0)]
+CASES = [("normal", "explicit", 1.0, 1.0), ("shear + spin", "explicit", 1.0, 1.0), ("normal", "exact", 1.0, 1.0),
+         ("shear + spin", "exact", 1.0, 1.0), ("shear + spin", "exact", 4.0, 1.0),
+         ("shear + spin", "explicit", 1.0, 10.0), ("shear + spin", "exact", 1.0, 10.0)]
 
 
 @pytest.mark.engine
-@pytest.mark.parametrize("mode,dashpot,beta_s", CASES)
-def test_kicked_bonded_pair_follows_the_limit(exe, tmp_path, mode, dashpot, beta_s):
-    p = pair_params(beta_s=beta_s, dashpot=dashpot)
+@pytest.mark.parametrize("mode,dashpot,beta_s,spin", CASES)
+def test_kicked_bonded_pair_follows_the_limit(exe, tmp_path, mode, dashpot, beta_s, spin):
+    """spin = S: the engine divides the torques by S (calib_bond ... spin S), the rule uses S I."""
+    p = pair_params(beta_s=beta_s, dashpot=dashpot, spin=spin)
     limit = pair_limit(p, mode)
     below = kicked_pair(exe, tmp_path / "below", 0.97 * limit, mode, p, steps=4000)
     above = kicked_pair(exe, tmp_path / "above", 1.03 * limit, mode, p, steps=4000)
@@ -218,3 +240,22 @@ def test_pb_dashpot_takes_explicit_or_exact_only():
     assert spec.from_mapping({"bond": {"pb_dashpot": "exact"}}).params["pb_dashpot"] == "exact"
     with pytest.raises(SpecError, match=r"\[bond\]\.pb_dashpot must be 'explicit' or 'exact'"):
         spec.from_mapping({"bond": {"pb_dashpot": "implicit"}})
+
+
+def test_the_cut_deck_scales_the_spin_inertia_only_when_set():
+    """spin_inertia_mul = 3 reaches calib_bond as `spin 3`, the tiny straw's automatic dt grows by the ratio of
+    the rule's limits (141 -> 272 ns: its limiting edge particle's shear + spin mode is slower), and below 1 it is
+    refused."""
+    from calib.errors import SpecError
+    from calib.model import simulate, spec
+    from calib.stages.run import load_with_overrides
+    from tests.test_timestep import TINY
+
+    base = load_with_overrides(TINY, None)
+    decks = {s: simulate.build_job(base.with_values({"spin_inertia_mul": s})).files["cut.in"] for s in (1.0, 3.0)}
+    bond = {s: re.search(r"^calib_bond create .*$", deck, re.M)[0] for s, deck in decks.items()}
+    assert bond[3.0] == bond[1.0] + " spin 3"
+    dt = {s: float(re.search(r"^timestep (\S+)", deck, re.M)[1]) for s, deck in decks.items()}
+    assert dt[1.0] == pytest.approx(0.8 * 141e-9, rel=0.01) and dt[3.0] == pytest.approx(0.8 * 272e-9, rel=0.01)
+    with pytest.raises(SpecError, match=r"\[run\]\.spin_inertia_mul must be >= 1"):
+        spec.from_mapping({"run": {"spin_inertia_mul": 0.5}})

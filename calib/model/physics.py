@@ -14,7 +14,9 @@ the automatic dt is dt_safety times it. Exact bond dashpots (pb_dashpot = "exact
 c_eff = (m_b/dt)(1 - a), a = exp(-c dt/m_b) (`exact_dashpot`), m_b the bond's share of its pair's relative mass (the
 atoms' masses split over their n bonds): it relaxes an isolated pair's relative velocity by a per step, so one mode
 is bounded while w^2 dt^2 <= 2 (1 + a) (`exact_limit`, >= sqrt(2)/w), and summed over the bonds dt C_eff <= M for any
-damping ratio, so the bond dashpots alone never push the limit below sqrt(2)/w_max.
+damping ratio, so the bond dashpots alone never push the limit below sqrt(2)/w_max. Rotational inertia scaling
+(spin_inertia_mul = S; the engine divides every torque by S): every sphere turns as if I = S 2/5 m r^2, which slows
+the shear + spin modes; the rule uses S I wherever I enters.
 """
 from __future__ import annotations
 
@@ -73,12 +75,13 @@ def contact_gammas(p: Mapping[str, Any], m: float) -> dict[str, float]:
     }
 
 
-def shear_mode_mass(m1: float, r1: float, m2: float = math.inf, r2: float = 0.0) -> float:
+def shear_mode_mass(m1: float, r1: float, m2: float = math.inf, r2: float = 0.0, spin: float = 1.0) -> float:
     """Mass of a shear spring's mode between two free solid spheres (m2 = inf: a fixed facet):
-    1/m_mode = 1/m1 + r1^2/I1 + 1/m2 + r2^2/I2 with I = 2/5 m r^2 (m/3.5 on a facet, m/7 for equal spheres)."""
-    inv = 1.0 / m1 + r1 * r1 / (0.4 * m1 * r1 * r1)
+    1/m_mode = 1/m1 + r1^2/I1 + 1/m2 + r2^2/I2 with I = spin 2/5 m r^2 (spin 1: m/3.5 on a facet, m/7 for equal
+    spheres)."""
+    inv = 1.0 / m1 + r1 * r1 / (0.4 * spin * m1 * r1 * r1)
     if math.isfinite(m2):
-        inv += 1.0 / m2 + r2 * r2 / (0.4 * m2 * r2 * r2)
+        inv += 1.0 / m2 + r2 * r2 / (0.4 * spin * m2 * r2 * r2)
     return 1.0 / inv
 
 
@@ -137,6 +140,11 @@ class Spring:
         return (self.kn, self.ks) if stiff else (self.cn, self.cs)
 
 
+def spin_of(p: Mapping[str, Any]) -> float:
+    """The rotational inertia multiplier S of the run (1 = solid spheres)."""
+    return float(p.get("spin_inertia_mul", 1.0))
+
+
 def smallest_particle(p: Mapping[str, float]) -> tuple[float, float]:
     """Mass and radius of the smallest particle."""
     d_min = p["particle_diameter_mm"] * 1e-3 * (1.0 - p["size_spread"])
@@ -161,7 +169,7 @@ def particle_springs(p: Mapping[str, Any], dt: float = 0.0,
     cn_b, cs_b = 2 * bn * math.sqrt(m / 2 * kn_b), 2 * bs * math.sqrt(m / 2 * ks_b)
     if p.get("pb_dashpot", "explicit") == "exact":
         share = 1.0 / max(n_bonds, 1)
-        cn_b, cs_b = exact_dashpot(cn_b, share * m / 2, dt), exact_dashpot(cs_b, share * shear_mode_mass(m, r, m, r), dt)
+        cn_b, cs_b = exact_dashpot(cn_b, share * m / 2, dt), exact_dashpot(cs_b, share * shear_mode_mass(m, r, m, r, spin_of(p)), dt)
     bond = Spring(kn_b, ks_b, cn_b, cs_b)
     return facet, contact, bond, (p["pb_kn"] * geo.inertia, p["pb_ks"] * geo.polar)
 
@@ -194,9 +202,9 @@ def particle_modes(p: Mapping[str, Any], counts: tuple[int, int, int],
     in three blocks: shear + spin (translation along the facet and the spin that moves its contact point the same
     way; a facet spring adds k [[1, r], [r, r^2]]), normal (translation across the facet) and counter-spin
     (neighbours spinning the other way: their shear springs cancel, bond bending and twist act, 2 n (2 kb + kt)/3).
-    Exact bond dashpots enter C as their `exact_dashpot` at dt."""
+    Exact bond dashpots enter C as their `exact_dashpot` at dt; the spin inertia is spin_inertia_mul 2/5 m r^2."""
     m, r = smallest_particle(p)
-    scale = np.array([1 / math.sqrt(m), 1 / math.sqrt(0.4 * m * r * r)])
+    scale = np.array([1 / math.sqrt(m), 1 / math.sqrt(0.4 * spin_of(p) * m * r * r)])
     norm = np.outer(scale, scale)
     k, c = _blocks(p, counts, True), _blocks(p, counts, False, dt)
     keep = {"shear + spin": slice(0, 2), "normal": slice(0, 1), "counter-spin": slice(1, 2)}

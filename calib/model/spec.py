@@ -113,6 +113,10 @@ SCHEMA: dict[str, dict[str, Field]] = {
         "timeout_s": Field(7200.0, "pos", "wall-clock limit of one engine run"),
         "neighbor_skin": Field(0.3, "pos", "neighbour-list skin as a fraction of dp (numerical only: the list is "
                                "rebuilt whenever a particle or the blade has moved half of it)"),
+        "spin_inertia_mul": Field(1.0, "pos", "rotational inertia multiplier S >= 1 (1 = solid spheres): every particle "
+                                  "turns as if I = S 2/5 m r^2 (the engine divides its torques by S), which slows the "
+                                  "shear + spin modes that set the timestep; a quasi-static device like a faster "
+                                  "blade, valid where shown not to change F_max (docs/physics.md)"),
         "vtk": Field(False, "bool", "write VTK files (particles, bonds, blade) for ParaView"),
     },
 }
@@ -236,6 +240,8 @@ def validate_consistency(spec: RunSpec, where: str = "", explicit: set[str] | No
         raise SpecError(f"{where}[bond].pb_fa must be below 90 degrees, got {p['pb_fa']}")
     if p["pb_dashpot"] not in ("explicit", "exact"):
         raise SpecError(f"{where}[bond].pb_dashpot must be 'explicit' or 'exact', got {p['pb_dashpot']!r}")
+    if p["spin_inertia_mul"] < 1:
+        raise SpecError(f"{where}[run].spin_inertia_mul must be >= 1 (1 = solid spheres), got {p['spin_inertia_mul']}")
     if p["local_damping"] >= 1:
         raise SpecError(f"{where}[contact].local_damping must be below 1 (PFC uses 0.7), got {p['local_damping']}")
     if p["pack_method"] not in ("carve", "grow-settle"):
