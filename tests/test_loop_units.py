@@ -644,3 +644,46 @@ def test_nested_loo_of_a_straight_line_truth_does_not_beat_the_line(tmp_path, ti
     assert all(f["line"] is not None and f["power_law"] is not None for f in val["folds"])
     assert "better than it" not in val["headline"] or "no better than" in val["headline"]
     assert val["rmse"]["loop"] >= val["rmse"]["line"] - val["noise_rmse"]
+
+
+def test_a_recalibration_beyond_the_linear_range_takes_a_secant_step(tmp_path, tiny):
+    """F_max grows as sqrt(pb_ten) (J = 0.5 at the calibrated point); the truth is the moisture slope -0.07 with a
+    strength 1.8 x the model's: pb_ten must rise by 1.8^2 - 1 = +224 %. The linear sensitivity asks for about
+    +166 %, whose confirmation is 1 - sqrt(2.66)/1.8 = 9 % low; the secant through that confirmation asks for about
+    +211 % (within 3 %), which is kept: the loop states the step and its SSE, and the confirmed error falls."""
+    camp, cfg0, model = tiny
+    ref = model["pb_ten"]
+    plain = fake_simulator(model, noise=0.0)
+
+    def simulate(rows: pd.DataFrame, stage: str) -> pd.DataFrame:
+        out = plain(rows, stage)
+        scale = np.sqrt(ref / rows["pb_ten"].astype(float).to_numpy()) if "pb_ten" in rows else 1.0
+        out["f_max_N"] = out["f_max_N"] * scale
+        return out
+
+    truth = lambda c: 1.8 * fake_f_max({**model, **c, "moisture_strength_slope": -0.07}, 7, noise=0)  # noqa: E731
+    d = make_specimens(tmp_path / "measured", [_moist(m) for m in (10.0, 17.0, 30.0)], truth)
+    loop.run_loop(camp, d, tmp_path / "out", cfg0, simulate=simulate)
+    j = json.loads((tmp_path / "out" / "loop" / "loop.json").read_text())
+    assert j["chosen"] == "moisture"
+    step = next(s for s in j["statements"] if s.startswith("the confirmation runs missed the interpolant"))
+    assert "one secant step" in step and "the second is kept" in step
+    first, second = (float(x) for x in
+                     __import__("re").search(r"pb_ten ([+-]\d+) % -> ([+-]\d+) %", step).groups())
+    assert first == pytest.approx(166, abs=10) and second == pytest.approx(211, abs=8)  # the truth needs +224 %
+    after = j["parameters"]["after"]["pb_ten"] / ref - 1
+    assert after == pytest.approx(second / 100, abs=0.01)
+    assert j["error_after"]["simulated"]["max_abs_relative_error"] < 0.04  # the linear step's was 9 % low
+
+
+def test_secant_sensitivity_reproduces_the_confirmed_change():
+    """Broyden's update: J1 delta = r (the confirmed relative change), J1 - J is rank one along delta, and a
+    condition without a confirmation keeps its row."""
+    J = np.array([[0.5, 0.1], [0.5, 0.2], [0.4, 0.0]])
+    delta = np.array([1.0, -0.5])
+    p = np.array([1.0, 2.0, 3.0])
+    c = np.array([np.sqrt(2.0), 2.0 * 1.3, np.nan])
+    J1 = rc.secant_sensitivity(J, delta, p, c)
+    assert J1[:2] @ delta == pytest.approx([np.sqrt(2.0) - 1, 0.3], rel=1e-12)
+    assert np.linalg.matrix_rank(J1 - J) == 1 and np.allclose((J1 - J) @ np.array([0.5, 1.0]), 0)
+    assert np.array_equal(J1[2], J[2])

@@ -571,7 +571,49 @@ def _recalibrated(setup: Setup, run: Runner, bl: Baseline, plan: Candidate, comp
                                       primary.simulated, resp, jrel, nuis_vals, plan.domain)
     rec = dataclasses.replace(rec, ci95=strength_interval(primary.measured, v_fit, resp, jrel, primary.noise.df))
     run.journal.statements.extend(rec.statements)
-    return _confirmed(setup, run, bl, plan, rec, nuis_vals) if setup.cfg.confirm else rec
+    if not setup.cfg.confirm:
+        return rec
+    rec = _confirmed(setup, run, bl, plan, rec, nuis_vals)
+    return _secant_step(setup, run, bl, plan, rec, resp, jrel, nuis_vals, v_fit)
+
+
+def _secant_step(setup: Setup, run: Runner, bl: Baseline, plan: Candidate, rec: Recalibration,
+                 resp: StrengthResponse, jrel: np.ndarray | None, nuis_vals: Mapping[str, float],
+                 v_fit: np.ndarray) -> Recalibration:
+    """When the confirmation runs miss the interpolant beyond the noise (sum (c - a)^2 / v above its chi-square 95 %
+    point on the conditions) because the calibrated parameters moved beyond the linear range of their finite-
+    difference sensitivities: one secant step (`secant_sensitivity`), the (s, delta) fit and its interval redone on
+    the updated J and confirmed again; the confirmation nearer the data (weighted SSE) is kept, and both are stated."""
+    from scipy import stats
+
+    if rec.confirmed is None or jrel is None or not jrel.size:
+        return rec
+    c, a, y = rec.confirmed, rec.after, rec.measured
+    ok = np.isfinite(c) & np.isfinite(a) & np.isfinite(v_fit)
+    miss = float(np.sum((c - a)[ok] ** 2 / v_fit[ok]))
+    delta = np.array([rec.delta[k] for k in nuis_vals], float)
+    if not ok.any() or miss <= stats.chi2.ppf(0.95, int(ok.sum())) or not np.any(delta):
+        return rec
+    j1 = _recalibrate.secant_sensitivity(jrel, delta, resp.predict(rec.estimate), c)
+    new, _ = _recalibrate.recalibrate(plan.name, plan.strength, plan.off, setup.labels, y, v_fit,
+                                      bl.primary.simulated, resp, j1, nuis_vals, plan.domain)
+    new = dataclasses.replace(new, ci95=strength_interval(y, v_fit, resp, j1, bl.primary.noise.df))
+    new = _confirmed(setup, run, bl, plan, new, nuis_vals)
+    if new.confirmed is None:
+        return rec
+
+    def sse(x: np.ndarray) -> float:
+        m = np.isfinite(x) & np.isfinite(v_fit)
+        return float(np.sum((y - x)[m] ** 2 / v_fit[m]))
+
+    keep = new if sse(new.confirmed) < sse(c) else rec
+    moved = ", ".join(f"{k} {100 * rec.delta[k]:+.0f} % -> {100 * new.delta[k]:+.0f} %" for k in nuis_vals)
+    note = (f"the confirmation runs missed the interpolant (chi-square {miss:.3g} on {int(ok.sum())} conditions): "
+            f"one secant step on the sensitivities through them ({moved}; {plan.strength} {rec.estimate:.4g} -> "
+            f"{new.estimate:.4g}) and confirmed again: weighted SSE {sse(c):.3g} -> {sse(new.confirmed):.3g}; "
+            f"{'the second' if keep is new else 'the first'} is kept")
+    run.journal.statements.append(note)
+    return dataclasses.replace(keep, statements=(*keep.statements, note))
 
 
 def _kept(rec: Recalibration, plan: Candidate, v_fit: np.ndarray, statements: list[str]) -> Recalibration | None:

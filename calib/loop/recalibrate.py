@@ -269,6 +269,19 @@ def recalibrate(effect: str, strength_key: str, off: float, conditions: Sequence
     return rec, f
 
 
+def secant_sensitivity(jrel: np.ndarray, delta: np.ndarray, p: np.ndarray, c: np.ndarray) -> np.ndarray:
+    """The relative sensitivities updated through one confirmation (Broyden 1965): the finite-difference J is the
+    tangent at the calibrated point; the model simulated at theta (1 + delta) gives c_i where the interpolant at the
+    same strength (theta unchanged) gives p_i, so r_i = c_i / p_i - 1 is the change delta made, and
+    J1 = J + (r - J delta) delta^T / |delta|^2 is the least change of J that reproduces it (the secant). A condition
+    without a finite confirmation keeps its row of J."""
+    jrel, delta = np.asarray(jrel, float), np.asarray(delta, float)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        r = np.asarray(c, float) / np.asarray(p, float) - 1
+    gap = np.where(np.isfinite(r), r - jrel @ delta, 0.0)
+    return jrel + np.outer(gap, delta) / float(delta @ delta)
+
+
 def grid_strengths(plan, beta: float, existing: Sequence[float], n_extra: int = 2) -> list[float]:
     """Extra strengths to simulate around the linear estimate s_lin = off + beta (moderate - off): s_lin and
     s_lin + 0.5 (s_lin - off), clipped to the effect's domain; points within 2.5 % of the domain of an existing
@@ -285,4 +298,5 @@ def grid_strengths(plan, beta: float, existing: Sequence[float], n_extra: int = 
     return out
 
 
-__all__ = ["StrengthResponse", "Fit", "fit", "strength_interval", "loco", "errors", "Recalibration", "recalibrate", "grid_strengths"]
+__all__ = ["StrengthResponse", "Fit", "fit", "strength_interval", "loco", "errors", "Recalibration", "recalibrate", "grid_strengths",
+           "secant_sensitivity"]
