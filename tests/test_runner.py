@@ -153,13 +153,15 @@ def test_a_rendered_job_gets_its_engine_when_it_runs_with_the_key_runs_were_stor
 
 
 @pytest.mark.parametrize("values, key", [
-    ({}, "b283aca2b8b2943bed9bd45edcca34816f3d2160e22715642202558a623ba545"),
-    ({"seed": 7}, "12e3e53c703d40afd49cf8ed75aea177474b9c9d79f64667a3165ea60a5a9801"),
-    ({"pb_duct": 2.0}, "6f60aefb92dedd735a7c38a79f5ea49408892f62a98fb272cb20e8ec9c4b8de3"),
+    ({}, "64e82ff4461062174f47e5d1f01fc74edd4006d8c914f181321fb6fd38de3055"),
+    ({"seed": 7}, "3f2296004bcf1b1b9e36a49f6b2f1a19f76f67fb71766f198ec8d136e4af46eb"),
+    ({"pb_duct": 2.0}, "e6df04c98ae2ac8be86c2c793e63c967347fa2071360f66c1571734edaba876d"),
 ])
 def test_stored_runs_keep_their_keys(values, key):
     """Jobs of the tiny campaign (a fixed packing, a fixed engine build) keep the keys their runs were stored under
-    whatever calib's modules are called, so a store made by an earlier calib is still found."""
+    whatever calib's modules are called, so a store made by an earlier calib is still found. A new spec key enters
+    every job's params.json and spec.toml, so it changes these keys (as a new engine build does): re-pinned when
+    [run].spin_inertia_mul and [blade].approach were added."""
     from calib.model import simulate, spec
 
     s = spec.load(REPO / "campaigns" / "tiny.toml").with_values(values)

@@ -167,6 +167,68 @@ def _triangles(mesh: meshio.Mesh) -> np.ndarray:
     return np.vstack(blocks) if blocks else np.empty((0, 3), dtype=np.int64)
 
 
+def _smallest_root(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
+    """Smallest real root t >= 0 of a t^2 + 2 b t + c = 0 (a > 0), inf where there is none."""
+    disc = b * b - a * c
+    with np.errstate(invalid="ignore", divide="ignore"):
+        sq = np.sqrt(np.where(disc >= 0, disc, np.nan))
+        lo, hi = (-b - sq) / a, (-b + sq) / a
+    t = np.where(lo >= 0, lo, np.where(hi >= 0, 0.0, np.inf))  # hi >= 0 > lo: touching already
+    return np.where(np.isfinite(t), t, np.inf)
+
+
+def first_contact_travel(triangles: np.ndarray, centres: np.ndarray, radii: np.ndarray) -> float:
+    """How far a rigid mesh (triangles (T, 3, 3)) moving along -z travels before it first touches one of the spheres
+    (centres (N, 3), radii (N,)); inf if it never does. The spheres rise along +z relative to the mesh, so each
+    sphere meets the mesh where its centre's vertical ray enters the mesh's Minkowski sum with its ball: a face's
+    plane offset by r (the foot inside the triangle), an edge's cylinder of radius r (the foot on the segment) or a
+    vertex's sphere of radius r; the smallest entry over all of them is the contact (exact, vectorised)."""
+    tri = np.asarray(triangles, float)
+    c = np.asarray(centres, float)[:, None, :]
+    r = np.asarray(radii, float)[:, None]
+    z = np.array([0.0, 0.0, 1.0])
+    best = np.full(len(c), np.inf)
+    # faces: signed distance s(t) = s0 + t n_z reaches +-r with the foot inside the triangle
+    a, b_, c_ = tri[:, 0], tri[:, 1], tri[:, 2]
+    n = np.cross(b_ - a, c_ - a)
+    n = n / np.linalg.norm(n, axis=1, keepdims=True)
+    s0 = np.einsum("ntk,tk->nt", c - a[None], n)
+    nz = n[None, :, 2]
+    for sign in (1.0, -1.0):
+        t = np.where(nz != 0, (sign * r - s0) / np.where(nz != 0, nz, 1.0), np.inf)
+        foot = c + np.where(np.isfinite(t), t, 0.0)[..., None] * z - (sign * r)[..., None] * n[None]
+        inside = _inside(foot, a, b_, c_, n) & (t >= 0) & np.isfinite(t)
+        best = np.minimum(best, np.where(inside, t, np.inf).min(axis=1))
+    # edges: |w_perp(t)| = r with the foot's parameter on the segment
+    for p, q in ((a, b_), (b_, c_), (c_, a)):
+        length = np.linalg.norm(q - p, axis=1)
+        u = (q - p) / length[:, None]
+        zp = z[None] - u[:, 2:3] * u  # z's part across the edge
+        w0 = c - p[None]
+        w0p = w0 - np.einsum("ntk,tk->nt", w0, u)[..., None] * u[None]
+        aa = np.broadcast_to(np.einsum("tk,tk->t", zp, zp)[None], s0.shape)
+        ok = aa > 1e-12
+        t = _smallest_root(np.where(ok, aa, 1.0), np.einsum("ntk,tk->nt", w0p, zp),
+                           np.einsum("ntk,ntk->nt", w0p, w0p) - r * r)
+        along = np.einsum("ntk,tk->nt", w0, u) + np.where(np.isfinite(t), t, 0.0) * u[None, :, 2]
+        t = np.where(ok & (along >= 0) & (along <= length[None]), t, np.inf)
+        best = np.minimum(best, t.min(axis=1))
+    # vertices
+    for v in (a, b_, c_):
+        d = c - v[None]
+        t = _smallest_root(np.ones(s0.shape), d[..., 2], np.einsum("ntk,ntk->nt", d, d) - r * r)
+        best = np.minimum(best, t.min(axis=1))
+    return float(best.min()) if len(best) else math.inf
+
+
+def _inside(pts: np.ndarray, a: np.ndarray, b: np.ndarray, c: np.ndarray, n: np.ndarray) -> np.ndarray:
+    """Points (N, T, 3) in the plane of triangle t (a, b, c, normal n): inside it (edges included)?"""
+    ok = np.ones(pts.shape[:2], bool)
+    for p, q in ((a, b), (b, c), (c, a)):
+        ok &= np.einsum("ntk,tk->nt", np.cross(q - p, pts - p[None]), n) >= -1e-12
+    return ok
+
+
 def signed_volume(points: np.ndarray, cells: np.ndarray) -> float:
     """Signed volume enclosed by triangles (divergence theorem); positive when normals point outward."""
     p = np.asarray(points, dtype=float)[np.asarray(cells)]

@@ -37,9 +37,12 @@ def params_hash(params: Mapping[str, Any]) -> str:
     return hashlib.sha256(json.dumps(params, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
 
-def blade_stl_text(spec: specmod.RunSpec, z_top_mm: float | None = None) -> tuple[str, dict]:
+def blade_stl_text(spec: specmod.RunSpec, z_top_mm: float | None = None,
+                   packing: Packing | None = None) -> tuple[str, dict]:
     """The user's blade, checked, converted to metres and placed with its edge `clearance_mm` above the straw's top
-    (z_top_mm, default d/2)."""
+    (z_top_mm, default d/2); with [blade].approach = "contact" and the packing, lowered further until it travels
+    `clearance_mm` before it first touches a particle (`geometry.first_contact_travel`; info["approach_mm"] is how
+    much lower, 0 otherwise)."""
     path = spec.blade_path()
     mesh = geometry.load_stl(path, units=spec.units)  # mm, checked closed and outward
     info = geometry.mesh_info(mesh, str(path))
@@ -54,6 +57,13 @@ def blade_stl_text(spec: specmod.RunSpec, z_top_mm: float | None = None) -> tupl
     info["half_width_mm"] = float(np.abs(pts[:, 0]).max())
     pts[:, 1] -= (ymin + ymax) / 2
     pts[:, 2] += (spec.diameter_mm / 2 if z_top_mm is None else z_top_mm) + spec.clearance_mm - zmin
+    info["approach_mm"] = 0.0
+    if spec.params["approach"] == "contact" and packing is not None and len(packing.radius):
+        tri = pts[geometry._triangles(mesh)]
+        travel = geometry.first_contact_travel(tri, packing.x * 1e3, packing.radius * 1e3)
+        if math.isfinite(travel) and travel > spec.clearance_mm:
+            info["approach_mm"] = float(travel - spec.clearance_mm)
+            pts[:, 2] -= info["approach_mm"]
     mesh.points = pts * 1e-3
     return _stl_text(mesh), info
 
@@ -131,15 +141,17 @@ def sever_band_mm(p: Mapping[str, Any], blade_half_width_mm: float) -> float:
     return b
 
 
-def deck_variables(p: Mapping[str, Any], packing: Packing, blade_half_width_mm: float) -> dict[str, Any]:
-    """Every variable of templates/cut.in.j2 (pure)."""
+def deck_variables(p: Mapping[str, Any], packing: Packing, blade_half_width_mm: float,
+                   approach_mm: float = 0.0) -> dict[str, Any]:
+    """Every variable of templates/cut.in.j2 (pure); approach_mm: how much lower than clearance_mm above the top the
+    blade starts ([blade].approach = "contact"), which shortens its stroke as much."""
     ts = physics.timestep(stiffest_bond_params(p))
     q, bond_options = effective_bond_params(p)
     dt = ts["dt_s"]
     d_mean = float(2 * packing.radius.mean())
     m = physics.particle_mass(d_mean, p["density"])
     z_bot, z_top = packing.z_extent(p["diameter_mm"])
-    travel = p["clearance_mm"] + (z_top - z_bot)
+    travel = p["clearance_mm"] - approach_mm + (z_top - z_bot)
     travel = 1e-3 * (travel - p["end_gap_mm"] if p["type"] == "anvil" else travel + p["overtravel_mm"])
     nsteps = int(math.ceil(travel / (p["speed_m_s"] * dt)))
     every = max(1, nsteps // p["samples"])
@@ -185,14 +197,14 @@ def build_job(spec: specmod.RunSpec, stage: str = "run", label: Mapping[str, Any
     physics.timestep(stiffest_bond_params(p))  # refuse an unstable dt before any work
     packing = crop_packing(packing or make_packing(p), p)
     z_extent = packing.z_extent(p["diameter_mm"])
-    blade_text, blade_info = blade_stl_text(spec, z_extent[1])
-    var = deck_variables(p, packing, blade_info["half_width_mm"])
+    blade_text, blade_info = blade_stl_text(spec, z_extent[1], packing)
+    var = deck_variables(p, packing, blade_info["half_width_mm"], blade_info["approach_mm"])
     box = sim_box(p, blade_info, z_extent)
     inset = p["particle_diameter_mm"] * 1e-3
     var["box_walls"] = [(ax, box[2 * k] + inset, box[2 * k + 1] - inset) for k, ax in enumerate("xyz")]
     cut = deck.render("cut.in.j2", var)
     meta = {"params": p, "effects": var["effects"], "timestep": var["timestep"], "nsteps": var["nsteps"], "every": var["every"],
-            "packing": dict(packing.info), "blade": {k: blade_info[k] for k in ("volume_mm3", "bbox_mm")},
+            "packing": dict(packing.info), "blade": {k: blade_info[k] for k in ("volume_mm3", "bbox_mm", "approach_mm")},
             "params_hash": var["params_hash"]}
     files = {"cut.in": cut, "straw.data": packing.data_file(p["density"], box),
              "blade.stl": blade_text,

@@ -91,6 +91,10 @@ SCHEMA: dict[str, dict[str, Field]] = {
         "speed_m_s": Field(0.025, "pos", "blade speed (m/s); 0.025 shown quasi-static on the paper's model "
                            "(docs/quasi-static.md); valid only where shown quasi-static"),
         "clearance_mm": Field(0.5, "nonneg", "gap between blade edge and straw top at the start"),
+        "approach": Field("top", "str", "where clearance_mm is measured from: top (the straw's top, the higher of d/2 "
+                          "and its highest particle) or contact (the blade starts clearance_mm of travel before it "
+                          "first touches a particle, computed exactly from the packing and the blade mesh: no steps "
+                          "spent in air over a particle that is not under the edge; docs/physics.md)"),
     },
     "fixture": {
         "type": Field("anvil", "str", "anvil: straw on a flat steel plate, the blade stops end_gap_mm above it; "
@@ -246,6 +250,8 @@ def validate_consistency(spec: RunSpec, where: str = "", explicit: set[str] | No
         raise SpecError(f"{where}[contact].local_damping must be below 1 (PFC uses 0.7), got {p['local_damping']}")
     if p["pack_method"] not in ("carve", "grow-settle"):
         raise SpecError(f"{where}[straw].pack_method must be 'carve' or 'grow-settle', got {p['pack_method']!r}")
+    if p["approach"] not in ("top", "contact"):
+        raise SpecError(f"{where}[blade].approach must be 'top' or 'contact', got {p['approach']!r}")
     if p["units"] not in ("mm", "m"):
         raise SpecError(f"{where}[blade].units must be 'mm' or 'm', got {p['units']!r}")
     if p["size_spread"] > 0.3:
