@@ -18,13 +18,12 @@ the chosen strength must hold the planted one.
 
 The twins cut that model with the cheap dashpots of docs/data/bench_run_tiny (`CHEAP`: bond dashpots integrated
 exactly, no ball-facet shear dashpot, beta_s 0.25): 4-5 x fewer steps per run, at an F_max a few per cent from the
-shipped scheme's; truth and model share the scheme. The rate twin (make test-all only) cuts the shipped model: on the cheap one
-calib chose rate (0.241, 95 % CI 0.142 .. 0.342, truth 0.2) but re-calibrated pb_ten by +62 %, beyond the linear
-range of its finite-difference sensitivity, and its confirmation runs erred +16 / +5 / +39 % (RMSE 0.187 -> 0.134 N,
-not below 0.6 x before).
+shipped scheme's; truth and model share the scheme. On the rate twin the first re-calibration moves pb_ten by +62 %,
+beyond the linear range of its finite-difference sensitivity, and its confirmation runs err +16 / +5 / +39 %; the
+loop's secant step through them (pb_ten +30 %) confirms at +15 / -10 / -4 % (RMSE 0.187 -> 0.031 N).
 
 Engine cost: 18-24 truth runs and 50-90 loop runs per twin (the signatures and sensitivities on paired packings):
-make test's four twins about 8 min on 2 cores. Set CALIB_LOOP_TEST_STORE to keep the runs between sessions.
+make test's five twins about 10 min on 2 cores. Set CALIB_LOOP_TEST_STORE to keep the runs between sessions.
 """
 from __future__ import annotations
 
@@ -50,7 +49,6 @@ CURVE_SCATTER = 0.03
 CALIPER_SD_MM = 0.02
 BUDGET = 3  # packings on demand per condition
 CHEAP = {"pb_dashpot": "exact", "facet_shear_damping": 0.0, "beta_s": 0.25}  # docs/data/bench_run_tiny "cheap"
-SHIPPED = ("rate",)  # the twins that cut the shipped model
 pytestmark = [pytest.mark.engine, pytest.mark.slow]
 
 # name: (covariate column, its values, the spec values of each condition's truth, specimen seed base)
@@ -107,9 +105,8 @@ def twin(tmp_path_factory):
     def get(name: str):
         if name not in done:
             tmp = tmp_path_factory.mktemp(f"twin_{name}")
-            model = camp if name in SHIPPED else cheap
-            data, n_truth = lab_twin(model, name, tmp, store)
-            res = loop.run_loop(model, data, tmp / "out", cfg, execution=Execution(jobs=2, store=store, quiet=True))
+            data, n_truth = lab_twin(cheap, name, tmp, store)
+            res = loop.run_loop(cheap, data, tmp / "out", cfg, execution=Execution(jobs=2, store=store, quiet=True))
             done[name] = (res, json.loads((tmp / "out" / "loop" / "loop.json").read_text()), n_truth)
         return done[name]
 
@@ -146,7 +143,6 @@ def test_lab_twin_moisture_is_found(twin):
     assert "diameter_mm" in st and "not tested" in st  # caliper jitter below the resolution
 
 
-@pytest.mark.long  # make test-all: the rate effect's choice and the speed mapping are in tests/test_loop_units.py
 def test_lab_twin_rate_follows_the_test_speed(twin):
     _, j, _ = twin("rate")
     assert j["structured"] is True and j["chosen"] == "rate"

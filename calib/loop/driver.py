@@ -580,17 +580,24 @@ def _recalibrated(setup: Setup, run: Runner, bl: Baseline, plan: Candidate, comp
 def _secant_step(setup: Setup, run: Runner, bl: Baseline, plan: Candidate, rec: Recalibration,
                  resp: StrengthResponse, jrel: np.ndarray | None, nuis_vals: Mapping[str, float],
                  v_fit: np.ndarray) -> Recalibration:
-    """When the confirmation runs miss the interpolant beyond the noise (sum (c - a)^2 / v above its chi-square 95 %
-    point on the conditions) because the calibrated parameters moved beyond the linear range of their finite-
+    """When the confirmation runs miss the interpolant beyond the simulation's noise (sum (c - a)^2 / u above its
+    chi-square 95 % point on the conditions; u = the confirmation's paired variance (confirmed on one packing: the
+    response's per-packing paired scatter) + the strength response's at s*, v_fit where neither is known) because the calibrated parameters moved beyond the linear range of their finite-
     difference sensitivities: one secant step (`secant_sensitivity`), the (s, delta) fit and its interval redone on
-    the updated J and confirmed again; the confirmation nearer the data (weighted SSE) is kept, and both are stated."""
+    the updated J and confirmed again; the confirmation nearer the data (weighted SSE) is kept, and both are stated.
+    Both sides of c - a are simulations on the same packings, so the measurement's noise is not part of u."""
     from scipy import stats
 
     if rec.confirmed is None or jrel is None or not jrel.size:
         return rec
     c, a, y = rec.confirmed, rec.after, rec.measured
-    ok = np.isfinite(c) & np.isfinite(a) & np.isfinite(v_fit)
-    miss = float(np.sum((c - a)[ok] ** 2 / v_fit[ok]))
+    vr = resp.variance(rec.estimate)  # of the response's mean change over the signature packings
+    cv = rec.confirmed_var if rec.confirmed_var is not None else np.full(len(c), np.nan)
+    cv = np.where(np.isfinite(cv), cv, vr * len(setup.sig_seeds))  # one packing: the per-packing paired scatter
+    u = cv + vr
+    u = np.where(np.isfinite(u) & (u > 0), u, v_fit)
+    ok = np.isfinite(c) & np.isfinite(a) & np.isfinite(u)
+    miss = float(np.sum((c - a)[ok] ** 2 / u[ok]))
     delta = np.array([rec.delta[k] for k in nuis_vals], float)
     if not ok.any() or miss <= stats.chi2.ppf(0.95, int(ok.sum())) or not np.any(delta):
         return rec
@@ -688,11 +695,13 @@ def _confirmed(setup: Setup, run: Runner, bl: Baseline, plan: Candidate, rec: Re
     cseeds = list(cfg.confirm_seeds or setup.seeds)
     conf = run("confirm", [({}, after_vals)], cseeds)
     if set(cseeds) <= set(setup.seeds):
-        cm = bl.primary.simulated + paired_change(conf, bl.table, cfg.feature, setup.labels)[0]
+        d, var, _ = paired_change(conf, bl.table, cfg.feature, setup.labels)
+        cm = bl.primary.simulated + d
     else:
-        cm = conf[conf["status"] != "failed"].groupby("condition")[cfg.feature].mean() \
-            .reindex(setup.labels).to_numpy(float)
-    return dataclasses.replace(rec, confirmed=np.asarray(cm, float))
+        g = conf[conf["status"] != "failed"].groupby("condition")[cfg.feature]
+        cm = g.mean().reindex(setup.labels).to_numpy(float)
+        var = (g.var(ddof=1) / g.count()).reindex(setup.labels).to_numpy(float)
+    return dataclasses.replace(rec, confirmed=np.asarray(cm, float), confirmed_var=np.asarray(var, float))
 
 
 def _validation(setup: Setup, bl: Baseline, plans: Mapping[str, Candidate], probes: Probes,

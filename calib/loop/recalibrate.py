@@ -198,6 +198,7 @@ class Recalibration:
     confirmed: np.ndarray | None = None
     statements: tuple[str, ...] = ()
     ci95: tuple[float, float] | None = None
+    confirmed_var: np.ndarray | None = None  # the variance of `confirmed` (paired over its packings)
 
     def error_before(self) -> dict[str, Any]:
         e = errors(self.conditions, self.measured, self.before)
