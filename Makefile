@@ -3,7 +3,7 @@ VENV := .venv/bin
 CALIB := $(VENV)/calib
 OUT ?= out
 
-.PHONY: setup engine example test check test-fast test-all bench bench-engine bench-runner bench-calibrate bench-paper bench-pack bench-run bench-run-tiny bench-convergence bench-diameter workflow paper-ci paper paper-loop paper-tables section-check quasi-static clean report-check
+.PHONY: setup engine example test check test-fast test-all bench bench-engine bench-runner bench-calibrate bench-paper bench-pack bench-run bench-run-tiny bench-run-spin bench-convergence bench-diameter workflow paper-ci paper paper-loop paper-tables section-check quasi-static clean report-check
 
 setup:
 	@bash scripts/setup.sh
@@ -68,6 +68,17 @@ TINY_VARIANTS ?= --variant "exact:pb_dashpot=exact" --variant "exact_f0:pb_dashp
 bench-run-tiny: setup
 	$(VENV)/python bench/bench_run.py --spec campaigns/tiny.toml --seeds 1,2,3,4,5 --diameters 5,6,8 $(TINY_VARIANTS) \
 		--out $(OUT)/bench-run-tiny
+
+## Spin inertia x 3 (and the contact approach) against S = 1 on the same packings: the paper loop's model at 13, 15
+## and 17 mm, packings 1-5, and the tiny straw at 5, 6 and 8 mm, packings 1-10 (docs/data/bench_run_spin; about
+## 45 min on 2 cores).
+SPIN_TINY ?= --variant "spin3:spin_inertia_mul=3" --variant "spin10:spin_inertia_mul=10" \
+	--variant "contact:approach=contact" --variant "spin3_contact:spin_inertia_mul=3,approach=contact"
+bench-run-spin: setup
+	$(VENV)/python bench/bench_run.py --spec campaigns/loop_paper.toml --set spin_inertia_mul=1 --seeds 1,2,3,4,5 \
+		--diameters 13,15,17 --variant "spin3:spin_inertia_mul=3" --out $(OUT)/bench-run-spin/paper
+	$(VENV)/python bench/bench_run.py --spec campaigns/tiny.toml --seeds 1,2,3,4,5,6,7,8,9,10 --diameters 5,6,8 \
+		$(SPIN_TINY) --out $(OUT)/bench-run-spin/tiny
 
 ## F_max against particle size at fixed moduli, 5 packings each (docs/physics.md "Convergence"; ~15 min).
 bench-convergence: setup
