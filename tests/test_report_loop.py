@@ -1,4 +1,4 @@
-"""calib report on a loop output (docs/data/paper_loop, and loop.json with the model-comparison keys) and on a
+"""calib report on a loop output (its outputs on Table 8 at commit a3e018a, and loop.json with the model-comparison keys) and on a
 calibration (no engine): a decision sentence, tables with the numbers, captioned figures, no raw Markdown."""
 import copy
 import json
@@ -12,7 +12,7 @@ from .clirun import calib
 from .test_report import Doc, max_digits, row
 
 ROOT = Path(__file__).resolve().parents[1]
-PAPER_LOOP = ROOT / "docs" / "data" / "paper_loop"
+PAPER_LOOP = ROOT / "tests" / "data" / "loop_a3e018a"  # the loop's outputs on Table 8 at commit a3e018a (a fixed input)
 CONDITIONS = ["diameter_mm=13", "diameter_mm=15", "diameter_mm=17"]
 
 
