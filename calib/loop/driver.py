@@ -577,6 +577,9 @@ def _recalibrated(setup: Setup, run: Runner, bl: Baseline, plan: Candidate, comp
     return _secant_step(setup, run, bl, plan, rec, resp, jrel, nuis_vals, v_fit)
 
 
+SECANT_FROM = 0.25  # the relative change of a calibrated parameter from which a missed confirmation takes a secant step
+
+
 def _secant_step(setup: Setup, run: Runner, bl: Baseline, plan: Candidate, rec: Recalibration,
                  resp: StrengthResponse, jrel: np.ndarray | None, nuis_vals: Mapping[str, float],
                  v_fit: np.ndarray) -> Recalibration:
@@ -585,7 +588,9 @@ def _secant_step(setup: Setup, run: Runner, bl: Baseline, plan: Candidate, rec: 
     response's per-packing paired scatter) + the strength response's at s*, v_fit where neither is known) because the calibrated parameters moved beyond the linear range of their finite-
     difference sensitivities: one secant step (`secant_sensitivity`), the (s, delta) fit and its interval redone on
     the updated J and confirmed again; the confirmation nearer the data (weighted SSE) is kept, and both are stated.
-    Both sides of c - a are simulations on the same packings, so the measurement's noise is not part of u."""
+    Both sides of c - a are simulations on the same packings, so the measurement's noise is not part of u. Only when
+    some |delta| >= SECANT_FROM: below it the tangent's error (second order in delta) is small, a miss is the strength
+    interpolant's, and a secant through a short delta would be ill-conditioned."""
     from scipy import stats
 
     if rec.confirmed is None or jrel is None or not jrel.size:
@@ -599,7 +604,7 @@ def _secant_step(setup: Setup, run: Runner, bl: Baseline, plan: Candidate, rec: 
     ok = np.isfinite(c) & np.isfinite(a) & np.isfinite(u)
     miss = float(np.sum((c - a)[ok] ** 2 / u[ok]))
     delta = np.array([rec.delta[k] for k in nuis_vals], float)
-    if not ok.any() or miss <= stats.chi2.ppf(0.95, int(ok.sum())) or not np.any(delta):
+    if not ok.any() or miss <= stats.chi2.ppf(0.95, int(ok.sum())) or np.abs(delta).max() < SECANT_FROM:
         return rec
     j1 = _recalibrate.secant_sensitivity(jrel, delta, resp.predict(rec.estimate), c)
     new, _ = _recalibrate.recalibrate(plan.name, plan.strength, plan.off, setup.labels, y, v_fit,
