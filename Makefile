@@ -69,16 +69,14 @@ bench-run-tiny: setup
 	$(VENV)/python bench/bench_run.py --spec campaigns/tiny.toml --seeds 1,2,3,4,5 --diameters 5,6,8 $(TINY_VARIANTS) \
 		--out $(OUT)/bench-run-tiny
 
-## Spin inertia x 3 (and the contact approach) against S = 1 on the same packings: the paper loop's model at 13, 15
-## and 17 mm, packings 1-5, and the tiny straw at 5, 6 and 8 mm, packings 1-10 (docs/data/bench_run_spin; about
-## 45 min on 2 cores).
-SPIN_TINY ?= --variant "spin3:spin_inertia_mul=3" --variant "spin10:spin_inertia_mul=10" \
-	--variant "contact:approach=contact" --variant "spin3_contact:spin_inertia_mul=3,approach=contact"
+## Spin inertia (S = 3, 10) against S = 1 on the same packings 1-5: the paper loop's model at 13, 15 and 17 mm and
+## the tiny straw at 5, 6 and 8 mm (docs/data/bench_run_spin; about 40 min on 2 cores).
+SPIN_TINY ?= --variant "spin3:spin_inertia_mul=3" --variant "spin10:spin_inertia_mul=10"
 bench-run-spin: setup
 	$(VENV)/python bench/bench_run.py --spec campaigns/loop_paper.toml --set spin_inertia_mul=1 --seeds 1,2,3,4,5 \
 		--diameters 13,15,17 --variant "spin3:spin_inertia_mul=3" --out $(OUT)/bench-run-spin/paper
-	$(VENV)/python bench/bench_run.py --spec campaigns/tiny.toml --seeds 1,2,3,4,5,6,7,8,9,10 --diameters 5,6,8 \
-		$(SPIN_TINY) --out $(OUT)/bench-run-spin/tiny
+	$(VENV)/python bench/bench_run.py --spec campaigns/tiny.toml --seeds 1,2,3,4,5 --diameters 5,6,8 $(SPIN_TINY) \
+		--out $(OUT)/bench-run-spin/tiny
 
 ## F_max against particle size at fixed moduli, 5 packings each (docs/physics.md "Convergence"; ~15 min).
 bench-convergence: setup
