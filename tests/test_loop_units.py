@@ -6,6 +6,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import re
 import shutil
 from pathlib import Path
 
@@ -668,8 +669,7 @@ def test_a_recalibration_beyond_the_linear_range_takes_a_secant_step(tmp_path, t
     assert j["chosen"] == "moisture"
     step = next(s for s in j["statements"] if s.startswith("the confirmation runs missed the interpolant"))
     assert "one secant step" in step and "the second is kept" in step
-    first, second = (float(x) for x in
-                     __import__("re").search(r"pb_ten ([+-]\d+) % -> ([+-]\d+) %", step).groups())
+    first, second = (float(x) for x in re.search(r"pb_ten ([+-]\d+) % -> ([+-]\d+) %", step).groups())
     assert first == pytest.approx(166, abs=10) and second == pytest.approx(211, abs=8)  # the truth needs +224 %
     after = j["parameters"]["after"]["pb_ten"] / ref - 1
     assert after == pytest.approx(second / 100, abs=0.01)

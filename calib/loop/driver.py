@@ -585,8 +585,8 @@ def _secant_step(setup: Setup, run: Runner, bl: Baseline, plan: Candidate, rec: 
                  v_fit: np.ndarray) -> Recalibration:
     """When the confirmation runs miss the interpolant beyond the simulation's noise (sum (c - a)^2 / u above its
     chi-square 95 % point on the conditions; u = the confirmation's paired variance (confirmed on one packing: the
-    response's per-packing paired scatter) + the strength response's at s*, v_fit where neither is known) because the calibrated parameters moved beyond the linear range of their finite-
-    difference sensitivities: one secant step (`secant_sensitivity`), the (s, delta) fit and its interval redone on
+    response's per-packing paired scatter) + the strength response's at s*, v_fit where neither is known) because
+    the calibrated parameters moved beyond the linear range of their finite-difference sensitivities: one secant step (`secant_sensitivity`), the (s, delta) fit and its interval redone on
     the updated J and confirmed again; the confirmation nearer the data (weighted SSE) is kept, and both are stated.
     Both sides of c - a are simulations on the same packings, so the measurement's noise is not part of u. Only when
     some |delta| >= SECANT_FROM: below it the tangent's error (second order in delta) is small, a miss is the strength

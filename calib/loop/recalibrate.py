@@ -299,5 +299,5 @@ def grid_strengths(plan, beta: float, existing: Sequence[float], n_extra: int = 
     return out
 
 
-__all__ = ["StrengthResponse", "Fit", "fit", "strength_interval", "loco", "errors", "Recalibration", "recalibrate", "grid_strengths",
-           "secant_sensitivity"]
+__all__ = ["StrengthResponse", "Fit", "fit", "strength_interval", "loco", "errors", "Recalibration", "recalibrate",
+           "grid_strengths", "secant_sensitivity"]

@@ -169,7 +169,8 @@ def particle_springs(p: Mapping[str, Any], dt: float = 0.0,
     cn_b, cs_b = 2 * bn * math.sqrt(m / 2 * kn_b), 2 * bs * math.sqrt(m / 2 * ks_b)
     if p.get("pb_dashpot", "explicit") == "exact":
         share = 1.0 / max(n_bonds, 1)
-        cn_b, cs_b = exact_dashpot(cn_b, share * m / 2, dt), exact_dashpot(cs_b, share * shear_mode_mass(m, r, m, r, spin_of(p)), dt)
+        m_shear = shear_mode_mass(m, r, m, r, spin_of(p))
+        cn_b, cs_b = exact_dashpot(cn_b, share * m / 2, dt), exact_dashpot(cs_b, share * m_shear, dt)
     bond = Spring(kn_b, ks_b, cn_b, cs_b)
     return facet, contact, bond, (p["pb_kn"] * geo.inertia, p["pb_ks"] * geo.polar)
 
