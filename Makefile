@@ -3,7 +3,7 @@ VENV := .venv/bin
 CALIB := $(VENV)/calib
 OUT ?= out
 
-.PHONY: setup engine example test check test-fast test-all bench bench-engine bench-runner bench-calibrate bench-paper bench-pack bench-run bench-run-tiny bench-run-spin bench-convergence bench-diameter workflow paper-ci paper paper-loop paper-tables section-check quasi-static clean report-check
+.PHONY: setup engine example test check test-fast test-all bench bench-engine bench-runner bench-calibrate bench-paper bench-pack bench-run bench-run-tiny bench-run-spin bench-loop bench-convergence bench-diameter workflow paper-ci paper paper-loop paper-tables section-check quasi-static clean report-check
 
 setup:
 	@bash scripts/setup.sh
@@ -69,14 +69,33 @@ bench-run-tiny: setup
 	$(VENV)/python bench/bench_run.py --spec campaigns/tiny.toml --seeds 1,2,3,4,5 --diameters 5,6,8 $(TINY_VARIANTS) \
 		--out $(OUT)/bench-run-tiny
 
-## Spin inertia (S = 3, 10) against S = 1 on the same packings 1-5: the paper loop's model at 13, 15 and 17 mm and
-## the tiny straw at 5, 6 and 8 mm (docs/data/bench_run_spin; about 40 min on 2 cores).
+## Spin inertia (S = 3, 10), exact bond dashpots, the contact approach and a shorter clearance against today on the
+## same packings 1-5: the paper loop's model at 13, 15 and 17 mm and the tiny straw at 5, 6 and 8 mm
+## (docs/data/bench_run_spin; about 1.5 h on 2 cores).
+SPIN_PAPER ?= --variant "spin3:spin_inertia_mul=3" --variant "spin3_exact:spin_inertia_mul=3,pb_dashpot=exact" \
+	--variant "spin3_exact_c005:spin_inertia_mul=3,pb_dashpot=exact,approach=contact,clearance_mm=0.05"
 SPIN_TINY ?= --variant "spin3:spin_inertia_mul=3" --variant "spin10:spin_inertia_mul=10"
+SCHEMES_TINY ?= --variant "fsd0:facet_shear_damping=0" \
+	--variant "s3xc:spin_inertia_mul=3,pb_dashpot=exact,approach=contact" \
+	--variant "cheap3:spin_inertia_mul=3,pb_dashpot=exact,facet_shear_damping=0,approach=contact"
+CLEARANCE_TINY ?= --variant "c005:approach=contact,clearance_mm=0.05" \
+	--variant "f0c005:facet_shear_damping=0,approach=contact,clearance_mm=0.05" \
+	--variant "s3xc005:spin_inertia_mul=3,pb_dashpot=exact,approach=contact,clearance_mm=0.05"
 bench-run-spin: setup
 	$(VENV)/python bench/bench_run.py --spec campaigns/loop_paper.toml --set spin_inertia_mul=1 --seeds 1,2,3,4,5 \
-		--diameters 13,15,17 --variant "spin3:spin_inertia_mul=3" --out $(OUT)/bench-run-spin/paper
+		--diameters 13,15,17 $(SPIN_PAPER) --out $(OUT)/bench-run-spin/paper
 	$(VENV)/python bench/bench_run.py --spec campaigns/tiny.toml --seeds 1,2,3,4,5 --diameters 5,6,8 $(SPIN_TINY) \
 		--out $(OUT)/bench-run-spin/tiny
+	$(VENV)/python bench/bench_run.py --spec campaigns/tiny.toml --seeds 1,2,3,4,5 --diameters 5,6,8 $(SCHEMES_TINY) \
+		--out $(OUT)/bench-run-spin/tiny_schemes
+	$(VENV)/python bench/bench_run.py --spec campaigns/tiny.toml --seeds 1,2,3,4,5 --diameters 5,6,8 \
+		$(CLEARANCE_TINY) --out $(OUT)/bench-run-spin/tiny_clearance
+
+## The loop's cost: calib loop on a lab-like tiny data set it makes (4 moisture levels x 8 specimens, a planted
+## moisture effect), today's scheme against LOOP_VARIANTS, each from an empty run store (docs/data/bench_loop).
+LOOP_VARIANTS ?= --variant "s3xc005:spin_inertia_mul=3,pb_dashpot=exact,approach=contact,clearance_mm=0.05"
+bench-loop: setup
+	$(VENV)/python bench/bench_loop.py $(LOOP_VARIANTS) --out $(OUT)/bench-loop
 
 ## F_max against particle size at fixed moduli, 5 packings each (docs/physics.md "Convergence"; ~15 min).
 bench-convergence: setup

@@ -17,7 +17,8 @@ diameter (ratio of median wall times, today / new; error = |mean F(new) - mean F
 
 With --variant NAME:KEY=VALUE,... (repeatable) the settings compared with today are those variants instead of --new
 and its half-speed check: per diameter and setting the mean F_max, its paired relative difference from today (95 %
-t interval), the mean broken-bond count and its difference from today, the median steps and wall per run and their
+t interval), the median paired difference and the packings that agree within 1 % (one packing that cuts along
+another path moves the mean, not the median), the mean broken-bond count and its difference from today, the median steps and wall per run and their
 ratios today / setting, and the mean share of a run's steps before the blade's first contact and after the straw
 is first severed (from each run's series.csv); the last line is `speedup <ratio> at F_max error <pct>` for the last variant, the smallest
 wall ratio and the largest |mean F_max difference| over the diameters. --out DIR writes the runs (bench_run.csv) and
@@ -29,6 +30,7 @@ import argparse
 import sys
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 
 REPO = Path(__file__).resolve().parents[1]
@@ -101,11 +103,14 @@ def compare(runs: pd.DataFrame, names: list[str]) -> list[dict]:
         for k in ["today", *names]:
             pair = wide["f_max_N"][["today", k]].dropna() if k != "today" else \
                 pd.DataFrame({"today": wide["f_max_N"]["today"]}).dropna()
-            m, _, lo, hi = mean_ci(((pair[k] - pair["today"]) / pair["today"]).to_numpy())
+            rel = ((pair[k] - pair["today"]) / pair["today"]).to_numpy()
+            m, _, lo, hi = mean_ci(rel)
             bonds = wide["bonds_broken"][k].mean()
             rows.append({"diameter_mm": d, "setting": k, "n": int(len(pair)), "f_max_mean_N": float(pair[k].mean()),
                          "f_max_diff_pct": float(100 * (pair[k].mean() / pair["today"].mean() - 1)),
                          "paired_pct": float(100 * m), "ci_lo_pct": float(100 * lo), "ci_hi_pct": float(100 * hi),
+                         "paired_median_pct": float(100 * np.median(rel)) if len(rel) else float("nan"),
+                         "within_1pct": int(np.sum(np.abs(rel) <= 0.01)),
                          "bonds_broken_mean": float(bonds),
                          "bonds_diff_pct": float(100 * (bonds / wide["bonds_broken"]["today"].mean() - 1)),
                          "steps_median": float(med.loc[k, "steps"]), "wall_median_s": float(med.loc[k, "wall_s"]),
@@ -118,13 +123,14 @@ def compare(runs: pd.DataFrame, names: list[str]) -> list[dict]:
 
 def print_compare(rows: list[dict]) -> None:
     print(f"\n{'d mm':>5} {'setting':<10} {'n':>2} {'F_max N':>8} {'diff %':>7} {'paired % (95 % CI)':>26} "
-          f"{'bonds':>7} {'diff %':>7} {'steps':>8} {'wall s':>7} {'steps x':>8} {'wall x':>7} {'pre %':>6} "
-          f"{'post %':>6}")
+          f"{'med %':>6} {'<=1%':>4} {'bonds':>7} {'diff %':>7} {'steps':>8} {'wall s':>7} {'steps x':>8} "
+          f"{'wall x':>7} {'pre %':>6} {'post %':>6}")
     for r in rows:
         ci = "" if r["setting"] == "today" else \
             f"{r['paired_pct']:+.2f} ({r['ci_lo_pct']:+.2f} .. {r['ci_hi_pct']:+.2f})"
         print(f"{r['diameter_mm']:>5g} {r['setting']:<10} {r['n']:>2} {r['f_max_mean_N']:>8.4g} "
-              f"{r['f_max_diff_pct']:>+7.2f} {ci:>26} {r['bonds_broken_mean']:>7.1f} {r['bonds_diff_pct']:>+7.2f} "
+              f"{r['f_max_diff_pct']:>+7.2f} {ci:>26} {r['paired_median_pct']:>+6.2f} {r['within_1pct']:>4d} "
+              f"{r['bonds_broken_mean']:>7.1f} {r['bonds_diff_pct']:>+7.2f} "
               f"{r['steps_median']:>8.0f} {r['wall_median_s']:>7.1f} {r['step_ratio']:>8.2f} {r['wall_ratio']:>7.2f} "
               f"{100 * r['share_before_contact']:>6.1f} {100 * r['share_after_sever']:>6.1f}")
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import re
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -67,7 +68,7 @@ def test_on_the_engine_the_first_blade_force_comes_after_the_clearance(tmp_path)
     steps (less the 1-2 um the packing's particles move before it); with "top" 0.91 mm later."""
     from calib.run import run_jobs
 
-    first = {}
+    first, contact_mm = {}, {}
     for mode in ("top", "contact"):
         s, job = _job({"diameter_mm": 5.0, "seed": 3, "approach": mode, "samples": 2000})
         rep = run_jobs([job], tmp_path / "store", n_jobs=1, quiet=True)
@@ -76,6 +77,8 @@ def test_on_the_engine_the_first_blade_force_comes_after_the_clearance(tmp_path)
         meta = json.loads(job.files["params.json"])
         every = meta["every"]
         first[mode] = (float(ser["step"].iloc[touched[0]]), every, meta)
+        ft = simulate.force_table(Path(rep.rows["run_dir"].iloc[0]), meta)
+        contact_mm[mode] = float(ft["displacement_mm"].iloc[touched[0]])
     dt = first["contact"][2]["timestep"]["dt_s"]
     expect = s.params["clearance_mm"] * 1e-3 / (s.params["speed_m_s"] * dt)
     step, every, _ = first["contact"]
@@ -85,3 +88,7 @@ def test_on_the_engine_the_first_blade_force_comes_after_the_clearance(tmp_path)
     assert approach > 0.5
     later = first["top"][0] - step
     assert later == pytest.approx(approach * 1e-3 / (s.params["speed_m_s"] * dt), abs=2 * every)
+    # force.csv's displacement is from the straw top either way: first contact at the same displacement
+    sample_mm = every * s.params["speed_m_s"] * dt * 1e3
+    assert contact_mm["contact"] == pytest.approx(contact_mm["top"], abs=2 * sample_mm)
+    assert contact_mm["top"] == pytest.approx(approach, abs=2 * sample_mm)

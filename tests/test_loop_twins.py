@@ -65,15 +65,17 @@ TWINS: dict[str, tuple[str, tuple[float, ...], Any, int]] = {
 }
 
 
-def lab_twin(camp, name: str, folder: Path, store: Path) -> tuple[Path, int]:
-    """The specimen folder of twin `name` (made with the engine) and the number of truth runs it took."""
-    col, values, truth, base = TWINS[name]
+def lab_twin(camp, name: str, folder: Path, store: Path, twin: tuple | None = None,
+             n_specimens: int = N_SPECIMENS) -> tuple[Path, int]:
+    """The specimen folder of twin `name` (TWINS[name], or `twin` in its form; made with the engine) and the number
+    of truth runs it took."""
+    col, values, truth, base = twin or TWINS[name]
     g = seeds.rng(base, f"twin-{name}")
     rows, meta = [], []
     for ci, x in enumerate(values):
-        for j in range(N_SPECIMENS):
+        for j in range(n_specimens):
             d = round(6.0 + CALIPER_SD_MM * float(g.standard_normal()), 2)
-            rows.append({"seed": base + N_SPECIMENS * ci + j + 1, "diameter_mm": d, **truth(x)})
+            rows.append({"seed": base + n_specimens * ci + j + 1, "diameter_mm": d, **truth(x)})
             meta.append({"specimen": f"{name}-{ci + 1}-{j + 1}", "diameter_mm": d, "moisture_pct": 17.2,
                          "blade_speed_mm_min": 60.0, "variety": "tiny", col: x,
                          "scale": float(np.exp(CURVE_SCATTER * g.standard_normal()))})

@@ -687,3 +687,18 @@ def test_secant_sensitivity_reproduces_the_confirmed_change():
     assert J1[:2] @ delta == pytest.approx([np.sqrt(2.0) - 1, 0.3], rel=1e-12)
     assert np.linalg.matrix_rank(J1 - J) == 1 and np.allclose((J1 - J) @ np.array([0.5, 1.0]), 0)
     assert np.array_equal(J1[2], J[2])
+
+
+def test_the_decision_names_the_trend_the_chosen_effect_cannot_be_told_from():
+    """Table 8's case: size chosen (Akaike weight 0.40) while an empirical trend along diameter has 0.52: the one
+    sentence says so with both weights; without a tie it adds nothing."""
+    from types import SimpleNamespace
+
+    from calib.loop.result import LoopResult
+
+    models = [SimpleNamespace(name="size", weight=0.4023), SimpleNamespace(name="empirical", weight=0.5172)]
+    tied = SimpleNamespace(chosen="size", comparison=SimpleNamespace(indistinct_from=("empirical",), models=models))
+    assert LoopResult._tie_clause(tied) == ("; the data cannot tell it (Akaike weight 0.40) from empirical (0.52), "
+                                            "a trend along the structured covariate")
+    alone = SimpleNamespace(chosen="size", comparison=SimpleNamespace(indistinct_from=(), models=models))
+    assert LoopResult._tie_clause(alone) == ""

@@ -64,7 +64,7 @@ class Level:
     def sentence(self) -> str:
         lo, hi = self.ci95
         return (f"level: the model is {100 * self.relative_level:+.1f} % off on average (95 % CI {100 * lo:+.1f} .. "
-                f"{100 * hi:+.1f} %; t {self.t:.3g} on {self.df:.3g} df, p {self.p_value:.3g})"
+                f"{100 * hi:+.1f} %; t {-self.t:.3g} on {self.df:.3g} df, p {self.p_value:.3g})"  # t of the level, not of the scale
                 + (": re-calibration alone corrects it" if self.off else ": not significant"))
 
 

@@ -9,6 +9,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import os
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Mapping, Sequence
@@ -142,9 +143,16 @@ def _measured(camp, measured: Path | str | Measured | None, cfg: LoopConfig) -> 
         if not src:
             raise SpecError("loop: give the measured data (--measured PATH or [loop].measured)")
         meas = load_measured(camp.resolve(src) if camp is not None else Path(src), cfg.measured)
+        meas = dataclasses.replace(meas, source=_shown_path(meas.source))
     if cfg.feature not in meas.features:
         raise SpecError(f"loop: feature {cfg.feature!r} is not in the measured data ({', '.join(meas.features)})")
     return meas
+
+
+def _shown_path(path: str) -> str:
+    """A path as the user would type it: relative to the working folder when it lies below it."""
+    rel = os.path.relpath(path) if os.path.isabs(path) else os.path.normpath(path)
+    return path if rel.startswith("..") else rel
 
 
 def _setup(camp, meas: Measured, out: Path, cfg: LoopConfig) -> tuple[Setup, list[dict[str, Any]], list[str]]:

@@ -67,7 +67,7 @@ class LoopResult:
             lo, hi = rec.ci95 or (math.nan, math.nan)
             after = ea.get("simulated", ea)
             return (f"added {self.chosen} ({rec.strength} = {rec.estimate:.4g}, 95 % CI {lo:.4g} .. {hi:.4g}): RMSE "
-                    f"{before} -> {_fmt(after.get('rmse'))}" + self._validation_clause())
+                    f"{before} -> {_fmt(after.get('rmse'))}" + self._tie_clause() + self._validation_clause())
         alone = eb.get("recalibrated_without_effect", {}).get("rmse")
         why = "the residual is not structured beyond its level"
         if comp is not None and comp.ambiguous_with:
@@ -90,6 +90,16 @@ class LoopResult:
                     f"{100 * lev.ci95[0]:+.1f} .. {100 * lev.ci95[1]:+.1f} %), re-calibration alone: RMSE {before} -> "
                     f"{_fmt(alone)}" + self._validation_clause())
         return f"no effect added ({why}); RMSE of the calibrated model {before}"
+
+    def _tie_clause(self) -> str:
+        """The trends the chosen effect cannot be told from, with their Akaike weights."""
+        comp = self.comparison
+        if comp is None or not comp.indistinct_from:
+            return ""
+        w = {m.name: m.weight for m in comp.models}
+        return (f"; the data cannot tell it (Akaike weight {w.get(self.chosen, math.nan):.2f}) from "
+                + " or ".join(f"{n} ({w.get(n, math.nan):.2f})" for n in comp.indistinct_from)
+                + ", a trend along the structured covariate")
 
     def _validation_clause(self) -> str:
         return f"; {self.validation.headline}" if self.validation is not None else ""
@@ -173,9 +183,10 @@ class LoopResult:
             ea = self.recalibration.error_after()
             p = ", ".join(f"{k} = {v:.4g}" for k, v in self.recalibration.parameters.items())
             lines.append(f"- re-calibrated: {p}")
-            lines.append(f"- RMSE {eb['rmse']:.4g} -> {ea['rmse']:.4g}; leave-one-condition-out RMSE "
-                         f"{_fmt(eb['cv']['rmse'])} -> {_fmt(ea['cv']['rmse'])}"
-                         + (f"; confirmation runs RMSE {_fmt(ea['simulated']['rmse'])}" if "simulated" in ea else ""))
+            lines.append(f"- RMSE {eb['rmse']:.4g} -> {ea['rmse']:.4g} (fitted on every condition)"
+                         + (f"; confirmation runs RMSE {_fmt(ea['simulated']['rmse'])}" if "simulated" in ea else "")
+                         + f"; leave-one-condition-out refit, the effect chosen on every condition (not nested): "
+                         f"{_fmt(eb['cv']['rmse'])} -> {_fmt(ea['cv']['rmse'])}")
         elif eb.get("rmse") is not None:
             lines.append(f"- RMSE of the calibrated model: {eb['rmse']:.4g}")
         notes = [s for s in self.statements if not s.startswith(("power:", "packings:"))]
@@ -228,17 +239,34 @@ class LoopResult:
         return fig
 
     def plot_parity(self, ax):
-        """Measured vs simulated: before, and after re-calibration when an effect was chosen."""
-        if self.recalibration is not None:
-            return self.recalibration.plot(ax)
+        """Measured vs simulated, each with its noise: the calibrated model (± se of its replicate mean), after
+        re-calibration when an effect was chosen (the interpolant and the confirmation runs), and the nested
+        leave-one-condition-out predictions of the loop and of the best data-only baseline."""
         r = self.residuals[self.feature]
-        ax.errorbar(r.measured, r.simulated, yerr=np.sqrt(r.noise.vs), fmt="o", capsize=3,
-                    label="calibrated model (± se of the replicate mean)")
-        lim = [0, 1.1 * float(np.nanmax(np.concatenate([r.measured, r.simulated])))]
+        y, se = np.asarray(r.measured, float), np.sqrt(np.asarray(r.noise.vs, float))
+        ax.errorbar(y, r.simulated, yerr=se, fmt="o", capsize=3, label="calibrated model (± se of the replicate mean)")
+        rec = self.recalibration
+        if rec is not None:
+            ax.plot(y, rec.after, "s", mfc="none", label=f"after (+{rec.effect}, interpolant)")
+            if rec.confirmed is not None:
+                ax.errorbar(y, rec.confirmed, yerr=se, fmt="^", capsize=3, label="after, confirmation runs (± se)")
+        val = self.validation
+        if val is not None and len(val.folds):
+            f = val.folds
+            ax.plot(f["measured"], f["loop"], "x", c="k", label="nested leave-one-condition-out: the loop")
+            base = {k: v for k, v in val.rmse.items() if k in ("line", "power_law") and v is not None}
+            if base:
+                k = min(base, key=lambda b: base[b])
+                ax.plot(f["measured"], f[k], "+", c="tab:gray", ms=9,
+                        label=f"nested leave-one-condition-out: {k.replace('_', ' ')} (no DEM)")
+        sim = np.asarray(r.simulated, float)
+        allv = np.concatenate([y, sim + np.nan_to_num(se), sim - np.nan_to_num(se)])
+        lo, hi = float(np.nanmin(allv)), float(np.nanmax(allv))
+        lim = [max(0.0, lo - 0.1 * (hi - lo)), hi + 0.1 * (hi - lo)]
         ax.plot(lim, lim, "k--", lw=1)
         ax.set_xlabel("measured")
         ax.set_ylabel("simulated")
-        ax.legend(fontsize=8)
+        ax.legend(fontsize=7)
         return ax
 
 

@@ -135,9 +135,10 @@ def _headline(rmse: Mapping[str, float | None], noise: float, cov: str | None) -
         return f"nested leave-one-condition-out RMSE {loop:.4g}; no data-only baseline (no numeric covariate)"
     k = min(base, key=lambda b: base[b])
     diff = base[k] - loop
-    verdict = ("better than" if diff > noise else "worse than" if -diff > noise else "no better than")
+    verdict = ("better than it by more than" if diff > noise else "worse than it by more than" if -diff > noise
+               else "no better than it within")
     return (f"nested leave-one-condition-out: the loop's RMSE {loop:.4g} against {base[k]:.4g} for the best data-only "
-            f"baseline ({k.replace('_', ' ')} through the other conditions along {cov}): {verdict} it within the "
+            f"baseline ({k.replace('_', ' ')} through the other conditions along {cov}): {verdict} the "
             f"noise of a held-out condition ({noise:.3g})")
 
 

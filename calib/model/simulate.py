@@ -215,10 +215,11 @@ def build_job(spec: specmod.RunSpec, stage: str = "run", label: Mapping[str, Any
 
 
 def force_table(run_dir: Path, meta: Mapping[str, Any]) -> pd.DataFrame:
-    """force.csv content: time_s, displacement_mm (from the straw top), force_N, bonds_intact."""
+    """force.csv content: time_s, displacement_mm (from the straw top, whichever `approach` placed the blade: a
+    contact approach starts approach_mm lower), force_N, bonds_intact."""
     s = pd.read_csv(run_dir / "series.csv")
     p = meta["params"]
-    travel_mm = s["time"] * p["speed_m_s"] * 1e3
+    travel_mm = s["time"] * p["speed_m_s"] * 1e3 + meta.get("blade", {}).get("approach_mm", 0.0)
     return pd.DataFrame({"time_s": s["time"], "displacement_mm": travel_mm - p["clearance_mm"],
                          "force_N": s["fz"], "bonds_intact": s["intact"], "bonds_intact_cut_plane": s["intact_cross"],
                          "bridged": s["connected"], "particles": s["natoms"],

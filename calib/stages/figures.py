@@ -55,10 +55,11 @@ FIGURES: dict[str, list[tuple[str, str]]] = {
                           "condition when none was tested); error bars: ± 2 se, measurement and simulation noise "
                           "combined; panel titles: the test and its Holm-adjusted p."),
         ("parity.png", "Simulated vs measured {feature} at every condition: before (the calibrated model) and, when "
-                       "an effect was added, after re-calibration (interpolant of the simulated strengths), the "
-                       "confirmation runs and the leave-one-condition-out predictions; dashed: simulated = "
-                       "measured. Error bars where drawn: ± one se of the replicate mean; every point's se is in "
-                       "the residual table."),
+                       "an effect was added, after re-calibration (interpolant of the simulated strengths) and the "
+                       "confirmation runs; crosses: the nested leave-one-condition-out predictions of the loop and "
+                       "of the best data-only baseline (no DEM), each from the other conditions; dashed: simulated "
+                       "= measured. Error bars: ± one se of the replicate mean; every point's se is in the "
+                       "residual table."),
         ("weights.png", "Akaike weight of every model of the residual (the calibrated model as it is, re-calibration "
                         "alone, each candidate effect, the empirical trend, per-level offsets); green: the chosen "
                         "effect. A weight is relative to the models shown; it says nothing of a model not tried."),

@@ -148,7 +148,8 @@ def decision(lj: Mapping, u: str) -> str:
 # ------------------------------------------------------------------ facts
 def _level(lv: Mapping) -> str:
     s = f"{_percent(lv.get('relative_level'))} % (95 % CI {_ci(lv.get('ci95'), _percent)} %)"
-    s += f", t = {plain(lv.get('t'))} on {plain(lv.get('df'))} df, p = {pval(lv.get('p_value'))}"
+    t_level = -lv["t"] if isinstance(lv.get("t"), (int, float)) else lv.get("t")  # loop.json's t is the scale's
+    s += f", t = {plain(t_level)} on {plain(lv.get('df'))} df, p = {pval(lv.get('p_value'))}"
     return s + (": the model is off at every condition" if lv.get("off") else ": within the noise")
 
 
@@ -317,9 +318,9 @@ def rmse_table(lj: Mapping, u: str) -> Table | None:
             for lab, e in variants if isinstance(e, Mapping) and _finite(e.get("rmse"))]
     if not rows:
         return None
-    note = ("Leave-one-condition-out: each condition predicted from a fit to the others"
-            + ("; the nested one is in the next table." if lj.get("validation") else
-               " (the structure gate and the choice of the effect use every condition: not nested)."))
+    note = ("Leave-one-condition-out: each condition predicted from a fit to the others (the structure gate and the "
+            "choice of the effect use every condition: not nested)"
+            + ("; the nested one is in the next table." if lj.get("validation") else "."))
     return table("Errors over all conditions", [("Model", ""), ("RMSE", u), ("Mean |relative error|", "%"),
                                                 ("Largest |relative error|", "%")], rows,
                  note=note if any("leave" in r[0] for r in rows) else "")
