@@ -13,7 +13,8 @@ buying packings on demand up to its max_packings (16) per condition. Every loop 
 
 Printed per setting: wall time, runs (per stage), packings per condition, engine steps, the chosen effect with its
 strength and 95 % interval, and the RMSE before and of the confirmation runs; the last line is
-`loop speedup <ratio>` (wall of today over wall of the last variant). --out DIR writes bench_loop.json.
+`loop speedup <ratio>` (wall of today over wall of the last variant). --out DIR writes bench_loop.json and keeps
+each loop's outputs (DIR/<setting>/loop/loop.json, its tables and figures).
 """
 from __future__ import annotations
 
@@ -55,18 +56,19 @@ def one_loop(camp, cfg, data: Path, out: Path, store: Path) -> dict[str, Any]:
     wall = time.perf_counter() - t0
     j = json.loads((out / "loop" / "loop.json").read_text())
     after = (j.get("error_after") or {}).get("simulated") or {}
+    key = ((j["parameters"].get("effect") or {}).get("strength")) if j.get("chosen") else None
     return {"wall_s": wall, "runs": j["runs"], "total_runs": sum(j["runs"].values()), "steps": steps_of(out),
             "packings_per_condition": [c["packings"] for c in j["packings"]["per_condition"]],
             "packings_stopped": j["packings"]["stopped"], "chosen": j["chosen"],
-            "strength": (j["parameters"].get("after") or {}).get("moisture_strength_slope"),
+            "strength_key": key, "strength": (j["parameters"].get("after") or {}).get(key) if key else None,
             "strength_ci95": j.get("strength_ci95"), "rmse_before": j["error_before"]["rmse"],
             "rmse_confirmed": after.get("rmse"), "decision": j.get("decision")}
 
 
 def line(name: str, r: dict[str, Any]) -> str:
     ci = r["strength_ci95"]
-    strength = (f"slope {r['strength']:.3g} (95 % CI {ci[0]:.3g} .. {ci[1]:.3g}, planted {SLOPE:g})"
-                if r["strength"] is not None and ci else "no strength")
+    strength = (f"{r['strength_key']} {r['strength']:.3g} (95 % CI {ci[0]:.3g} .. {ci[1]:.3g}; planted "
+                f"moisture_strength_slope {SLOPE:g})" if r["strength"] is not None and ci else "no strength")
     rm = "n/a" if r["rmse_confirmed"] is None else f"{r['rmse_confirmed']:.3g}"
     return (f"{name:>8}: wall {r['wall_s'] / 60:.1f} min, {r['total_runs']} runs "
             f"({', '.join(f'{k} {v}' for k, v in r['runs'].items())}), packings per condition "
@@ -94,7 +96,8 @@ def main(argv: list[str] | None = None) -> int:
         rows = {}
         for name, values in {"today": {}, **variants}.items():
             c = dataclasses.replace(camp, model=camp.model.with_values(values)) if values else camp
-            rows[name] = {"values": values, **one_loop(c, cfg, data, root / "out" / name, stores / name)}
+            out = args.out / name if args.out else root / "out" / name  # the loop's own outputs kept with --out
+            rows[name] = {"values": values, **one_loop(c, cfg, data, out, stores / name)}
             print(line(name, rows[name]), flush=True)
     last = list(rows)[-1]
     speedup = rows["today"]["wall_s"] / rows[last]["wall_s"]
