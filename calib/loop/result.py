@@ -97,7 +97,7 @@ class LoopResult:
         if comp is None or not comp.indistinct_from:
             return ""
         w = {m.name: m.weight for m in comp.models}
-        return (f"; the data cannot tell it (Akaike weight {w.get(self.chosen, math.nan):.2f}) from "
+        return (f"; the data cannot tell it (Akaike weight {w.get(self.chosen or '', math.nan):.2f}) from "
                 + " or ".join(f"{n} ({w.get(n, math.nan):.2f})" for n in comp.indistinct_from)
                 + ", a trend along the structured covariate")
 
