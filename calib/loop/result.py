@@ -16,7 +16,7 @@ from .measured import LABELS, Measured, unit_of
 from .power import Detectability, Packings
 from .recalibrate import Recalibration
 from .residuals import CovariateMap, CovariateTests, Residuals
-from .validate import Validation
+from .validate import Validation, best_baseline
 
 
 @dataclass(frozen=True)
@@ -254,9 +254,8 @@ class LoopResult:
         if val is not None and len(val.folds):
             f = val.folds
             ax.plot(f["measured"], f["loop"], "x", c="k", label="nested leave-one-condition-out: the loop")
-            base = {k: v for k, v in val.rmse.items() if k in ("line", "power_law") and v is not None}
-            if base:
-                k = min(base, key=lambda b: base[b])
+            k = best_baseline(val.rmse)
+            if k is not None:
                 ax.plot(f["measured"], f[k], "+", c="tab:gray", ms=9,
                         label=f"nested leave-one-condition-out: {k.replace('_', ' ')} (no DEM)")
         sim = np.asarray(r.simulated, float)

@@ -126,20 +126,25 @@ def _rmse(pred: pd.Series, y: pd.Series) -> float | None:
     return float(np.sqrt(np.mean((p[ok] - y.to_numpy(float)[ok]) ** 2))) if ok.all() and len(p) else None
 
 
-def _headline(rmse: Mapping[str, float | None], noise: float, cov: str | None) -> str:
+def best_baseline(rmse: Mapping[str, float | None]) -> str | None:
+    """The data-only baseline (line or power law) with the lowest leave-one-out RMSE; None without one."""
     base = {k: v for k, v in rmse.items() if k in ("line", "power_law") and v is not None}
-    loop = rmse.get("loop")
+    return min(base, key=lambda b: base[b]) if base else None
+
+
+def _headline(rmse: Mapping[str, float | None], noise: float, cov: str | None) -> str:
+    loop, k = rmse.get("loop"), best_baseline(rmse)
     if loop is None:
         return "nested leave-one-condition-out: not every condition could be predicted"
-    if not base:
+    if k is None:
         return f"nested leave-one-condition-out RMSE {loop:.4g}; no data-only baseline (no numeric covariate)"
-    k = min(base, key=lambda b: base[b])
-    diff = base[k] - loop
+    b = float(rmse[k] or math.nan)
+    diff = b - loop
     verdict = ("better than it by more than" if diff > noise else "worse than it by more than" if -diff > noise
                else "no better than it within")
-    return (f"nested leave-one-condition-out: the loop's RMSE {loop:.4g} against {base[k]:.4g} for the best data-only "
+    return (f"nested leave-one-condition-out: the loop's RMSE {loop:.4g} against {b:.4g} for the best data-only "
             f"baseline ({k.replace('_', ' ')} through the other conditions along {cov}): {verdict} the "
             f"noise of a held-out condition ({noise:.3g})")
 
 
-__all__ = ["Inputs", "Validation", "nested_loo"]
+__all__ = ["Inputs", "Validation", "best_baseline", "nested_loo"]
