@@ -61,13 +61,18 @@ bench-run: setup
 		--seeds 1,2,3,4,5 $(NEW) --diameters 13,15,17 --out $(OUT)/bench-run
 
 ## The tiny straw at 5, 6 and 8 mm, 5 packings: today's dashpots vs exact bond dashpots, without the blade's shear
-## dashpot and with lower shear damping, side by side (docs/data/bench_run_tiny; about 15 min on 2 cores).
+## dashpot and with lower shear damping, side by side, and both dashpot schemes at half the dt
+## (docs/data/bench_run_tiny; about 25 min on 2 cores).
 TINY_VARIANTS ?= --variant "exact:pb_dashpot=exact" --variant "exact_f0:pb_dashpot=exact,facet_shear_damping=0" \
 	--variant "exact_f0_bs05:pb_dashpot=exact,facet_shear_damping=0,beta_s=0.5" \
 	--variant "cheap:pb_dashpot=exact,facet_shear_damping=0,beta_s=0.25"
+DT_TINY ?= --variant "dt04:dt_safety=0.4" --variant "exact:pb_dashpot=exact" \
+	--variant "exact_dt04:pb_dashpot=exact,dt_safety=0.4"
 bench-run-tiny: setup
 	$(VENV)/python bench/bench_run.py --spec campaigns/tiny.toml --seeds 1,2,3,4,5 --diameters 5,6,8 $(TINY_VARIANTS) \
 		--out $(OUT)/bench-run-tiny
+	$(VENV)/python bench/bench_run.py --spec campaigns/tiny.toml --seeds 1,2,3,4,5 --diameters 5,6,8 $(DT_TINY) \
+		--out $(OUT)/bench-run-tiny/dt
 
 ## Spin inertia (S = 3, 10), exact bond dashpots, the contact approach and a shorter clearance against today on the
 ## same packings 1-5: the paper loop's model at 13, 15 and 17 mm and the tiny straw at 5, 6 and 8 mm
