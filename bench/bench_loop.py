@@ -45,8 +45,9 @@ TWIN = ("moisture_pct", (10.0, 17.0, 24.0, 30.0), lambda x: {"moisture_pct": x, 
 
 
 def steps_of(out: Path) -> int:
-    """Engine steps of every run the loop used (the steps column of each stage's results.csv)."""
-    return int(sum(pd.read_csv(f)["steps"].fillna(0).sum() for f in (out / "loop" / "runs").glob("*/results.csv")))
+    """Engine steps of every run the loop used (the steps column of each stage's results.csv, the signature stages
+    one and two folders down)."""
+    return int(sum(pd.read_csv(f)["steps"].fillna(0).sum() for f in (out / "loop" / "runs").rglob("results.csv")))
 
 
 def one_loop(camp, cfg, data: Path, out: Path, store: Path) -> dict[str, Any]:
