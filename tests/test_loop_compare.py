@@ -91,6 +91,7 @@ def test_a_uniform_20_percent_miss_is_the_level_and_nothing_beyond_it():
     lev = level_test(r, V, SBAR, 40.0)
     assert lev.off and lev.relative_level == pytest.approx(-0.2, abs=1e-9)
     assert lev.ci95[0] < -0.2 < lev.ci95[1]
+    assert lev.t > 0 > lev.t_level == lev.to_dict()["t_level"] and "t -" in lev.sentence()  # t has the level's sign
     st = structure(r, V, SBAR, 40.0, lev, {"x": (X, "numeric")})
     assert not st.structured and st.family[0].p_value == pytest.approx(1.0)
 

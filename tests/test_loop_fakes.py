@@ -1,9 +1,11 @@
 """Synthetic physics and synthetic measurements for the loop's unit tests (no engine).
 
-fake F_max = 0.3 N x (pb_ten_eff / 3e4) x (D / 6)^2 x rind factor x sqrt(axial strength mul) x (1 + 3 % seed noise),
-with pb_ten_eff = pb_ten x the strength multiplier of calib.effects (moisture, rate), the rind factor
+fake F_max = 0.3 N x (pb_ten_eff / 3e4) x (D / 6)^2 x rind factor x sqrt(axial strength mul) x (1 + 3 % seed noise
++ path noise), with pb_ten_eff = pb_ten x the strength multiplier of calib.effects (moisture, rate), the rind factor
 1 + f_shell (rind_strength_mul - 1) with f_shell the area fraction of the shell, and a seed noise that depends on
-(seed, diameter) only -- like a packing, it does not change with moisture or effect strength.
+(seed, diameter) only -- like a packing, it does not change with moisture or effect strength -- and a path noise
+(0 unless asked for) drawn afresh for every (seed, diameter, strength multiplier): a cut that breaks along another
+path when the bonds change, which pairing does not cancel.
 """
 from __future__ import annotations
 
@@ -18,7 +20,7 @@ from calib.loop.measured import write_specimens
 from calib.model import seeds
 
 
-def fake_f_max(p: Mapping[str, Any], seed: int, noise: float = 0.03) -> float:
+def fake_f_max(p: Mapping[str, Any], seed: int, noise: float = 0.03, path: float = 0.0) -> float:
     a = effects.combine(p)
     D = float(p["diameter_mm"])
     R = D / 2
@@ -29,11 +31,14 @@ def fake_f_max(p: Mapping[str, Any], seed: int, noise: float = 0.03) -> float:
         shell = 1 + (1 - (rin / R) ** 2) * (opts["shell_smul"] - 1)
     ax = float(opts.get("axial_smul", 1.0)) ** 0.5
     eps = seeds.rng(int(seed), f"fake-packing:{D:.6g}").standard_normal()
-    return 0.3 * (p["pb_ten"] * a.smul / 3e4) * (D / 6) ** 2 * shell * ax * (1 + noise * eps)
+    walk = seeds.rng(int(seed), f"fake-path:{D:.6g}:{a.smul:.9g}:{shell:.9g}:{ax:.9g}").standard_normal() \
+        if path else 0.0
+    return 0.3 * (p["pb_ten"] * a.smul / 3e4) * (D / 6) ** 2 * shell * ax * (1 + noise * eps + path * walk)
 
 
 def fake_simulator(model: Mapping[str, Any], noise: float = 0.03, calls: list | None = None,
-                   fail: Callable[[Mapping[str, Any]], bool] | None = None, seen: list | None = None):
+                   fail: Callable[[Mapping[str, Any]], bool] | None = None, seen: list | None = None,
+                   path: float = 0.0):
     """simulate(rows, stage) for run_loop: the fake F_max of each row (model values + the row's keys); ``calls``
     gets (stage, number of rows) per call, ``seen`` (stage, the rows)."""
 
@@ -42,7 +47,7 @@ def fake_simulator(model: Mapping[str, Any], noise: float = 0.03, calls: list | 
         for _, r in rows.iterrows():
             p = {**model, **{k: r[k] for k in rows.columns if k in model}}
             bad = fail is not None and fail(p)
-            out.append({"f_max_N": np.nan if bad else fake_f_max(p, int(r["seed"]), noise),
+            out.append({"f_max_N": np.nan if bad else fake_f_max(p, int(r["seed"]), noise, path),
                         "status": "failed" if bad else "ok"})
         if calls is not None:
             calls.append((stage, len(rows)))

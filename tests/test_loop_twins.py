@@ -18,9 +18,10 @@ the chosen strength must hold the planted one.
 
 The twins cut that model with the cheap dashpots of docs/data/bench_run_tiny (`CHEAP`: bond dashpots integrated
 exactly, no ball-facet shear dashpot, beta_s 0.25): 4-5 x fewer steps per run, at an F_max a few per cent from the
-shipped scheme's; truth and model share the scheme. On the rate twin the first re-calibration moves pb_ten by +62 %,
-beyond the linear range of its finite-difference sensitivity, and its confirmation runs err +16 / +5 / +39 %; the
-loop's secant step through them (pb_ten +30 %) confirms at +15 / -10 / -4 % (RMSE 0.187 -> 0.031 N).
+shipped scheme's; truth and model share the scheme. On the rate twin the rate signature at its moderate strength is
+measured on 3 paired packings (p 0.032; on one packing p 0.85), the strength runs use the same packings, and the
+re-calibration (rate_exponent 0.19, 95 % CI 0.11 .. 0.29; pb_ten +51 %) confirms at +21 / +1 / +1 % (RMSE 0.187 ->
+0.023 N).
 
 Engine cost: 18-24 truth runs and 50-90 loop runs per twin (the signatures and sensitivities on paired packings):
 make test's five twins about 10 min on 2 cores. Set CALIB_LOOP_TEST_STORE to keep the runs between sessions.

@@ -21,7 +21,7 @@ from calib import loop
 from calib.data import paper_table
 from calib.errors import InputError, SpecError, StatsError
 from calib.loop import attribution as att, measured as ms, recalibrate as rc, residuals as rs
-from tests.test_loop_fakes import fake_f_max, fake_simulator, make_specimens, triangle
+from tests.test_loop_fakes import fake_f_max, fake_simulator, make_lab_specimens, make_specimens, triangle
 
 ROOT = Path(__file__).resolve().parents[1]
 SPEC = ROOT / "campaigns" / "loop_tiny.toml"
@@ -610,28 +610,70 @@ def test_structure_no_library_effect_explains_is_fitted_empirically(tmp_path, ti
     assert j2["chosen"] is None and "empirical" not in {s for s, _ in calls}
 
 
-def test_a_weak_signature_is_probed_again_at_the_end_of_its_range(tmp_path, tiny):
-    """With 15 % packing scatter and one signature seed, the rate effect's signature at its moderate strength (0.075)
-    does not stand out of the replicate noise; calib simulates it again at 0.3, the end of its declared range, where
-    it does, and chooses it."""
-    camp, cfg, model = tiny
+def _rate_series(tmp_path, tiny, cfg, path):
+    camp, _, model = tiny
     conds = [{"diameter_mm": 6.0, "blade_speed_mm_min": v} for v in (6.0, 60.0, 600.0)]
     truth = lambda c: fake_f_max({**model, "loading_rate_mm_min": c["blade_speed_mm_min"],  # noqa: E731
                                   "rate_exponent": 0.15}, 7, noise=0)
     d = make_specimens(tmp_path / "measured", conds, truth)
     seen: list = []
-    loop.run_loop(camp, d, tmp_path / "out", cfg, simulate=fake_simulator(model, noise=0.15, seen=seen))
+    loop.run_loop(camp, d, tmp_path / "out", cfg, simulate=fake_simulator(model, noise=0.15, path=path, seen=seen))
     j = json.loads((tmp_path / "out" / "loop" / "loop.json").read_text())
-    stages = [s for s, _ in seen]
-    assert "signature/rate" in stages and "signature/rate/far" in stages
-    far = next(rows for s, rows in seen if s == "signature/rate/far")
-    assert set(far["rate_exponent"]) == {0.3}
+    return {s: rows for s, rows in seen}, j
+
+
+def test_a_signature_on_one_packing_is_measured_on_paired_packings_before_a_stronger_probe(tmp_path, tiny):
+    """With 15 % packing scatter and one signature seed, the rate effect's signature at its moderate strength (0.075)
+    rests on an unpaired noise bound; calib simulates it on the paired packings of [loop].seeds at the same
+    strength, where it stands out, and chooses it without a probe beyond its linear range."""
+    stages, j = _rate_series(tmp_path, tiny, tiny[1], 0.0)
+    assert "signature/rate/more" in stages and "signature/rate/far" not in stages
+    assert set(stages["signature/rate/more"]["rate_exponent"]) == {0.075}
+    assert set(stages["signature/rate/more"]["seed"]) == {2, 3}
+    assert any("rate: its signature at rate_exponent = 0.075 rested on one packing's unpaired noise bound" in s
+               and "simulated on 3 paired packings per condition" in s for s in j["statements"])
+    assert j["chosen"] == "rate" and j["parameters"]["after"]["rate_exponent"] == pytest.approx(0.15, abs=0.02)
+
+
+def test_a_weak_paired_signature_is_probed_again_at_the_end_of_its_range(tmp_path, tiny):
+    """Three paired signature packings whose cuts change path when the bonds change (10 % path noise): the moderate
+    probe (0.075) is not distinct from that paired noise, so calib simulates the end of the range (0.3), on the same
+    packings, where it is, and fits through both probes."""
+    cfg = dataclasses.replace(tiny[1], signature_seeds=(1, 2, 3), max_signature_seeds=3)
+    stages, j = _rate_series(tmp_path, tiny, cfg, 0.1)
+    assert "signature/rate/far" in stages and "signature/rate/more" not in stages
+    assert set(stages["signature/rate/far"]["rate_exponent"]) == {0.3}
+    assert set(stages["signature/rate/far"]["seed"]) == {1, 2, 3}
     assert any("rate: its signature at rate_exponent = 0.075 was not distinct from its paired noise" in s
                and "simulated again at 0.3" in s for s in j["statements"])
     rate = next(m for m in j["comparison"]["models"] if m["name"] == "rate")
     assert rate["testable"] and j["chosen"] == "rate" and 0.3 in j["parameters"]["strength_grid"]
-    # one signature packing: its paired change carries that packing's level (15 % scatter), so the fit is ~0.19
-    assert 0.12 < j["parameters"]["after"]["rate_exponent"] < 0.22
+    lo, hi = rate["ci95"]
+    assert lo <= 0.15 <= hi
+
+
+def test_a_moisture_series_on_one_signature_packing_is_attributed_to_moisture(tmp_path, tiny):
+    """bench-loop's case: 4 moisture levels x 8 specimens, each its own packing (24 % packing scatter, 3 % of it a
+    path that pairing does not cancel), one signature seed. Moisture's moderate probe is lost in one packing's
+    unpaired bound; it is measured on the paired packings of [loop].seeds before any stronger probe, so the library
+    effect that made the data is chosen (not the empirical trend at its range end) and its interval holds -0.06."""
+    camp, cfg, model = tiny
+    conds = [_moist(m) for m in (10.0, 17.0, 24.0, 30.0)]
+    truth = lambda c: {**model, **c, "moisture_strength_slope": -0.06}  # noqa: E731
+    d = make_lab_specimens(tmp_path / "measured", conds, truth, n=8, noise=0.24)
+    seen: list = []
+    res = loop.run_loop(camp, d, tmp_path / "out", cfg,
+                        simulate=fake_simulator(model, noise=0.24, path=0.03, seen=seen))
+    j = json.loads((tmp_path / "out" / "loop" / "loop.json").read_text())
+    stages = [s for s, _ in seen]
+    assert "signature/moisture/more" in stages and "signature/moisture/far" not in stages
+    more = next(rows for s, rows in seen if s == "signature/moisture/more")
+    assert set(more["moisture_strength_slope"]) == {-0.05} and set(more["seed"]) == {2, 3}
+    strength = [rows for s, rows in seen if s.startswith("strength/")]
+    assert strength and all(set(rows["seed"]) == {1, 2, 3} for rows in strength)  # the probe's packings, paired alike
+    assert res.chosen == "moisture" and j["chosen"] == "moisture"
+    lo, hi = res.recalibration.ci95
+    assert lo <= -0.06 <= hi
 
 
 def test_nested_loo_of_a_straight_line_truth_does_not_beat_the_line(tmp_path, tiny):

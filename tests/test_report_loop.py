@@ -19,8 +19,8 @@ CONDITIONS = ["diameter_mm=13", "diameter_mm=15", "diameter_mm=17"]
 def with_new_keys(lj: dict) -> dict:
     """The paper's loop.json plus the model-comparison keys (level, structure, comparison, noise, validation)."""
     lj = copy.deepcopy(lj)
-    lj["level"] = {"relative_level": 0.0268, "ci95": [-0.061, 0.115], "t": 0.81, "df": 21.0, "p_value": 0.43,
-                   "off": False}
+    lj["level"] = {"relative_level": 0.0268, "ci95": [-0.061, 0.115], "t": -0.81, "t_level": 0.81, "df": 21.0,
+                   "p_value": 0.43, "off": False}
     lj["structure"] = {"structured": True, "family": [
         {"test": "omnibus (Cochran Q beyond re-calibration)", "statistic": 4.07, "df1": 2, "df2": 21,
          "p_value": 0.032, "p_holm": 0.036, "significant": True},
@@ -146,7 +146,7 @@ def test_the_new_keys_give_weights_intervals_and_the_nested_validation(tmp_path)
     assert row(noise, "Measurement (specimens)")["CV (%)"] == "10" and row(noise, "Measurement (specimens)")["n"] == "10"
     assert len(Doc.body(doc.table("The answer under an assumed measurement scatter"))) == 6
     facts = " ".join(doc.text)
-    assert "2.68 % (95 % CI -6.1 – 11.5 %)" in facts and "Could not be tested" in facts
+    assert "2.68 % (95 % CI -6.1 – 11.5 %), t = 0.81 on 21 df" in facts and "Could not be tested" in facts
     assert "no 95 % interval" not in facts  # the comparison gives it
     clean(out, doc)
 

@@ -57,14 +57,20 @@ class Level:
     def off(self) -> bool:
         return bool(math.isfinite(self.p_value) and self.p_value < self.alpha)
 
+    @property
+    def t_level(self) -> float:
+        """t of the level 1/(1 + scale) - 1, whose sign is the reverse of the scale's."""
+        return -self.t
+
     def to_dict(self) -> dict[str, Any]:
-        return {"scale": self.scale, "se": self.se, "t": self.t, "df": self.df, "p_value": self.p_value,
-                "relative_level": self.relative_level, "ci95": list(self.ci95), "off": self.off}
+        return {"scale": self.scale, "se": self.se, "t": self.t, "t_level": self.t_level, "df": self.df,
+                "p_value": self.p_value, "relative_level": self.relative_level, "ci95": list(self.ci95),
+                "off": self.off}
 
     def sentence(self) -> str:
         lo, hi = self.ci95
         return (f"level: the model is {100 * self.relative_level:+.1f} % off on average (95 % CI {100 * lo:+.1f} .. "
-                f"{100 * hi:+.1f} %; t {-self.t:.3g} on {self.df:.3g} df, p {self.p_value:.3g})"  # t of the level, not of the scale
+                f"{100 * hi:+.1f} %; t {self.t_level:.3g} on {self.df:.3g} df, p {self.p_value:.3g})"
                 + (": re-calibration alone corrects it" if self.off else ": not significant"))
 
 

@@ -301,6 +301,12 @@ class Probes:
         self.runs[name] = [p for p in self.runs.get(name, []) if not math.isclose(p[0], s)] + [(float(s), *g[:3])]
         self.tables[(name, float(s))] = g[3]
 
+    def seeds(self, name: str) -> list[int]:
+        """The packings of the candidate's probe simulated on most of them (its later strengths use the same, so
+        that their noise is paired alike); empty when none was simulated."""
+        sets = [sorted(set(t["seed"].astype(int))) for (n, _), t in self.tables.items() if n == name and t is not None]
+        return max(sets, key=len, default=[])
+
     def strongest(self, name: str) -> tuple[float, np.ndarray, np.ndarray, np.ndarray]:
         return max(self.runs[name], key=lambda p: float(np.nansum(np.abs(p[1]))))
 
@@ -428,21 +434,36 @@ def _separate(setup: Setup, bl: Baseline, comp: Comparison, effs: Sequence[Effec
 
 def _strengthen(setup: Setup, run: Runner, bl: Baseline, plans: dict[str, Candidate], probes: Probes, name: str,
                 J, uJ) -> None:
-    """A signature too noisy to test is simulated again at the end of its range on the side the residual asks for,
-    then on more paired packings (up to [loop].max_signature_seeds), before it is set aside as untestable."""
+    """A signature too noisy to test is measured before it is set aside: one that rests on one packing's unpaired
+    noise bound is first simulated at its moderate strength on more paired packings (up to
+    [loop].max_signature_seeds), where the response is still near linear; one still not distinct then at the end of
+    its range on the side the residual asks for, on the same packings, and on more paired packings there if it has
+    not had them."""
     plan = plans[name]
     e = _effect(name, plan, probes, bl)
     if _testable(e, setup.cfg.alpha):
         return
+    seeds = list(setup.sig_seeds)
+    if not e.signature.paired and _more_seeds(setup):
+        p0 = e.signature.test()[1]
+        n = _extend(setup, run, bl, plan, probes, plan.moderate, f"signature/{name}/more")
+        seeds += _more_seeds(setup)
+        e = _effect(name, plan, probes, bl)
+        run.journal.statements.append(
+            f"{name}: its signature at {plan.strength} = {plan.moderate:g} rested on one packing's unpaired noise "
+            f"bound (p {p0:.2g}); simulated on {n} paired packings per condition: p {e.signature.test()[1]:.2g}")
+        if _testable(e, setup.cfg.alpha):
+            return
     far = _far_toward(plan, e, bl, J, uJ)
     if far is not None and all(not math.isclose(far, s) for s, *_ in probes.runs[name]):
-        probes.add(name, far, _paired_run(setup, run, bl, f"signature/{name}/far", {"candidate": name}, plan, far))
+        probes.add(name, far, _paired_run(setup, run, bl, f"signature/{name}/far", {"candidate": name}, plan, far,
+                                          seeds))
         run.journal.statements.append(
             f"{name}: its signature at {plan.strength} = {plan.moderate:g} was not distinct from its paired noise "
             f"(p {e.signature.test()[1]:.2g}); simulated again at {far:g}, the end of its declared range on the side "
             f"the residual asks for")
         e = _effect(name, plan, probes, bl)
-    if not _testable(e, setup.cfg.alpha) and _more_seeds(setup):
+    if not _testable(e, setup.cfg.alpha) and len(seeds) == len(setup.sig_seeds) and _more_seeds(setup):
         n = _extend(setup, run, bl, plan, probes, e.signature.strength, f"signature/{name}/more")
         run.journal.statements.append(f"{name}: still not distinct at {e.signature.strength:g}; simulated on {n} "
                                       f"paired packings per condition")
@@ -566,14 +587,16 @@ def _fit_variances(primary: Residuals) -> np.ndarray:
 def _recalibrated(setup: Setup, run: Runner, bl: Baseline, plan: Candidate, comp: Comparison, probes: Probes,
                   jrel: np.ndarray | None, nuis_vals: Mapping[str, float], v_fit: np.ndarray) -> Recalibration:
     """The chosen effect's strength and the calibrated parameters re-fitted on the strength response (off and every
-    simulated strength, a few more around the comparison's estimate), with the strength's profile-likelihood
+    simulated strength, a few more around the comparison's estimate on the packings of its most-paired probe), with
+    the strength's profile-likelihood
     interval; then confirmed by simulation when [loop].confirm."""
     primary, m = bl.primary, comp.model(plan.name)
     probe = probes.strongest(plan.name)[0]
     linear = dataclasses.replace(plan, moderate=probe)
     existing = [plan.off, *(s for s, *_ in probes.runs[plan.name])]
     for s in _extra_strengths(linear, m.beta, setup.cfg, existing):
-        probes.add(plan.name, s, _paired_run(setup, run, bl, f"strength/{s:g}", {"strength": float(s)}, plan, s))
+        probes.add(plan.name, s, _paired_run(setup, run, bl, f"strength/{s:g}", {"strength": float(s)}, plan, s,
+                                             probes.seeds(plan.name) or None))
     resp = probes.response(plan, primary.simulated)
     rec, _ = _recalibrate.recalibrate(plan.name, plan.strength, plan.off, setup.labels, primary.measured, v_fit,
                                       primary.simulated, resp, jrel, nuis_vals, plan.domain)

@@ -148,8 +148,7 @@ def decision(lj: Mapping, u: str) -> str:
 # ------------------------------------------------------------------ facts
 def _level(lv: Mapping) -> str:
     s = f"{_percent(lv.get('relative_level'))} % (95 % CI {_ci(lv.get('ci95'), _percent)} %)"
-    t_level = -lv["t"] if isinstance(lv.get("t"), (int, float)) else lv.get("t")  # loop.json's t is the scale's
-    s += f", t = {plain(t_level)} on {plain(lv.get('df'))} df, p = {pval(lv.get('p_value'))}"
+    s += f", t = {plain(lv.get('t_level'))} on {plain(lv.get('df'))} df, p = {pval(lv.get('p_value'))}"
     return s + (": the model is off at every condition" if lv.get("off") else ": within the noise")
 
 
