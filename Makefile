@@ -97,13 +97,16 @@ bench-run-spin: setup
 		$(CLEARANCE_TINY) --out $(OUT)/bench-run-spin/tiny_clearance
 
 ## The shear damping ratio beta_s (contacts and bonds; 1 in the paper) at 0.5 and 0.25 with today's explicit dashpots,
-## and at 0.5 with S = 3, against today on the paper loop's model at 13, 15 and 17 mm, packings 1-5
-## (docs/data/bench_run_spin/README.md "beta_s"; about 50 min on 2 cores).
+## and at 0.5 with S = 3, against today on the paper loop's model at 13, 15 and 17 mm, packings 1-5, and S = 3 with
+## beta_s 0.5 on the tiny straw at 5, 6 and 8 mm (docs/data/bench_run_spin/README.md "beta_s"; about 40 min on 2 cores).
 BETA_PAPER ?= --variant "bs05:beta_s=0.5" --variant "bs025:beta_s=0.25" \
 	--variant "s3bs05:spin_inertia_mul=3,beta_s=0.5"
+BETA_TINY ?= --variant "s3bs05:spin_inertia_mul=3,beta_s=0.5"
 bench-run-beta: setup
 	$(VENV)/python bench/bench_run.py --spec campaigns/loop_paper.toml --set spin_inertia_mul=1 --seeds 1,2,3,4,5 \
 		--diameters 13,15,17 $(BETA_PAPER) --out $(OUT)/bench-run-beta/paper
+	$(VENV)/python bench/bench_run.py --spec campaigns/tiny.toml --seeds 1,2,3,4,5 --diameters 5,6,8 $(BETA_TINY) \
+		--out $(OUT)/bench-run-beta/tiny
 
 ## The loop's cost: calib loop on a lab-like tiny data set it makes (4 moisture levels x 8 specimens, a planted
 ## moisture effect), today's scheme against LOOP_VARIANTS, each from an empty run store (docs/data/bench_loop).
