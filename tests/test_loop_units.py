@@ -652,6 +652,27 @@ def test_a_weak_paired_signature_is_probed_again_at_the_end_of_its_range(tmp_pat
     assert lo <= 0.15 <= hi
 
 
+def test_a_two_sided_effect_whose_truth_is_negative_is_probed_on_that_side_and_found(tmp_path, tiny):
+    """Larger is weaker (size_strength_exp -1 at 5-8 mm); the size effect's moderate probe (+0.5, the positive side)
+    is lost in a 10 % path noise on its 3 paired packings, so its stronger probe goes where the residual asks for:
+    -2, the negative end of its range, not +2. There the size effect is found, its interval holding -1 (at these
+    four diameters the rind effect, a shell that is a smaller share of a thicker straw, fits about as well: the answer
+    may be "ambiguous between size and rind", never an effect of the other sign)."""
+    camp, cfg, model = tiny
+    cfg = dataclasses.replace(cfg, signature_seeds=(1, 2, 3), max_signature_seeds=3)
+    truth = lambda c: fake_f_max({**model, **c, "size_strength_exp": -1.0, "size_ref_mm": 6.0}, 7, noise=0)  # noqa: E731
+    d = make_specimens(tmp_path / "measured", [{"diameter_mm": x} for x in (5.0, 6.0, 7.0, 8.0)], truth)
+    seen: list = []
+    loop.run_loop(camp, d, tmp_path / "out", cfg, simulate=fake_simulator(model, noise=0.15, path=0.1, seen=seen))
+    j = json.loads((tmp_path / "out" / "loop" / "loop.json").read_text())
+    stages = {s: rows for s, rows in seen}
+    assert set(stages["signature/size"]["size_strength_exp"]) == {0.5}
+    assert set(stages["signature/size/far"]["size_strength_exp"]) == {-2.0}
+    size = next(m for m in j["comparison"]["models"] if m["name"] == "size")
+    assert size["ci95"][0] <= -1.0 <= size["ci95"][1] < 0
+    assert j["chosen"] == "size" or "size" in j["comparison"]["ambiguous_with"]
+
+
 def test_a_moisture_series_on_one_signature_packing_is_attributed_to_moisture(tmp_path, tiny):
     """bench-loop's case: 4 moisture levels x 8 specimens, each its own packing (24 % packing scatter, 3 % of it a
     path that pairing does not cancel), one signature seed. Moisture's moderate probe is lost in one packing's
