@@ -660,7 +660,8 @@ def test_a_two_sided_effect_whose_truth_is_negative_is_probed_on_that_side_and_f
     may be "ambiguous between size and rind", never an effect of the other sign)."""
     camp, cfg, model = tiny
     cfg = dataclasses.replace(cfg, signature_seeds=(1, 2, 3), max_signature_seeds=3)
-    truth = lambda c: fake_f_max({**model, **c, "size_strength_exp": -1.0, "size_ref_mm": 6.0}, 7, noise=0)  # noqa: E731
+    weaker = {"size_strength_exp": -1.0, "size_ref_mm": 6.0}
+    truth = lambda c: fake_f_max({**model, **c, **weaker}, 7, noise=0)  # noqa: E731
     d = make_specimens(tmp_path / "measured", [{"diameter_mm": x} for x in (5.0, 6.0, 7.0, 8.0)], truth)
     seen: list = []
     loop.run_loop(camp, d, tmp_path / "out", cfg, simulate=fake_simulator(model, noise=0.15, path=0.1, seen=seen))

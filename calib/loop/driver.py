@@ -443,11 +443,9 @@ def _strengthen(setup: Setup, run: Runner, bl: Baseline, plans: dict[str, Candid
     e = _effect(name, plan, probes, bl)
     if _testable(e, setup.cfg.alpha):
         return
-    seeds = list(setup.sig_seeds)
     if not e.signature.paired and _more_seeds(setup):
         p0 = e.signature.test()[1]
         n = _extend(setup, run, bl, plan, probes, plan.moderate, f"signature/{name}/more")
-        seeds += _more_seeds(setup)
         e = _effect(name, plan, probes, bl)
         run.journal.statements.append(
             f"{name}: its signature at {plan.strength} = {plan.moderate:g} rested on one packing's unpaired noise "
@@ -457,13 +455,13 @@ def _strengthen(setup: Setup, run: Runner, bl: Baseline, plans: dict[str, Candid
     far = _far_toward(plan, e, bl, J, uJ)
     if far is not None and all(not math.isclose(far, s) for s, *_ in probes.runs[name]):
         probes.add(name, far, _paired_run(setup, run, bl, f"signature/{name}/far", {"candidate": name}, plan, far,
-                                          seeds))
+                                          probes.seeds(name) or None))
         run.journal.statements.append(
             f"{name}: its signature at {plan.strength} = {plan.moderate:g} was not distinct from its paired noise "
             f"(p {e.signature.test()[1]:.2g}); simulated again at {far:g}, the end of its declared range on the side "
             f"the residual asks for")
         e = _effect(name, plan, probes, bl)
-    if not _testable(e, setup.cfg.alpha) and len(seeds) == len(setup.sig_seeds) and _more_seeds(setup):
+    if not _testable(e, setup.cfg.alpha) and len(probes.seeds(name)) <= len(setup.sig_seeds) and _more_seeds(setup):
         n = _extend(setup, run, bl, plan, probes, e.signature.strength, f"signature/{name}/more")
         run.journal.statements.append(f"{name}: still not distinct at {e.signature.strength:g}; simulated on {n} "
                                       f"paired packings per condition")
@@ -588,8 +586,7 @@ def _recalibrated(setup: Setup, run: Runner, bl: Baseline, plan: Candidate, comp
                   jrel: np.ndarray | None, nuis_vals: Mapping[str, float], v_fit: np.ndarray) -> Recalibration:
     """The chosen effect's strength and the calibrated parameters re-fitted on the strength response (off and every
     simulated strength, a few more around the comparison's estimate on the packings of its most-paired probe), with
-    the strength's profile-likelihood
-    interval; then confirmed by simulation when [loop].confirm."""
+    the strength's profile-likelihood interval; then confirmed by simulation when [loop].confirm."""
     primary, m = bl.primary, comp.model(plan.name)
     probe = probes.strongest(plan.name)[0]
     linear = dataclasses.replace(plan, moderate=probe)
