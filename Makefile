@@ -101,7 +101,8 @@ bench-run-spin: setup
 ## beta_s 0.5 on the tiny straw at 5, 6 and 8 mm (docs/data/bench_run_spin/README.md "beta_s"; about 40 min on 2 cores).
 BETA_PAPER ?= --variant "bs05:beta_s=0.5" --variant "bs025:beta_s=0.25" \
 	--variant "s3bs05:spin_inertia_mul=3,beta_s=0.5"
-BETA_TINY ?= --variant "s3bs05:spin_inertia_mul=3,beta_s=0.5"
+BETA_TINY ?= --variant "bs05:beta_s=0.5" --variant "s3bs05:spin_inertia_mul=3,beta_s=0.5" \
+	--variant "s3bs05_halfdt:spin_inertia_mul=3,beta_s=0.5,dt_safety=0.4"
 bench-run-beta: setup
 	$(VENV)/python bench/bench_run.py --spec campaigns/loop_paper.toml --set spin_inertia_mul=1 --seeds 1,2,3,4,5 \
 		--diameters 13,15,17 $(BETA_PAPER) --out $(OUT)/bench-run-beta/paper
