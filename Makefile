@@ -60,6 +60,11 @@ bench-run: setup
 	$(VENV)/python bench/bench_run.py --spec campaigns/bench_paper.toml --set pb_ten=7.1e6 --set pb_coh=1.42e7 \
 		--seeds 1,2,3,4,5 $(NEW) --diameters 13,15,17 --out $(OUT)/bench-run
 
+## bench/bench_run.py on packings 1-5: the tiny straw at 5, 6 and 8 mm; the paper loop's model (S = 1) at 13, 15, 17 mm.
+RUN_TINY = $(VENV)/python bench/bench_run.py --spec campaigns/tiny.toml --seeds 1,2,3,4,5 --diameters 5,6,8
+RUN_PAPER = $(VENV)/python bench/bench_run.py --spec campaigns/loop_paper.toml --set spin_inertia_mul=1 \
+	--seeds 1,2,3,4,5 --diameters 13,15,17
+
 ## The tiny straw at 5, 6 and 8 mm, 5 packings: today's dashpots vs exact bond dashpots, without the blade's shear
 ## dashpot and with lower shear damping, side by side, and both dashpot schemes at half the dt
 ## (docs/data/bench_run_tiny; about 25 min on 2 cores).
@@ -69,10 +74,8 @@ TINY_VARIANTS ?= --variant "exact:pb_dashpot=exact" --variant "exact_f0:pb_dashp
 DT_TINY ?= --variant "dt04:dt_safety=0.4" --variant "exact:pb_dashpot=exact" \
 	--variant "exact_dt04:pb_dashpot=exact,dt_safety=0.4"
 bench-run-tiny: setup
-	$(VENV)/python bench/bench_run.py --spec campaigns/tiny.toml --seeds 1,2,3,4,5 --diameters 5,6,8 $(TINY_VARIANTS) \
-		--out $(OUT)/bench-run-tiny
-	$(VENV)/python bench/bench_run.py --spec campaigns/tiny.toml --seeds 1,2,3,4,5 --diameters 5,6,8 $(DT_TINY) \
-		--out $(OUT)/bench-run-tiny/dt
+	$(RUN_TINY) $(TINY_VARIANTS) --out $(OUT)/bench-run-tiny
+	$(RUN_TINY) $(DT_TINY) --out $(OUT)/bench-run-tiny/dt
 
 ## Spin inertia (S = 3, 10), exact bond dashpots, the contact approach and a shorter clearance against today on the
 ## same packings 1-5: the paper loop's model at 13, 15 and 17 mm and the tiny straw at 5, 6 and 8 mm
@@ -87,27 +90,22 @@ CLEARANCE_TINY ?= --variant "c005:approach=contact,clearance_mm=0.05" \
 	--variant "f0c005:facet_shear_damping=0,approach=contact,clearance_mm=0.05" \
 	--variant "s3xc005:spin_inertia_mul=3,pb_dashpot=exact,approach=contact,clearance_mm=0.05"
 bench-run-spin: setup
-	$(VENV)/python bench/bench_run.py --spec campaigns/loop_paper.toml --set spin_inertia_mul=1 --seeds 1,2,3,4,5 \
-		--diameters 13,15,17 $(SPIN_PAPER) --out $(OUT)/bench-run-spin/paper
-	$(VENV)/python bench/bench_run.py --spec campaigns/tiny.toml --seeds 1,2,3,4,5 --diameters 5,6,8 $(SPIN_TINY) \
-		--out $(OUT)/bench-run-spin/tiny
-	$(VENV)/python bench/bench_run.py --spec campaigns/tiny.toml --seeds 1,2,3,4,5 --diameters 5,6,8 $(SCHEMES_TINY) \
-		--out $(OUT)/bench-run-spin/tiny_schemes
-	$(VENV)/python bench/bench_run.py --spec campaigns/tiny.toml --seeds 1,2,3,4,5 --diameters 5,6,8 \
-		$(CLEARANCE_TINY) --out $(OUT)/bench-run-spin/tiny_clearance
+	$(RUN_PAPER) $(SPIN_PAPER) --out $(OUT)/bench-run-spin/paper
+	$(RUN_TINY) $(SPIN_TINY) --out $(OUT)/bench-run-spin/tiny
+	$(RUN_TINY) $(SCHEMES_TINY) --out $(OUT)/bench-run-spin/tiny_schemes
+	$(RUN_TINY) $(CLEARANCE_TINY) --out $(OUT)/bench-run-spin/tiny_clearance
 
 ## The shear damping ratio beta_s (contacts and bonds; 1 in the paper) at 0.5 and 0.25 with today's explicit dashpots,
-## and at 0.5 with S = 3, against today on the paper loop's model at 13, 15 and 17 mm, packings 1-5, and S = 3 with
-## beta_s 0.5 on the tiny straw at 5, 6 and 8 mm (docs/data/bench_run_spin/README.md "beta_s"; about 40 min on 2 cores).
+## and at 0.5 with S = 3, against today on the paper loop's model at 13, 15 and 17 mm, packings 1-5; on the tiny straw
+## at 5, 6 and 8 mm beta_s 0.5 alone, with S = 3, and that at half its dt (docs/data/bench_run_spin/README.md "The
+## shear damping ratio"; about 35 min on 2 cores).
 BETA_PAPER ?= --variant "bs05:beta_s=0.5" --variant "bs025:beta_s=0.25" \
 	--variant "s3bs05:spin_inertia_mul=3,beta_s=0.5"
 BETA_TINY ?= --variant "bs05:beta_s=0.5" --variant "s3bs05:spin_inertia_mul=3,beta_s=0.5" \
 	--variant "s3bs05_halfdt:spin_inertia_mul=3,beta_s=0.5,dt_safety=0.4"
 bench-run-beta: setup
-	$(VENV)/python bench/bench_run.py --spec campaigns/loop_paper.toml --set spin_inertia_mul=1 --seeds 1,2,3,4,5 \
-		--diameters 13,15,17 $(BETA_PAPER) --out $(OUT)/bench-run-beta/paper
-	$(VENV)/python bench/bench_run.py --spec campaigns/tiny.toml --seeds 1,2,3,4,5 --diameters 5,6,8 $(BETA_TINY) \
-		--out $(OUT)/bench-run-beta/tiny
+	$(RUN_PAPER) $(BETA_PAPER) --out $(OUT)/bench-run-beta/paper
+	$(RUN_TINY) $(BETA_TINY) --out $(OUT)/bench-run-beta/tiny
 
 ## The loop's cost: calib loop on a lab-like tiny data set it makes (4 moisture levels x 8 specimens, a planted
 ## moisture effect), today's scheme against LOOP_VARIANTS, each from an empty run store (docs/data/bench_loop).
