@@ -3,7 +3,7 @@ VENV := .venv/bin
 CALIB := $(VENV)/calib
 OUT ?= out
 
-.PHONY: setup engine example test check test-fast test-all bench bench-engine bench-runner bench-calibrate bench-paper bench-pack bench-run bench-run-tiny bench-run-spin bench-run-beta bench-loop bench-convergence bench-diameter workflow paper-ci paper paper-loop paper-tables section-check quasi-static clean report-check
+.PHONY: setup engine example test check test-fast test-all bench bench-engine bench-runner bench-calibrate bench-paper bench-pack bench-run bench-run-tiny bench-run-spin bench-run-beta bench-run-dashpots bench-run-implicit bench-loop bench-convergence bench-diameter workflow paper-ci paper paper-loop paper-tables section-check quasi-static clean report-check
 
 setup:
 	@bash scripts/setup.sh
@@ -106,6 +106,36 @@ BETA_TINY ?= --variant "bs05:beta_s=0.5" --variant "s3bs05:spin_inertia_mul=3,be
 bench-run-beta: setup
 	$(RUN_PAPER) $(BETA_PAPER) --out $(OUT)/bench-run-beta/paper
 	$(RUN_TINY) $(BETA_TINY) --out $(OUT)/bench-run-beta/tiny
+
+## Which shear dashpot F_max depends on, and which sets dt: each one halved or removed alone (bond_shear_damping,
+## contact_shear_damping, with facet_shear_damping) against today on the tiny straw, packings 1-5 and, without the
+## contact and facet shear dashpots, 1-10 (also at half dt and with a 0.05 mm contact approach); the paper loop's
+## model without the contact shear dashpot at S = 1 and 2 (docs/data/bench_run_spin/README.md "Which shear
+## dashpot"; about 50 min on 2 cores).
+DASH_TINY ?= --variant "bond05:bond_shear_damping=0.5" --variant "cont05:contact_shear_damping=0.5" \
+	--variant "f0cont0:facet_shear_damping=0,contact_shear_damping=0" \
+	--variant "f0bond0:facet_shear_damping=0,bond_shear_damping=0"
+DASH_TINY10 ?= --variant "f0cont0:facet_shear_damping=0,contact_shear_damping=0" \
+	--variant "f0cont0_dt04:facet_shear_damping=0,contact_shear_damping=0,dt_safety=0.4" \
+	--variant "f0cont0c005:facet_shear_damping=0,contact_shear_damping=0,approach=contact,clearance_mm=0.05"
+DASH_PAPER ?= --variant "cont0:contact_shear_damping=0" --variant "s2cont0:spin_inertia_mul=2,contact_shear_damping=0"
+bench-run-dashpots: setup
+	$(RUN_TINY) $(DASH_TINY) --out $(OUT)/bench-run-dashpots/tiny
+	$(RUN_TINY) --seeds 1,2,3,4,5,6,7,8,9,10 $(DASH_TINY10) --out $(OUT)/bench-run-dashpots/tiny10
+	$(RUN_PAPER) $(DASH_PAPER) --out $(OUT)/bench-run-dashpots/paper
+
+## Implicit bond shear dashpots (pb_dashpot = "implicit": the same physics, no dt limit of their own) against today:
+## the tiny straw at 5, 6 and 8 mm, packings 1-10, alone, without the facet's shear dashpot (also at half dt), with
+## S = 2 and with the contact approach; the paper loop's model at 13, 15 and 17 mm, packings 1-5, alone and with S = 2
+## (docs/data/bench_run_spin/README.md "Implicit bond shear dashpots"; about 50 min on 2 cores).
+IMP_TINY ?= --variant "imp:pb_dashpot=implicit" --variant "impf0:pb_dashpot=implicit,facet_shear_damping=0" \
+	--variant "impf0_dt04:pb_dashpot=implicit,facet_shear_damping=0,dt_safety=0.4" \
+	--variant "impf0s2:pb_dashpot=implicit,facet_shear_damping=0,spin_inertia_mul=2" \
+	--variant "impf0s2c005:pb_dashpot=implicit,facet_shear_damping=0,spin_inertia_mul=2,approach=contact,clearance_mm=0.05"
+IMP_PAPER ?= --variant "imp:pb_dashpot=implicit" --variant "imps2:pb_dashpot=implicit,spin_inertia_mul=2"
+bench-run-implicit: setup
+	$(RUN_TINY) --seeds 1,2,3,4,5,6,7,8,9,10 $(IMP_TINY) --out $(OUT)/bench-run-implicit/tiny
+	$(RUN_PAPER) $(IMP_PAPER) --out $(OUT)/bench-run-implicit/paper
 
 ## The loop's cost: calib loop on a lab-like tiny data set it makes (4 moisture levels x 8 specimens, a planted
 ## moisture effect), today's scheme against LOOP_VARIANTS, each from an empty run store (docs/data/bench_loop).

@@ -37,7 +37,7 @@ from bench.bench_run import parse_variant  # noqa: E402
 from calib import loop  # noqa: E402
 from calib.io import write_json  # noqa: E402
 from calib.run.execution import Execution  # noqa: E402
-from tests.test_loop_twins import lab_twin  # noqa: E402
+from bench.twins import lab_twin  # noqa: E402
 
 SPEC = REPO / "campaigns" / "loop_tiny.toml"
 SLOPE = -0.06

@@ -5,7 +5,7 @@
 //
 //   calib_bond create FIXID gap G rmul L kn KN ks KS ten T coh C [betan B] [betas B] [cut_x X]
 //                     [shell_r R shell_kmul K shell_smul S] [axial_kmul K axial_smul S] [local A] [fa DEG]
-//                     [duct D] [exact 1] [spin S]
+//                     [duct D] [exact 1] [implicit 1] [spin S]
 //       Form bonds once between every pair whose surface gap is <= G (m) and install the bond force callback on the
 //       `fix FIXID all external pf/callback 1 1` defined earlier in the deck.  Bonds crossing the plane x = X are
 //       counted separately (the cut plane).
@@ -50,6 +50,15 @@
 // atom's whole torque by S, so nve/sphere turns it as a sphere of inertia S x 2/5 m R^2 (translation unchanged).  A
 // quasi-static device like a faster blade (PFC's density scaling, on the spin only): it slows the shear + spin modes
 // that set the timestep; valid where shown not to change F_max.  Exact dashpots and the kinetic energy use S I.
+// Implicit bond shear dashpots, `implicit 1`: each atom's velocity update is made implicit in its own velocity for
+// its bonds' shear dashpots.  The callback has the atom's whole force and torque F (6-vector; contacts, walls and
+// bonds, every dashpot at the half-step velocity u as usual) and its own shear-dashpot matrix
+// C = sum over its bonds of cs P^T Pt P, P = [I, -a [n]x] (the contact point's velocity from the atom's q = (v, w)),
+// Pt = I - n n^T, a the centre-to-contact-point distance along n.  With u+ = u + dt M^-1 F', F' = F + C u - C u+
+// (the atom's own part of its shear dashpots taken at the new velocity) gives F' = M (M + dt C)^-1 F: a 6 x 6 SPD
+// solve per atom, M = diag(m, m, m, S I, S I, S I).  F' = F when F = 0 (a steady motion keeps its dashpot force
+// c v, unlike `exact`), and F' -> F as dt -> 0.  A pair's relative mode steps with u+ = ((m - dt c)/(m + dt c)) u
+// - ..., bounded while dt <= 2/w for any c: the step limit is that of the other dashpots and the springs.
 // Serial only (boundary f f f, one process): forces on ghost atoms are not reverse-communicated by fix external.
 
 #include "lammps.h"
@@ -92,6 +101,19 @@ inline double dot(Vec a, Vec b) { return a.x * b.x + a.y * b.y + a.z * b.z; }
 inline Vec cross(Vec a, Vec b) { return {a.y * b.z - a.z * b.y, a.z * b.x - a.x * b.z, a.x * b.y - a.y * b.x}; }
 inline double norm(Vec a) { return std::sqrt(dot(a, a)); }
 inline Vec load(const double *p) { return {p[0], p[1], p[2]}; }
+// A symmetric 3 x 3 matrix (xx, xy, xz, yy, yz, zz), its product with a vector and its inverse (adjugate / det).
+struct Sym3 {
+  double xx, xy, xz, yy, yz, zz;
+  Vec operator*(Vec v) const {
+    return {xx * v.x + xy * v.y + xz * v.z, xy * v.x + yy * v.y + yz * v.z, xz * v.x + yz * v.y + zz * v.z};
+  }
+  Sym3 inverse() const {
+    const double cxx = yy * zz - yz * yz, cxy = xz * yz - xy * zz, cxz = xy * yz - xz * yy;
+    const double inv = 1.0 / (xx * cxx + xy * cxy + xz * cxz);
+    return {cxx * inv, cxy * inv, cxz * inv, (xx * zz - xz * xz) * inv, (xy * xz - xx * yz) * inv,
+            (xx * yy - xy * xy) * inv};
+  }
+};
 inline void add(double *p, Vec a) { p[0] += a.x; p[1] += a.y; p[2] += a.z; }
 
 // Bonds in structure-of-arrays form; broken bonds are swap-removed so the hot loop touches intact bonds only.
@@ -150,6 +172,8 @@ struct Model {
   bool exact = false;      // exact bond dashpots (c_eff at exact_dt)
   double exact_dt = 0;
   double spin = 1;         // rotational inertia multiplier S (torques divided by S)
+  bool implicit = false;   // bond shear dashpots implicit in each atom's own velocity
+  std::vector<double> own; // implicit: per atom, sum cs Pt (6), sum cs a n (3), sum cs a^2 Pt (6)
   double seconds = 0;     // wall time inside the bond callback
   double bond_steps = 0;  // number of bond updates done
 };
@@ -210,6 +234,7 @@ struct Scratch {
   alignas(64) double tj[BLOCK][4];  // torque on j
   alignas(64) double ti[BLOCK][4];  // torque on i
   alignas(64) double fn[BLOCK];  // normal force (N), for the break record
+  alignas(64) double nx[BLOCK], ny[BLOCK], nz[BLOCK], ai[BLOCK], aj[BLOCK];  // unit normal, contact offsets
   uint64_t broken[BLOCK / 64];  // bit q: bond k0 + q breaks at this step
 };
 
@@ -393,6 +418,7 @@ int pass1_block(const Pass1Args &A, Scratch &s, size_t k0, int q0, int m) {
     const int mk = A.adv != 0.0 ? (S::le(rt, zero) | S::le(rt * rt, mb2) | S::le(rs, zero) | S::le(rs * rs, fs2)) : 0;
     s.broken[q >> 6] |= (uint64_t)mk << (q & 63);
     S::sta(s.fn + q, fn);
+    S::sta(s.nx + q, nx); S::sta(s.ny + q, ny); S::sta(s.nz + q, nz); S::sta(s.ai + q, ai); S::sta(s.aj + q, aj);
     // force on j: spring (tension pulls j toward i) + shear + dashpots; i gets the opposite
     const V c = -fn - S::ldf(A.cn + k) * vn, csk = S::ldf(A.cs + k);
     const V fx = c * nx + fsx - csk * vtx, fy = c * ny + fsy - csk * vty, fz = c * nz + fsz - csk * vtz;
@@ -429,6 +455,72 @@ void local_damping(double *__restrict F, const double *__restrict V, double *__r
   for (int k = 0; k < n; ++k) {
     F[k] -= alpha * std::fabs(F[k]) * sgn(V[k]);
     T[k] -= alpha * std::fabs(T[k]) * sgn(W[k]);
+  }
+}
+
+// `implicit 1`: add the intact bonds k0 .. k0 + m of a block to their atoms' own shear-dashpot sums g.own (per atom:
+// sum cs Pt, sum cs a n, sum cs a^2 Pt, Pt = I - n n^T), from pass 1's normals and contact offsets.
+void own_shear(const Scratch &s, size_t k0, int m, const float *__restrict cs) {
+  double *__restrict acc = g.own.data();
+  const int *__restrict BI = g.b.i.data(), *__restrict BJ = g.b.j.data();
+  double sum_i[15] = {};  // the first atom's sums over its group of bonds (sorted by i), added once per group
+  int cur = m ? BI[k0] : 0;
+  auto flush = [&]() {
+    double *o = acc + 15 * (size_t)cur;
+    for (int p = 0; p < 15; ++p) { o[p] += sum_i[p]; sum_i[p] = 0.0; }
+  };
+  for (int q = 0; q < m; ++q) {
+    if ((s.broken[q >> 6] >> (q & 63)) & 1) continue;
+    const size_t k = k0 + q;
+    const double c = cs[k], nx = s.nx[q], ny = s.ny[q], nz = s.nz[q];
+    const double pt[6] = {c * (1 - nx * nx), -c * nx * ny, -c * nx * nz, c * (1 - ny * ny), -c * ny * nz,
+                          c * (1 - nz * nz)};
+    if (BI[k] != cur) { flush(); cur = BI[k]; }
+    const double ai = s.ai[q], aj = s.aj[q], ii = ai * ai, jj = aj * aj;
+    double *__restrict oj = acc + 15 * (size_t)BJ[k];
+    for (int p = 0; p < 6; ++p) {
+      sum_i[p] += pt[p]; sum_i[9 + p] += ii * pt[p];
+      oj[p] += pt[p]; oj[9 + p] += jj * pt[p];
+    }
+    sum_i[6] += c * ai * nx; sum_i[7] += c * ai * ny; sum_i[8] += c * ai * nz;
+    oj[6] += c * aj * nx; oj[7] += c * aj * ny; oj[8] += c * aj * nz;
+  }
+  if (m) flush();
+}
+
+// `implicit 1` (see the header): F' = M (M + dt C)^-1 F for every atom with bonds, C its own shear-dashpot matrix
+// [[T, -[b]x], [[b]x, Rr]] with T = sum cs Pt, b = sum cs a n, Rr = sum cs a^2 Pt; torques come out divided by S as
+// with `spin S` alone (nve/sphere then turns the atom as if its inertia were S I).
+void implicit_shear(double *__restrict F, double *__restrict T, int nlocal, double dt) {
+  Atom *atom = g.lmp->atom;
+  const std::vector<double> &acc = g.own;
+  const double inv_s = 1.0 / g.spin;
+  for (int i = 0; i < nlocal; ++i) {
+    const double *o = acc.data() + 15 * (size_t)i;
+    double *f = F + 3 * i, *t = T + 3 * i;
+    if (o[0] == 0 && o[3] == 0 && o[5] == 0) {  // no bonds: M^-1 F as with `spin S` alone
+      for (int p = 0; p < 3; ++p) t[p] *= inv_s;
+      continue;
+    }
+    const double m = atom->rmass[i], r = atom->radius[i], inert = 0.4 * m * r * r, is = g.spin * inert;
+    // G = [[A, -[b]x], [[b]x, D]] (b scaled by dt): by the Schur complement, z_r = (D + [b]x A^-1 [b]x)^-1
+    // (t - b x A^-1 f), z_t = A^-1 (f + b x z_r); then F' = m z_t, T' = I z_r.
+    Sym3 A{m + dt * o[0], dt * o[1], dt * o[2], m + dt * o[3], dt * o[4], m + dt * o[5]};
+    const Vec bb{dt * o[6], dt * o[7], dt * o[8]};
+    const Sym3 Ai = A.inverse();
+    const Vec y = Ai * load(f);
+    const Vec rhs = load(t) - cross(bb, y);
+    // S = D + [b]x Ai [b]x: its (p, q) entry is D_pq + (b x (Ai (b x e_q)))_p
+    double Sm[3][3];
+    const Vec ex{0.0, bb.z, -bb.y}, ey{-bb.z, 0.0, bb.x}, ez{bb.y, -bb.x, 0.0};  // b x e_x, b x e_y, b x e_z
+    const Vec c0 = cross(bb, Ai * ex), c1 = cross(bb, Ai * ey), c2 = cross(bb, Ai * ez);
+    Sm[0][0] = c0.x; Sm[0][1] = c1.x; Sm[0][2] = c2.x; Sm[1][1] = c1.y; Sm[1][2] = c2.y; Sm[2][2] = c2.z;
+    const Sym3 Sc{is + dt * o[9] + Sm[0][0], dt * o[10] + Sm[0][1], dt * o[11] + Sm[0][2],
+                  is + dt * o[12] + Sm[1][1], dt * o[13] + Sm[1][2], is + dt * o[14] + Sm[2][2]};
+    const Vec zr = Sc.inverse() * rhs;
+    const Vec zt = Ai * (load(f) + cross(bb, zr));
+    f[0] = m * zt.x; f[1] = m * zt.y; f[2] = m * zt.z;
+    t[0] = inert * zr.x; t[1] = inert * zr.y; t[2] = inert * zr.z;
   }
 }
 
@@ -514,6 +606,7 @@ void bond_callback(void *, bigint step, int nlocal, int *, double **x, double **
   const double adv = advance ? 1.0 : 0.0;
   const Pass1Args pa{X, V, W, BI, BJ, d0, knA, ksA, rb2, rbm, cn, cs, tenA, cohA, DR,
                      FSX, FSY, FSZ, MBX, MBY, MBZ, MT, dt, adv, g.tan_fa};
+  if (g.implicit) g.own.assign(15 * (size_t)nlocal, 0.0);
   for (size_t k0 = 0; k0 < nb; k0 += BLOCK) {
     const int m = (int)std::min<size_t>(BLOCK, nb - k0);
     for (int w = 0; w < BLOCK / 64; ++w) s.broken[w] = 0;
@@ -546,6 +639,7 @@ void bond_callback(void *, bigint step, int nlocal, int *, double **x, double **
         for (int c3 = 0; c3 < 4; ++c3) s.fj[q][c3] = s.tj[q][c3] = s.ti[q][c3] = 0.0;  // no force at the break
       }
     }
+    if (g.implicit) own_shear(s, k0, m, cs);
     int cur = BI[k0];
     Row af = zero_row(), at = zero_row();  // atom i's share, summed over its group of bonds
     for (int q = 0; q < m; ++q) {
@@ -569,7 +663,8 @@ void bond_callback(void *, bigint step, int nlocal, int *, double **x, double **
   for (size_t r = broken_now.size(); r-- > 0;) b.remove(broken_now[r]);  // descending: pending indices stay put
   if (advance) g.bond_steps += (double)nb;
   if (g.local_alpha > 0) local_damping(F, V, T, W, 3 * nlocal, g.local_alpha);
-  if (g.spin != 1) {
+  if (g.implicit) implicit_shear(F, T, nlocal, dt);
+  else if (g.spin != 1) {
     const double inv = 1.0 / g.spin;
     for (int q = 0; q < 3 * nlocal; ++q) T[q] *= inv;
   }
@@ -635,12 +730,15 @@ void bond_create(LAMMPS *lmp, const std::vector<std::string> &w) {
     else if (key == "duct") g.duct = val;           // ductility (plastic capacity in elastic-limit displacements)
     else if (key == "exact") g.exact = val != 0;    // exact dashpots on the bond's share of the masses
     else if (key == "spin") g.spin = val;           // rotational inertia multiplier
+    else if (key == "implicit") g.implicit = val != 0;  // bond shear dashpots implicit in each atom's velocity
     else die("calib_bond create: unknown keyword " + key);
   }
   if (kn <= 0 || ks <= 0 || ten <= 0 || coh <= 0 || rmul <= 0 || gap < 0 || shell_k <= 0 || shell_s <= 0 ||
       axial_k <= 0 || axial_s <= 0 || !(g.local_alpha >= 0 && g.local_alpha < 1) || g.tan_fa < 0 || !(g.duct >= 0) || !(g.spin >= 1))
     die("calib_bond create: kn, ks, ten, coh, rmul and multipliers must be > 0, gap >= 0, duct >= 0, spin >= 1 "
         "and 0 <= local < 1");
+  if (g.implicit && (g.exact || g.local_alpha > 0))
+    die("calib_bond create: implicit shear dashpots go with neither exact dashpots nor local damping");
   g.lmp = lmp;
   Atom *atom = lmp->atom;
   const int nlocal = atom->nlocal;

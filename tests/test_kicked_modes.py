@@ -5,7 +5,10 @@ u+ = u - dt w^2 x+ - 2 z w dt u, x+ = x + dt u: bounded while w^2 dt^2/4 + z w d
 dt <= (2/w)(sqrt(1 + z^2) - z) (calib.model.physics.damped_limit). LIGGGHTS' contacts (pair and wall gran, computed after
 nve/sphere's first half-kick and drift) and calib's explicit bond dashpot (fix external post_force) both see u.
 The exact bond dashpot (pb_dashpot = "exact") relaxes u by a = exp(-2 z w dt) instead: u+ = a u - dt w^2 x+,
-bounded while w^2 dt^2 <= 2 (1 + a) (calib.model.physics.exact_limit; >= sqrt(2)/w for any z).
+bounded while w^2 dt^2 <= 2 (1 + a) (calib.model.physics.exact_limit; >= sqrt(2)/w for any z). The implicit bond
+shear dashpot (pb_dashpot = "implicit") takes each atom's own part at its new velocity: the pair's relative
+shear + spin mode steps as u+ = ((m - dt c)/(m + dt c)) u - ..., bounded up to the undamped 2/w for any z, where
+the normal mode (its dashpot explicit) keeps its own limit.
 
 Kicked on the engine, each at 0.97 x and 1.03 x the limit calib computes for it (calib.model.physics.stable_dt on the
 springs and dashpots of calib.model.physics.particle_springs, as stiffest_mode uses them): a ball pressed on a facet,
@@ -64,7 +67,7 @@ def kicked_pair(exe: str, tmp: Path, dt: float, mode: str, p: dict, steps: int =
     tmp.mkdir(parents=True, exist_ok=True)
     kick, rel = (f"{v0!r} 0 0", "vx[2]-vx[1]") if mode == "normal" else \
         (f"0 {v0!r} 0", f"vy[2]-vy[1]-{R!r}*(omegaz[1]+omegaz[2])")
-    exact = " exact 1" if p["pb_dashpot"] == "exact" else ""
+    exact = {"exact": " exact 1", "implicit": " implicit 1"}.get(p["pb_dashpot"], "")
     exact += f" spin {p['spin_inertia_mul']!r}" if p["spin_inertia_mul"] != 1 else ""
     deck = PREAMBLE + f"""\
 region box block -0.005 0.005 -0.005 0.005 -0.005 0.005 units box
@@ -191,7 +194,9 @@ def test_kicked_ball_along_the_facet_normal_follows_the_limit(exe, tmp_path):
 
 CASES = [("normal", "explicit", 1.0, 1.0), ("shear + spin", "explicit", 1.0, 1.0), ("normal", "exact", 1.0, 1.0),
          ("shear + spin", "exact", 1.0, 1.0), ("shear + spin", "exact", 4.0, 1.0),
-         ("shear + spin", "explicit", 1.0, 10.0), ("shear + spin", "exact", 1.0, 10.0)]
+         ("shear + spin", "explicit", 1.0, 10.0), ("shear + spin", "exact", 1.0, 10.0),
+         ("shear + spin", "implicit", 1.0, 1.0), ("shear + spin", "implicit", 4.0, 1.0),
+         ("normal", "implicit", 1.0, 1.0)]
 
 
 @pytest.mark.engine
@@ -224,22 +229,27 @@ def test_the_cut_deck_asks_for_exact_bond_dashpots_only_when_set():
     from tests.test_timestep import TINY
 
     base = load_with_overrides(TINY, None)
-    decks = {d: simulate.build_job(base.with_values({"pb_dashpot": d})).files["cut.in"] for d in ("explicit", "exact")}
+    decks = {d: simulate.build_job(base.with_values({"pb_dashpot": d})).files["cut.in"]
+             for d in ("explicit", "exact", "implicit")}
     bond = {d: re.search(r"^calib_bond create .*$", deck, re.M)[0] for d, deck in decks.items()}
     assert bond["exact"] == bond["explicit"] + " exact 1"
+    assert bond["implicit"] == bond["explicit"] + " implicit 1"
     # the rule knows: a larger automatic dt with exact bond dashpots
     assert float(re.search(r"^timestep (\S+)", decks["exact"], re.M)[1]) > \
         float(re.search(r"^timestep (\S+)", decks["explicit"], re.M)[1])
 
 
-def test_pb_dashpot_takes_explicit_or_exact_only():
+def test_pb_dashpot_takes_explicit_exact_or_implicit_only():
     from calib.errors import SpecError
     from calib.model import spec
 
     assert spec.defaults()["pb_dashpot"] == "explicit"
     assert spec.from_mapping({"bond": {"pb_dashpot": "exact"}}).params["pb_dashpot"] == "exact"
-    with pytest.raises(SpecError, match=r"\[bond\]\.pb_dashpot must be 'explicit' or 'exact'"):
-        spec.from_mapping({"bond": {"pb_dashpot": "implicit"}})
+    assert spec.from_mapping({"bond": {"pb_dashpot": "implicit"}}).params["pb_dashpot"] == "implicit"
+    with pytest.raises(SpecError, match=r"\[bond\]\.pb_dashpot must be 'explicit', 'exact' or 'implicit'"):
+        spec.from_mapping({"bond": {"pb_dashpot": "backward"}})
+    with pytest.raises(SpecError, match=r"local_damping"):
+        spec.from_mapping({"bond": {"pb_dashpot": "implicit"}, "contact": {"local_damping": 0.5}})
 
 
 def test_the_cut_deck_scales_the_spin_inertia_only_when_set():

@@ -28,7 +28,7 @@ import pytest
 from calib import loop
 from calib.loop.measured import write_specimens
 from calib.model import seeds
-from calib.model.simulate import force_table
+from bench.twins import contact_curve
 
 ROOT = Path(__file__).resolve().parents[1]
 SPEC = ROOT / "campaigns" / "loop_tiny.toml"
@@ -40,12 +40,6 @@ SCATTER = 0.05
 MAX_RUNS = 66  # truth 6 + the loop (60 when measured: the sensitivity and the contenders' signatures on 3 paired packings)
 pytestmark = [pytest.mark.engine, pytest.mark.slow, pytest.mark.long]  # make test-all; the loop on the engine is in
 # make test through the lab-like twins (tests/test_loop_twins.py), its outputs on a fake simulator (tests/test_loop_units.py)
-
-
-def contact_curve(run_dir: Path) -> pd.DataFrame:
-    """A run's force-displacement curve from first contact, as a testing machine records it."""
-    ft = force_table(run_dir, json.loads((run_dir / "params.json").read_text()))
-    return ft[ft["displacement_mm"] >= 0][["displacement_mm", "force_N"]].reset_index(drop=True)
 
 
 def _specimens(folder: Path, table: pd.DataFrame, stream: str) -> Path:

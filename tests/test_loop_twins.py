@@ -3,7 +3,7 @@
 A lab-like twin is made the way a lab makes data: each specimen is its own straw (its own packing seed, never one of
 the seeds calib simulates with), its caliper diameter jitters around the nominal 6 mm (sd 0.02 mm, read to 0.01 mm),
 and its whole curve carries a lognormal 3 % instrument scatter on top of the packing-to-packing scatter (the pooled
-specimen cv came out 17-28 %, the tiny straw's F_max being skewed).
+specimen cv came out 17-28 %, the tiny straw's F_max being skewed); bench/twins.py makes them.
 The engine makes the data with an effect calib is not told about; calib gets the specimen files and the model
 without the effect, adds packings on demand (a budget of 3 per condition), and must:
 - moisture (moisture_strength_slope -0.06 /% at 10 / 17 / 30 %): choose moisture;
@@ -34,20 +34,13 @@ import os
 from pathlib import Path
 from typing import Any, Mapping
 
-import numpy as np
-import pandas as pd
 import pytest
 
 from calib import loop
-from calib.loop.measured import write_specimens
-from calib.model import seeds
-from tests.test_loop_engine import contact_curve
+from bench.twins import lab_twin
 
 ROOT = Path(__file__).resolve().parents[1]
 SPEC = ROOT / "campaigns" / "loop_tiny.toml"
-N_SPECIMENS = 6
-CURVE_SCATTER = 0.03
-CALIPER_SD_MM = 0.02
 BUDGET = 3  # packings on demand per condition
 CHEAP = {"pb_dashpot": "exact", "facet_shear_damping": 0.0, "beta_s": 0.25}  # docs/data/bench_run_tiny "cheap"
 pytestmark = [pytest.mark.engine, pytest.mark.slow]
@@ -66,34 +59,6 @@ TWINS: dict[str, tuple[str, tuple[float, ...], Any, int]] = {
 }
 
 
-def lab_twin(camp, name: str, folder: Path, store: Path, twin: tuple | None = None,
-             n_specimens: int = N_SPECIMENS) -> tuple[Path, int]:
-    """The specimen folder of twin `name` (TWINS[name], or `twin` in its form; made with the engine) and the number
-    of truth runs it took."""
-    col, values, truth, base = twin or TWINS[name]
-    g = seeds.rng(base, f"twin-{name}")
-    rows, meta = [], []
-    for ci, x in enumerate(values):
-        for j in range(n_specimens):
-            d = round(6.0 + CALIPER_SD_MM * float(g.standard_normal()), 2)
-            rows.append({"seed": base + n_specimens * ci + j + 1, "diameter_mm": d, **truth(x)})
-            meta.append({"specimen": f"{name}-{ci + 1}-{j + 1}", "diameter_mm": d, "moisture_pct": 17.2,
-                         "blade_speed_mm_min": 60.0, "variety": "tiny", col: x,
-                         "scale": float(np.exp(CURVE_SCATTER * g.standard_normal()))})
-    from calib.run.execution import Execution
-    from calib.stages.workflow import simulate_rows
-
-    runs = simulate_rows(camp, pd.DataFrame(rows), f"truth-{name}", folder / "truth", {},
-                         Execution(jobs=2, store=store, quiet=True))
-    assert (runs["status"] != "failed").all(), runs["reason"].tolist()
-    curves = {}
-    for m, (_, r) in zip(meta, runs.iterrows()):
-        ft = contact_curve(Path(r["run_dir"]))
-        curves[m["specimen"]] = ft.assign(force_N=ft["force_N"] * m["scale"])
-    table = pd.DataFrame(meta).drop(columns="scale")
-    return write_specimens(folder / "measured", table, curves), len(rows)
-
-
 @pytest.fixture(scope="module")
 def twin(tmp_path_factory):
     """twin(name) -> (LoopResult, loop.json, truth runs), each twin made and looped once per session."""
@@ -108,7 +73,7 @@ def twin(tmp_path_factory):
     def get(name: str):
         if name not in done:
             tmp = tmp_path_factory.mktemp(f"twin_{name}")
-            data, n_truth = lab_twin(cheap, name, tmp, store)
+            data, n_truth = lab_twin(cheap, name, tmp, store, TWINS[name])
             res = loop.run_loop(cheap, data, tmp / "out", cfg, execution=Execution(jobs=2, store=store, quiet=True))
             done[name] = (res, json.loads((tmp / "out" / "loop" / "loop.json").read_text()), n_truth)
         return done[name]

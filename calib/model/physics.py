@@ -14,7 +14,10 @@ the automatic dt is dt_safety times it. Exact bond dashpots (pb_dashpot = "exact
 c_eff = (m_b/dt)(1 - a), a = exp(-c dt/m_b) (`exact_dashpot`), m_b the bond's share of its pair's relative mass (the
 atoms' masses split over their n bonds): it relaxes an isolated pair's relative velocity by a per step, so one mode
 is bounded while w^2 dt^2 <= 2 (1 + a) (`exact_limit`, >= sqrt(2)/w), and summed over the bonds dt C_eff <= M for any
-damping ratio, so the bond dashpots alone never push the limit below sqrt(2)/w_max. Rotational inertia scaling
+damping ratio, so the bond dashpots alone never push the limit below sqrt(2)/w_max. Implicit bond shear dashpots
+(pb_dashpot = "implicit"): each atom's update takes its own part D of them at the new velocity,
+u+ = u - dt (M + dt D)^-1 (K x+ + C u), bounded while M + dt D - dt C/2 - dt^2 K/4 >= 0; their worst case in C
+(neighbours moving opposite) is 2 D, so they drop out of the rule. Rotational inertia scaling
 (spin_inertia_mul = S; the engine divides every torque by S): every sphere turns as if I = S 2/5 m r^2, which slows
 the shear + spin modes; the rule uses S I wherever I enters.
 """
@@ -65,14 +68,19 @@ def gamma_per_mass(beta: float, k: float, m_eff: float) -> float:
 
 def contact_gammas(p: Mapping[str, Any], m: float) -> dict[str, float]:
     """The contact dashpots per unit mass the deck gives LIGGGHTS (gamman/gammat), for particles of mass m: the
-    critical-damping ratios beta_n, beta_s on the pair's reduced mass (m/2 ball-ball, m ball-facet), the facet's
-    shear dashpot scaled by facet_shear_damping."""
+    critical-damping ratios beta_n, beta_s on the pair's reduced mass (m/2 ball-ball, m ball-facet), the shear
+    dashpots scaled by facet_shear_damping (ball-facet) and contact_shear_damping (ball-ball)."""
     return {
         "gn_bb": gamma_per_mass(p["beta_n"], p["ball_ball_kn"], m / 2),
-        "gs_bb": gamma_per_mass(p["beta_s"], p["ball_ball_ks"], m / 2),
+        "gs_bb": p.get("contact_shear_damping", 1.0) * gamma_per_mass(p["beta_s"], p["ball_ball_ks"], m / 2),
         "gn_bf": gamma_per_mass(p["beta_n"], p["ball_facet_kn"], m),
         "gs_bf": p["facet_shear_damping"] * gamma_per_mass(p["beta_s"], p["ball_facet_ks"], m),
     }
+
+
+def bond_beta_s(p: Mapping[str, Any]) -> float:
+    """The bonds' shear damping ratio: beta_s scaled by bond_shear_damping."""
+    return float(p["beta_s"]) * float(p.get("bond_shear_damping", 1.0))
 
 
 def shear_mode_mass(m1: float, r1: float, m2: float = math.inf, r2: float = 0.0, spin: float = 1.0) -> float:
@@ -160,14 +168,16 @@ def particle_springs(p: Mapping[str, Any], dt: float = 0.0,
     twisting springs (N m / rad)."""
     m, r = smallest_particle(p)
     gam = contact_gammas(p, particle_mass(p["particle_diameter_mm"] * 1e-3, p["density"]))
-    bn, bs = p["beta_n"], p["beta_s"]
+    bn, bs = p["beta_n"], bond_beta_s(p)
     kn_f, ks_f, kn_c, ks_c = p["ball_facet_kn"], p["ball_facet_ks"], p["ball_ball_kn"], p["ball_ball_ks"]
     facet = Spring(kn_f, ks_f, gam["gn_bf"] * m, gam["gs_bf"] * m)
     contact = Spring(kn_c, ks_c, gam["gn_bb"] * m / 2, gam["gs_bb"] * m / 2)
     geo = BondGeometry.of(r, r, p["pb_rmul"])
     kn_b, ks_b = p["pb_kn"] * geo.area, p["pb_ks"] * geo.area
     cn_b, cs_b = 2 * bn * math.sqrt(m / 2 * kn_b), 2 * bs * math.sqrt(m / 2 * ks_b)
-    if p.get("pb_dashpot", "explicit") == "exact":
+    if p.get("pb_dashpot", "explicit") == "implicit":
+        cs_b = 0.0  # the atom's own part dt D offsets the worst case dt C/2 of the relative motion (module docstring)
+    elif p.get("pb_dashpot", "explicit") == "exact":
         share = 1.0 / max(n_bonds, 1)
         m_shear = shear_mode_mass(m, r, m, r, spin_of(p))
         cn_b, cs_b = exact_dashpot(cn_b, share * m / 2, dt), exact_dashpot(cs_b, share * m_shear, dt)

@@ -56,6 +56,10 @@ SCHEMA: dict[str, dict[str, Field]] = {
                                      "beta_s gives (1 = like every contact, 0 = none): that dashpot over-damps the "
                                      "contact's shear + spin mode and sets the timestep (docs/quasi-static.md); valid "
                                      "where shown not to change F_max"),
+        "contact_shear_damping": Field(1.0, "frac", "ball-ball contact shear dashpot as a fraction of the one beta_s "
+                                       "gives (1 = like every contact, 0 = none); with facet_shear_damping and "
+                                       "[bond].bond_shear_damping it tells which shear dashpot F_max depends on; valid "
+                                       "where shown not to change F_max"),
         "local_damping": Field(0.0, "frac", "PFC local damping coefficient alpha (0 = off): each particle's force and "
                                "moment components are reduced by alpha |F| against its velocity (non-viscous); a "
                                "numerical device for quasi-static runs, valid where shown not to change F_max "
@@ -76,10 +80,14 @@ SCHEMA: dict[str, dict[str, Field]] = {
         "pb_fa": Field(0.0, "nonneg", "bond friction angle (degrees, PFC 5's pb_fa): shear strength pb_coh - sigma "
                        "tan(pb_fa), sigma the bond's normal stress (tension > 0), so compression strengthens it; 0 = "
                        "off"),
+        "bond_shear_damping": Field(1.0, "frac", "bond shear dashpot as a fraction of the one beta_s gives (1 = like "
+                                    "every contact, 0 = none); valid where shown not to change F_max"),
         "pb_dashpot": Field("explicit", "str", "how the bond dashpots (beta_n, beta_s) are integrated: explicit (the "
                             "force -c v on the half-step velocity; bounds dt while dt c/(2m) + dt^2 w^2/4 <= 1) or "
                             "exact (each bond's relative normal and shear velocity relaxed by exp(-c dt/m) per step, "
-                            "bond by bond: stable for any damping ratio; docs/physics.md)"),
+                            "bond by bond: stable for any damping ratio; docs/physics.md) or implicit (the shear "
+                            "dashpots taken at each atom's new velocity: F' = M (M + dt C)^-1 F per atom, the same "
+                            "steady force c v; they then do not bound dt)"),
         "pb_duct": Field(0.0, "nonneg", "bond ductility (0 = brittle): a bond at its strength yields and carries it "
                          "(perfectly plastic) until its plastic displacement reaches pb_duct x its elastic limit "
                          "(pb_ten/pb_kn in tension, pb_coh/pb_ks in shear), then breaks; fracture work x (1 + 2 "
@@ -242,8 +250,11 @@ def validate_consistency(spec: RunSpec, where: str = "", explicit: set[str] | No
         raise SpecError(f"{where}[fixture].end_gap_mm must be smaller than [straw].diameter_mm")
     if p["pb_fa"] >= 90:
         raise SpecError(f"{where}[bond].pb_fa must be below 90 degrees, got {p['pb_fa']}")
-    if p["pb_dashpot"] not in ("explicit", "exact"):
-        raise SpecError(f"{where}[bond].pb_dashpot must be 'explicit' or 'exact', got {p['pb_dashpot']!r}")
+    if p["pb_dashpot"] not in ("explicit", "exact", "implicit"):
+        raise SpecError(f"{where}[bond].pb_dashpot must be 'explicit', 'exact' or 'implicit', got {p['pb_dashpot']!r}")
+    if p["pb_dashpot"] == "implicit" and p["local_damping"] > 0:
+        raise SpecError(f"{where}[bond].pb_dashpot = 'implicit' does not go with [contact].local_damping > 0: set "
+                        "local_damping = 0 or pb_dashpot = 'explicit'")
     if p["spin_inertia_mul"] < 1:
         raise SpecError(f"{where}[run].spin_inertia_mul must be >= 1 (1 = solid spheres), got {p['spin_inertia_mul']}")
     if p["local_damping"] >= 1:
