@@ -153,15 +153,15 @@ def test_a_rendered_job_gets_its_engine_when_it_runs_with_the_key_runs_were_stor
 
 
 @pytest.mark.parametrize("values, key", [
-    ({}, "64e82ff4461062174f47e5d1f01fc74edd4006d8c914f181321fb6fd38de3055"),
-    ({"seed": 7}, "3f2296004bcf1b1b9e36a49f6b2f1a19f76f67fb71766f198ec8d136e4af46eb"),
-    ({"pb_duct": 2.0}, "e6df04c98ae2ac8be86c2c793e63c967347fa2071360f66c1571734edaba876d"),
+    ({}, "aaa8666eac8c4dc966c267e9f047e3b59045d59ade7d81917356e1a44e7964f0"),
+    ({"seed": 7}, "b9628ccaafb1365d9be6bd61e2891f7c7ef4d02fec01911598b2436c93cf6a11"),
+    ({"pb_duct": 2.0}, "1491df99db732818770ba72a871ccf89044b0166209cc9b4038df86ee32146e4"),
 ])
 def test_stored_runs_keep_their_keys(values, key):
     """Jobs of the tiny campaign (a fixed packing, a fixed engine build) keep the keys their runs were stored under
     whatever calib's modules are called, so a store made by an earlier calib is still found. A new spec key enters
     every job's params.json and spec.toml, so it changes these keys (as a new engine build does): re-pinned when
-    [run].spin_inertia_mul and [blade].approach were added."""
+    [run].spin_inertia_mul, [blade].approach and the contact and bond shear damping keys were added."""
     from calib.model import simulate, spec
 
     s = spec.load(REPO / "campaigns" / "tiny.toml").with_values(values)
