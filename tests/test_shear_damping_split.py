@@ -77,3 +77,23 @@ def test_implicit_bond_shear_dashpots_leave_the_rule_as_if_they_were_absent():
     assert implicit == physics.timestep({**p, "bond_shear_damping": 0.0})["dt_limit_s"]
     assert implicit == pytest.approx(234e-9, rel=0.01) and physics.timestep(p)["dt_limit_s"] == pytest.approx(
         171e-9, rel=0.01)
+
+
+@pytest.mark.engine
+@pytest.mark.slow
+def test_tiny_straw_cuts_alike_with_implicit_bond_shear_dashpots_at_their_longer_step(tmp_path):
+    """campaigns/tiny.toml (6 mm, packing 1): today's explicit dashpots against implicit bond shear dashpots without
+    the facet's shear dashpot, each at its automatic dt (0.8 x 141 ns and 0.8 x 234 ns): F_max within 1 %
+    (+0.14 % measured; the 10-packing comparison is `make bench-run-implicit`), 1.6 x fewer steps per mm of stroke
+    (this packing severs later with them: 12 % fewer steps in all)."""
+    from calib.run import run_jobs
+
+    base = load_with_overrides(TINY, None)
+    specs = [base, base.with_values({"pb_dashpot": "implicit", "facet_shear_damping": 0.0})]
+    report = run_jobs([simulate.build_job(s) for s in specs], tmp_path / "store", n_jobs=2, quiet=True)
+    assert (report.rows["status"] != "failed").all(), report.rows
+    today, implicit = report.summaries
+    assert implicit["f_max_N"] == pytest.approx(today["f_max_N"], rel=0.01)
+    assert implicit["dt_s"] == pytest.approx(0.8 * 234e-9, rel=0.01) and today["dt_s"] == pytest.approx(
+        0.8 * 141e-9, rel=0.01)
+    assert implicit["steps_full_stroke"] < 0.65 * today["steps_full_stroke"]
