@@ -126,13 +126,14 @@ bench-run-dashpots: setup
 
 ## Implicit bond shear dashpots (pb_dashpot = "implicit": the same physics, no dt limit of their own) against today:
 ## the tiny straw at 5, 6 and 8 mm, packings 1-10, alone, without the facet's shear dashpot (also at half dt), with
-## S = 2 and with the contact approach; the paper loop's model at 13, 15 and 17 mm, packings 1-5, alone and with S = 2
-## (docs/data/bench_run_spin/README.md "Implicit bond shear dashpots"; about 50 min on 2 cores).
+## S = 2 and with the contact approach; the paper loop's model at 13, 15 and 17 mm, packings 1-5, alone, with S = 2 and
+## with the contact approach (docs/data/bench_run_spin/README.md "Implicit bond shear dashpots"; about 1.5 h on 2 cores).
 IMP_TINY ?= --variant "imp:pb_dashpot=implicit" --variant "impf0:pb_dashpot=implicit,facet_shear_damping=0" \
 	--variant "impf0_dt04:pb_dashpot=implicit,facet_shear_damping=0,dt_safety=0.4" \
 	--variant "impf0s2:pb_dashpot=implicit,facet_shear_damping=0,spin_inertia_mul=2" \
 	--variant "impf0s2c005:pb_dashpot=implicit,facet_shear_damping=0,spin_inertia_mul=2,approach=contact,clearance_mm=0.05"
-IMP_PAPER ?= --variant "imp:pb_dashpot=implicit" --variant "imps2:pb_dashpot=implicit,spin_inertia_mul=2"
+IMP_PAPER ?= --variant "imp:pb_dashpot=implicit" --variant "imps2:pb_dashpot=implicit,spin_inertia_mul=2" \
+	--variant "impc005:pb_dashpot=implicit,approach=contact,clearance_mm=0.05"
 bench-run-implicit: setup
 	$(RUN_TINY) --seeds 1,2,3,4,5,6,7,8,9,10 $(IMP_TINY) --out $(OUT)/bench-run-implicit/tiny
 	$(RUN_PAPER) $(IMP_PAPER) --out $(OUT)/bench-run-implicit/paper
