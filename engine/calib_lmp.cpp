@@ -252,6 +252,7 @@ struct Pass1Args {
   double *FSX, *FSY, *FSZ, *MBX, *MBY, *MBZ, *MT;
   double dt, adv;  // adv = 1 advances the state, 0 re-applies it (setup call)
   double tan_fa;   // tan of the bond friction angle: shear strength coh - sigma tan(fa)
+  bool own;        // implicit shear dashpots: keep each bond's normal and contact offsets for own_shear
 };
 
 // One bond at a time (the tail of each block, and builds without AVX2): the same template code on plain doubles.
@@ -418,7 +419,9 @@ int pass1_block(const Pass1Args &A, Scratch &s, size_t k0, int q0, int m) {
     const int mk = A.adv != 0.0 ? (S::le(rt, zero) | S::le(rt * rt, mb2) | S::le(rs, zero) | S::le(rs * rs, fs2)) : 0;
     s.broken[q >> 6] |= (uint64_t)mk << (q & 63);
     S::sta(s.fn + q, fn);
-    S::sta(s.nx + q, nx); S::sta(s.ny + q, ny); S::sta(s.nz + q, nz); S::sta(s.ai + q, ai); S::sta(s.aj + q, aj);
+    if (A.own) {
+      S::sta(s.nx + q, nx); S::sta(s.ny + q, ny); S::sta(s.nz + q, nz); S::sta(s.ai + q, ai); S::sta(s.aj + q, aj);
+    }
     // force on j: spring (tension pulls j toward i) + shear + dashpots; i gets the opposite
     const V c = -fn - S::ldf(A.cn + k) * vn, csk = S::ldf(A.cs + k);
     const V fx = c * nx + fsx - csk * vtx, fy = c * ny + fsy - csk * vty, fz = c * nz + fsz - csk * vtz;
@@ -459,7 +462,7 @@ void local_damping(double *__restrict F, const double *__restrict V, double *__r
 }
 
 // `implicit 1`: add the intact bonds k0 .. k0 + m of a block to their atoms' own shear-dashpot sums g.own (per atom:
-// sum cs Pt, sum cs a n, sum cs a^2 Pt, Pt = I - n n^T), from pass 1's normals and contact offsets.
+// sum cs Pt, sum cs a n, sum cs a^2 Pt, Pt = I - n n^T), from pass 1's normals and contact offsets (kept only when `implicit`: Pass1Args::own).
 void own_shear(const Scratch &s, size_t k0, int m, const float *__restrict cs) {
   double *__restrict acc = g.own.data();
   const int *__restrict BI = g.b.i.data(), *__restrict BJ = g.b.j.data();
@@ -605,7 +608,7 @@ void bond_callback(void *, bigint step, int nlocal, int *, double **x, double **
   const size_t nb = b.size();
   const double adv = advance ? 1.0 : 0.0;
   const Pass1Args pa{X, V, W, BI, BJ, d0, knA, ksA, rb2, rbm, cn, cs, tenA, cohA, DR,
-                     FSX, FSY, FSZ, MBX, MBY, MBZ, MT, dt, adv, g.tan_fa};
+                     FSX, FSY, FSZ, MBX, MBY, MBZ, MT, dt, adv, g.tan_fa, g.implicit};
   if (g.implicit) g.own.assign(15 * (size_t)nlocal, 0.0);
   for (size_t k0 = 0; k0 < nb; k0 += BLOCK) {
     const int m = (int)std::min<size_t>(BLOCK, nb - k0);
