@@ -462,7 +462,8 @@ void local_damping(double *__restrict F, const double *__restrict V, double *__r
 }
 
 // `implicit 1`: add the intact bonds k0 .. k0 + m of a block to their atoms' own shear-dashpot sums g.own (per atom:
-// sum cs Pt, sum cs a n, sum cs a^2 Pt, Pt = I - n n^T), from pass 1's normals and contact offsets (kept only when `implicit`: Pass1Args::own).
+// sum cs Pt, sum cs a n, sum cs a^2 Pt, Pt = I - n n^T), from pass 1's normals and contact offsets (which pass 1
+// keeps only then: Pass1Args::own).
 void own_shear(const Scratch &s, size_t k0, int m, const float *__restrict cs) {
   double *__restrict acc = g.own.data();
   const int *__restrict BI = g.b.i.data(), *__restrict BJ = g.b.j.data();
