@@ -5,7 +5,7 @@
 //
 //   calib_bond create FIXID gap G rmul L kn KN ks KS ten T coh C [betan B] [betas B] [cut_x X]
 //                     [shell_r R shell_kmul K shell_smul S] [axial_kmul K axial_smul S] [local A] [fa DEG]
-//                     [duct D] [exact 1] [implicit 1] [spin S]
+//                     [duct D] [exact 1] [implicit K] [spin S]
 //       Form bonds once between every pair whose surface gap is <= G (m) and install the bond force callback on the
 //       `fix FIXID all external pf/callback 1 1` defined earlier in the deck.  Bonds crossing the plane x = X are
 //       counted separately (the cut plane).
@@ -50,7 +50,7 @@
 // atom's whole torque by S, so nve/sphere turns it as a sphere of inertia S x 2/5 m R^2 (translation unchanged).  A
 // quasi-static device like a faster blade (PFC's density scaling, on the spin only): it slows the shear + spin modes
 // that set the timestep; valid where shown not to change F_max.  Exact dashpots and the kinetic energy use S I.
-// Implicit bond shear dashpots, `implicit 1`: each atom's velocity update is made implicit in its own velocity for
+// Implicit bond shear dashpots, `implicit K`: each atom's velocity update is made implicit in its own velocity for
 // its bonds' shear dashpots.  The callback has the atom's whole force and torque F (6-vector; contacts, walls and
 // bonds, every dashpot at the half-step velocity u as usual) and its own shear-dashpot matrix
 // C = sum over its bonds of cs P^T Pt P, P = [I, -a [n]x] (the contact point's velocity from the atom's q = (v, w)),
@@ -59,6 +59,9 @@
 // solve per atom, M = diag(m, m, m, S I, S I, S I).  F' = F when F = 0 (a steady motion keeps its dashpot force
 // c v, unlike `exact`), and F' -> F as dt -> 0.  A pair's relative mode steps with u+ = ((m - dt c)/(m + dt c)) u
 // - ..., bounded while dt <= 2/w for any c: the step limit is that of the other dashpots and the springs.
+// C and its solve's factors are formed every K steps (K = 1: every step), on every setup call and after the atoms are
+// renumbered; a bond that breaks leaves them at once.  In between C lags the bonds' turning (by K steps at most),
+// and a step costs one 6 x 6 product per atom instead of the sums over the bonds and the solve.
 // Serial only (boundary f f f, one process): forces on ghost atoms are not reverse-communicated by fix external.
 
 #include "lammps.h"
@@ -173,7 +176,13 @@ struct Model {
   double exact_dt = 0;
   double spin = 1;         // rotational inertia multiplier S (torques divided by S)
   bool implicit = false;   // bond shear dashpots implicit in each atom's own velocity
+  int own_every = 1;       // implicit: the atoms' shear-dashpot matrices are formed every own_every steps
   std::vector<double> own; // implicit: per atom, sum cs Pt (6), sum cs a n (3), sum cs a^2 Pt (6)
+  std::vector<double> fac; // implicit: per atom, its solve's factors A^-1 (6), dt b (3), S^-1 (6); NaN: no bonds
+  bigint own_step = -1;    // the step, atom count and dt they were formed at
+  int own_nlocal = -1;
+  double own_dt = 0;
+  bool own_valid = false;  // false once the atoms are renumbered (refresh_indices)
   double seconds = 0;     // wall time inside the bond callback
   double bond_steps = 0;  // number of bond updates done
 };
@@ -201,8 +210,10 @@ void refresh_indices(Atom *atom, bigint step, double time) {
   Bonds &b = g.b;
   const int nlocal = atom->nlocal;
   for (size_t k = b.size(); k-- > 0;) {
-    b.i[k] = atom->map(b.t1[k]);
-    b.j[k] = atom->map(b.t2[k]);
+    const int i = atom->map(b.t1[k]), j = atom->map(b.t2[k]);
+    if (i != b.i[k] || j != b.j[k]) g.own_valid = false;  // per-atom arrays are indexed by the old numbers
+    b.i[k] = i;
+    b.j[k] = j;
     if (b.i[k] < 0 || b.j[k] < 0 || b.i[k] >= nlocal || b.j[k] >= nlocal)
       record_break(k, step, time, "lost", {NAN, NAN, NAN}, NAN, NAN, NAN, NAN);
   }
@@ -492,37 +503,61 @@ void own_shear(const Scratch &s, size_t k0, int m, const float *__restrict cs) {
   if (m) flush();
 }
 
-// `implicit 1` (see the header): F' = M (M + dt C)^-1 F for every atom with bonds, C its own shear-dashpot matrix
-// [[T, -[b]x], [[b]x, Rr]] with T = sum cs Pt, b = sum cs a n, Rr = sum cs a^2 Pt; torques come out divided by S as
-// with `spin S` alone (nve/sphere then turns the atom as if its inertia were S I).
-void implicit_shear(double *__restrict F, double *__restrict T, int nlocal, double dt) {
+// `implicit K` (see the header): the factors of atom i's solve of (M + dt C) z = F, C its own shear-dashpot matrix
+// [[T, -[b]x], [[b]x, Rr]] with T = sum cs Pt, b = sum cs a n, Rr = sum cs a^2 Pt.  By the Schur complement of
+// A = m + dt T: z_r = S^-1 (t - dt b x A^-1 f), z_t = A^-1 (f + dt b x z_r), S = S I + dt Rr + [dt b]x A^-1 [dt b]x.
+void factor_atom(int i, double dt) {
   Atom *atom = g.lmp->atom;
-  const std::vector<double> &acc = g.own;
+  const double *o = g.own.data() + 15 * (size_t)i;
+  double *fc = g.fac.data() + 15 * (size_t)i;
+  if (o[0] <= 0 && o[3] <= 0 && o[5] <= 0) { fc[0] = NAN; return; }  // no bonds
+  const double m = atom->rmass[i], r = atom->radius[i], inert = 0.4 * m * r * r, is = g.spin * inert;
+  const Sym3 A{m + dt * o[0], dt * o[1], dt * o[2], m + dt * o[3], dt * o[4], m + dt * o[5]};
+  const Vec bb{dt * o[6], dt * o[7], dt * o[8]};
+  const Sym3 Ai = A.inverse();
+  // S's (p, q) entry is D_pq + (b x (Ai (b x e_q)))_p
+  const Vec ex{0.0, bb.z, -bb.y}, ey{-bb.z, 0.0, bb.x}, ez{bb.y, -bb.x, 0.0};  // b x e_x, b x e_y, b x e_z
+  const Vec c0 = cross(bb, Ai * ex), c1 = cross(bb, Ai * ey), c2 = cross(bb, Ai * ez);
+  const Sym3 Sc{is + dt * o[9] + c0.x, dt * o[10] + c1.x, dt * o[11] + c2.x,
+                is + dt * o[12] + c1.y, dt * o[13] + c2.y, is + dt * o[14] + c2.z};
+  const Sym3 Si = Sc.inverse();
+  const double v[15] = {Ai.xx, Ai.xy, Ai.xz, Ai.yy, Ai.yz, Ai.zz, bb.x, bb.y, bb.z,
+                        Si.xx, Si.xy, Si.xz, Si.yy, Si.yz, Si.zz};
+  std::memcpy(fc, v, sizeof v);
+}
+
+// A bond that breaks between two formings of the factors: its shear dashpot leaves its atoms' sums now (at the
+// bond's current normal), and their factors are formed again.
+void own_remove(int i, int j, double cs, Vec n, double ai, double aj, double dt) {
+  const double pt[6] = {cs * (1 - n.x * n.x), -cs * n.x * n.y, -cs * n.x * n.z, cs * (1 - n.y * n.y),
+                        -cs * n.y * n.z, cs * (1 - n.z * n.z)};
+  for (int pass = 0; pass < 2; ++pass) {
+    const int atom_k = pass ? j : i;
+    const double a = pass ? aj : ai;
+    double *o = g.own.data() + 15 * (size_t)atom_k;
+    for (int p = 0; p < 6; ++p) { o[p] -= pt[p]; o[9 + p] -= a * a * pt[p]; }
+    o[6] -= cs * a * n.x; o[7] -= cs * a * n.y; o[8] -= cs * a * n.z;
+    factor_atom(atom_k, dt);
+  }
+}
+
+// F' = M (M + dt C)^-1 F for every atom with bonds (see the header), from the factors; torques come out divided by
+// S as with `spin S` alone (nve/sphere then turns the atom as if its inertia were S I).
+void implicit_shear(double *__restrict F, double *__restrict T, int nlocal) {
+  Atom *atom = g.lmp->atom;
   const double inv_s = 1.0 / g.spin;
   for (int i = 0; i < nlocal; ++i) {
-    const double *o = acc.data() + 15 * (size_t)i;
+    const double *fc = g.fac.data() + 15 * (size_t)i;
     double *f = F + 3 * i, *t = T + 3 * i;
-    if (o[0] == 0 && o[3] == 0 && o[5] == 0) {  // no bonds: M^-1 F as with `spin S` alone
+    if (std::isnan(fc[0])) {  // no bonds: M^-1 F as with `spin S` alone
       for (int p = 0; p < 3; ++p) t[p] *= inv_s;
       continue;
     }
-    const double m = atom->rmass[i], r = atom->radius[i], inert = 0.4 * m * r * r, is = g.spin * inert;
-    // G = [[A, -[b]x], [[b]x, D]] (b scaled by dt): by the Schur complement, z_r = (D + [b]x A^-1 [b]x)^-1
-    // (t - b x A^-1 f), z_t = A^-1 (f + b x z_r); then F' = m z_t, T' = I z_r.
-    Sym3 A{m + dt * o[0], dt * o[1], dt * o[2], m + dt * o[3], dt * o[4], m + dt * o[5]};
-    const Vec bb{dt * o[6], dt * o[7], dt * o[8]};
-    const Sym3 Ai = A.inverse();
-    const Vec y = Ai * load(f);
-    const Vec rhs = load(t) - cross(bb, y);
-    // S = D + [b]x Ai [b]x: its (p, q) entry is D_pq + (b x (Ai (b x e_q)))_p
-    double Sm[3][3];
-    const Vec ex{0.0, bb.z, -bb.y}, ey{-bb.z, 0.0, bb.x}, ez{bb.y, -bb.x, 0.0};  // b x e_x, b x e_y, b x e_z
-    const Vec c0 = cross(bb, Ai * ex), c1 = cross(bb, Ai * ey), c2 = cross(bb, Ai * ez);
-    Sm[0][0] = c0.x; Sm[0][1] = c1.x; Sm[0][2] = c2.x; Sm[1][1] = c1.y; Sm[1][2] = c2.y; Sm[2][2] = c2.z;
-    const Sym3 Sc{is + dt * o[9] + Sm[0][0], dt * o[10] + Sm[0][1], dt * o[11] + Sm[0][2],
-                  is + dt * o[12] + Sm[1][1], dt * o[13] + Sm[1][2], is + dt * o[14] + Sm[2][2]};
-    const Vec zr = Sc.inverse() * rhs;
-    const Vec zt = Ai * (load(f) + cross(bb, zr));
+    const double m = atom->rmass[i], r = atom->radius[i], inert = 0.4 * m * r * r;
+    const Sym3 Ai{fc[0], fc[1], fc[2], fc[3], fc[4], fc[5]}, Si{fc[9], fc[10], fc[11], fc[12], fc[13], fc[14]};
+    const Vec bb{fc[6], fc[7], fc[8]}, fv = load(f);
+    const Vec zr = Si * (load(t) - cross(bb, Ai * fv));
+    const Vec zt = Ai * (fv + cross(bb, zr));
     f[0] = m * zt.x; f[1] = m * zt.y; f[2] = m * zt.z;
     t[0] = inert * zr.x; t[1] = inert * zr.y; t[2] = inert * zr.z;
   }
@@ -608,9 +643,18 @@ void bond_callback(void *, bigint step, int nlocal, int *, double **x, double **
   broken_now.clear();
   const size_t nb = b.size();
   const double adv = advance ? 1.0 : 0.0;
+  // implicit: the atoms' own shear-dashpot sums and factors are formed on the setup call, every own_every steps and
+  // whenever the atoms were renumbered; a bond that breaks in between leaves them at once (own_remove).  Between
+  // formings C lags the bonds' turning, by own_every steps at most.
+  const bool form = g.implicit && (!advance || step - g.own_step >= g.own_every || !g.own_valid ||
+                                   g.own_nlocal != nlocal || g.own_dt != dt);
   const Pass1Args pa{X, V, W, BI, BJ, d0, knA, ksA, rb2, rbm, cn, cs, tenA, cohA, DR,
-                     FSX, FSY, FSZ, MBX, MBY, MBZ, MT, dt, adv, g.tan_fa, g.implicit};
-  if (g.implicit) g.own.assign(15 * (size_t)nlocal, 0.0);
+                     FSX, FSY, FSZ, MBX, MBY, MBZ, MT, dt, adv, g.tan_fa, form};
+  if (form) {
+    g.own.assign(15 * (size_t)nlocal, 0.0);
+    g.fac.resize(15 * (size_t)nlocal);
+    g.own_step = step; g.own_nlocal = nlocal; g.own_dt = dt; g.own_valid = true;
+  }
   for (size_t k0 = 0; k0 < nb; k0 += BLOCK) {
     const int m = (int)std::min<size_t>(BLOCK, nb - k0);
     for (int w = 0; w < BLOCK / 64; ++w) s.broken[w] = 0;
@@ -639,11 +683,12 @@ void bond_callback(void *, bigint step, int nlocal, int *, double **x, double **
           std::fprintf(g.breaks, "%ld,%.9g,%d,%d,%s,%.9g,%.9g,%.9g,%.9g,%.9g,%.9g,%.9g\n", (long)step, time, b.t1[k],
                        b.t2[k], sigA / tenA[k] >= tauA / cohA_eff ? "tension" : "shear", c.x, c.y, c.z,
                        sigA / b.A[k], tauA / b.A[k], s.fn[q], fs_mag);
+        if (g.implicit && !form) own_remove(i, j, cs[k], (1.0 / dist) * d, 0.5 * (dist + DR[k]), -0.5 * (dist - DR[k]), dt);
         broken_now.push_back(k);
         for (int c3 = 0; c3 < 4; ++c3) s.fj[q][c3] = s.tj[q][c3] = s.ti[q][c3] = 0.0;  // no force at the break
       }
     }
-    if (g.implicit) own_shear(s, k0, m, cs);
+    if (form) own_shear(s, k0, m, cs);
     int cur = BI[k0];
     Row af = zero_row(), at = zero_row();  // atom i's share, summed over its group of bonds
     for (int q = 0; q < m; ++q) {
@@ -667,7 +712,8 @@ void bond_callback(void *, bigint step, int nlocal, int *, double **x, double **
   for (size_t r = broken_now.size(); r-- > 0;) b.remove(broken_now[r]);  // descending: pending indices stay put
   if (advance) g.bond_steps += (double)nb;
   if (g.local_alpha > 0) local_damping(F, V, T, W, 3 * nlocal, g.local_alpha);
-  if (g.implicit) implicit_shear(F, T, nlocal, dt);
+  if (form) for (int i = 0; i < nlocal; ++i) factor_atom(i, dt);
+  if (g.implicit) implicit_shear(F, T, nlocal);
   else if (g.spin != 1) {
     const double inv = 1.0 / g.spin;
     for (int q = 0; q < 3 * nlocal; ++q) T[q] *= inv;
@@ -734,7 +780,11 @@ void bond_create(LAMMPS *lmp, const std::vector<std::string> &w) {
     else if (key == "duct") g.duct = val;           // ductility (plastic capacity in elastic-limit displacements)
     else if (key == "exact") g.exact = val != 0;    // exact dashpots on the bond's share of the masses
     else if (key == "spin") g.spin = val;           // rotational inertia multiplier
-    else if (key == "implicit") g.implicit = val != 0;  // bond shear dashpots implicit in each atom's velocity
+    else if (key == "implicit") {  // bond shear dashpots implicit in each atom's velocity, formed every val steps
+      if (!(val >= 0 && val == std::floor(val))) die("calib_bond create: implicit takes a whole number of steps");
+      g.implicit = val != 0;
+      g.own_every = std::max(1, (int)val);
+    }
     else die("calib_bond create: unknown keyword " + key);
   }
   if (kn <= 0 || ks <= 0 || ten <= 0 || coh <= 0 || rmul <= 0 || gap < 0 || shell_k <= 0 || shell_s <= 0 ||

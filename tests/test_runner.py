@@ -153,15 +153,16 @@ def test_a_rendered_job_gets_its_engine_when_it_runs_with_the_key_runs_were_stor
 
 
 @pytest.mark.parametrize("values, key", [
-    ({}, "aaa8666eac8c4dc966c267e9f047e3b59045d59ade7d81917356e1a44e7964f0"),
-    ({"seed": 7}, "b9628ccaafb1365d9be6bd61e2891f7c7ef4d02fec01911598b2436c93cf6a11"),
-    ({"pb_duct": 2.0}, "1491df99db732818770ba72a871ccf89044b0166209cc9b4038df86ee32146e4"),
+    ({}, "e965c5038b9ad76f2658dc8e56240340d76a1eb4ba9d8113be07ce4303858edd"),
+    ({"seed": 7}, "ae1b8f2628fb48c70de0e71432c1b2ea7b57b19234deb527334ef03bdd01b331"),
+    ({"pb_duct": 2.0}, "f5dbcece1a7c8cc6a37ad02b13da765948557e5809f88b4c76fc092d5892402c"),
 ])
 def test_stored_runs_keep_their_keys(values, key):
     """Jobs of the tiny campaign (a fixed packing, a fixed engine build) keep the keys their runs were stored under
     whatever calib's modules are called, so a store made by an earlier calib is still found. A new spec key enters
     every job's params.json and spec.toml, so it changes these keys (as a new engine build does): re-pinned when
-    [run].spin_inertia_mul, [blade].approach and the contact and bond shear damping keys were added."""
+    [run].spin_inertia_mul, [blade].approach, the contact and bond shear damping keys and [bond].implicit_every
+    were added."""
     from calib.model import simulate, spec
 
     s = spec.load(REPO / "campaigns" / "tiny.toml").with_values(values)

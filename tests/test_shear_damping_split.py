@@ -85,15 +85,19 @@ def test_tiny_straw_cuts_alike_with_implicit_bond_shear_dashpots_at_their_longer
     """campaigns/tiny.toml (6 mm, packing 1): today's explicit dashpots against implicit bond shear dashpots without
     the facet's shear dashpot, each at its automatic dt (0.8 x 141 ns and 0.8 x 234 ns): F_max within 1 %
     (+0.14 % measured; the 10-packing comparison is `make bench-run-implicit`), 1.6 x fewer steps per mm of stroke
-    (this packing severs later with them: 12 % fewer steps in all)."""
+    (this packing severs later with them: 12 % fewer steps in all). The atoms' dashpot matrices formed every 16
+    steps (implicit_every's default) or every step cut alike: F_max within 0.1 % (0.016 % at most on 15 tiny runs,
+    docs/data/bench_run_spin/README.md)."""
     from calib.run import run_jobs
 
     base = load_with_overrides(TINY, None)
-    specs = [base, base.with_values({"pb_dashpot": "implicit", "facet_shear_damping": 0.0})]
+    imp = base.with_values({"pb_dashpot": "implicit", "facet_shear_damping": 0.0})
+    specs = [base, imp, imp.with_values({"implicit_every": 1})]
     report = run_jobs([simulate.build_job(s) for s in specs], tmp_path / "store", n_jobs=2, quiet=True)
     assert (report.rows["status"] != "failed").all(), report.rows
-    today, implicit = report.summaries
+    today, implicit, every_step = report.summaries
     assert implicit["f_max_N"] == pytest.approx(today["f_max_N"], rel=0.01)
+    assert implicit["f_max_N"] == pytest.approx(every_step["f_max_N"], rel=0.001)
     assert implicit["dt_s"] == pytest.approx(0.8 * 234e-9, rel=0.01) and today["dt_s"] == pytest.approx(
         0.8 * 141e-9, rel=0.01)
     assert implicit["steps_full_stroke"] < 0.65 * today["steps_full_stroke"]

@@ -88,6 +88,9 @@ SCHEMA: dict[str, dict[str, Field]] = {
                             "bond by bond: stable for any damping ratio; docs/physics.md) or implicit (the shear "
                             "dashpots taken at each atom's new velocity: F' = M (M + dt C)^-1 F per atom, the same "
                             "steady force c v; they then do not bound dt)"),
+        "implicit_every": Field(16, "int+", "with pb_dashpot = implicit: the steps between formings of each atom's "
+                                "shear-dashpot matrix C and its solve's factors (1 = every step; a bond that breaks "
+                                "leaves C at once); C then lags the bonds' turning by that many steps"),
         "pb_duct": Field(0.0, "nonneg", "bond ductility (0 = brittle): a bond at its strength yields and carries it "
                          "(perfectly plastic) until its plastic displacement reaches pb_duct x its elastic limit "
                          "(pb_ten/pb_kn in tension, pb_coh/pb_ks in shear), then breaks; fracture work x (1 + 2 "
