@@ -4,6 +4,7 @@
     python bench/bench_engine.py --steps 5000 --spec campaigns/zheng2021.toml
     python bench/bench_engine.py --into-mm 3      # measure while the blade is 3 mm into the straw
     python bench/bench_engine.py --full-stroke    # the whole cut: every step of the real run, no early stop
+    python bench/bench_engine.py --split --repeat 3   # the step's cost per part: the same run without each part
 
 The job is the real cutting job (calib.model.simulate.build_job: packing, blade, supports, cut.in); only the deck's
 `calib_run ...` line is replaced by a plain `run N` (after an unmeasured `run` that brings the blade `--into-mm` into
@@ -11,12 +12,21 @@ the straw, then `calib_bond timer reset`), so that LIGGGHTS prints its timing br
 Loop time; LIGGGHTS 3.8 has no Modify line, fixes and so the bond callback are in "Other"). The driver's last line `CALIB_BOND_TIME seconds S bond_steps B` gives the wall time spent in the bond
 callback and the number of bond updates. Everything in the table comes from that one run. The first call packs the
 straw (about 90 s for the paper's straw), later calls reuse the cached packing.
+
+LIGGGHTS' timer puts every fix in "Other". --split runs the same window again without one part of the deck each
+(DROPS: the six box walls, the mesh walls' contacts `fix walls`, the output `fix favg` and thermo), round-robin
+--repeat times so that the machine's load falls on every variant alike, and prints the median change of the loop
+time per step when each part is removed. That change holds the part's own cost and also the change of the run
+without it (without the mesh walls' contacts the straw springs back from the blade; without a fix LIGGGHTS may
+schedule differently), so for a part whose cost is small it bounds that cost rather than measures it. LIGGGHTS' pair
+and neighbour times and the bond kernel's come from their own timers in the full runs.
 """
 from __future__ import annotations
 
 import argparse
 import json
 import re
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -58,6 +68,20 @@ def plain_run_deck(cut: str, steps: int, skip: int = 0) -> str:
     return "\n".join(lines) + "\n"
 
 
+# --split: what each variant leaves out (cut.in lines whose first two words match)
+DROPS: dict[str, tuple[tuple[str, ...], ...]] = {
+    "box walls": tuple(("fix", f"{side}{ax}") for side in ("wlo", "whi") for ax in "xyz"),
+    "mesh walls": (("fix", "walls"),),
+    "output": (("fix", "favg"), ("thermo",)),
+}
+
+
+def drop_lines(cut: str, drops: tuple[tuple[str, ...], ...]) -> str:
+    """cut.in without the lines that start with any of `drops` (word tuples)."""
+    keep = [ln for ln in cut.splitlines() if not any(tuple(ln.split()[:len(d)]) == d for d in drops)]
+    return "\n".join(keep) + "\n"
+
+
 def parse_log(log: str) -> dict[str, float]:
     """Numbers of one run from the engine's stdout; raises SystemExit naming what is missing."""
     pats = {
@@ -89,9 +113,10 @@ def parse_log(log: str) -> dict[str, float]:
     return out
 
 
-def measure(spec: specmod.RunSpec, steps: int | None, keep: Path | None = None, into_mm: float | None = None
-            ) -> dict[str, float]:
-    """One engine run of `steps` plain steps (None: the job's full stroke) after an optional unmeasured approach."""
+def measure(spec: specmod.RunSpec, steps: int | None, keep: Path | None = None, into_mm: float | None = None,
+            drops: tuple[tuple[str, ...], ...] = ()) -> dict[str, float]:
+    """One engine run of `steps` plain steps (None: the job's full stroke) after an optional unmeasured approach,
+    without the deck lines `drops`."""
     t0 = time.perf_counter()
     [job] = with_engine([build_job(spec)])
     prep_s = time.perf_counter() - t0
@@ -106,7 +131,7 @@ def measure(spec: specmod.RunSpec, steps: int | None, keep: Path | None = None, 
         work = keep or Path(tmp)
         work.mkdir(parents=True, exist_ok=True)
         for name, text in job.files.items():
-            (work / name).write_text(plain_run_deck(text, steps, skip) if name == "cut.in" else text)
+            (work / name).write_text(drop_lines(plain_run_deck(text, steps, skip), drops) if name == "cut.in" else text)
         t1 = time.perf_counter()
         with open(work / "log.txt", "w") as log:
             code = engine.run(job.argv, cwd=work, stdout=log, stderr=subprocess.STDOUT)
@@ -154,6 +179,23 @@ def table(r: dict[str, float]) -> str:
     return "\n".join(f"{k:<{w}}  {v}" for k, v in rows)
 
 
+def split(spec: specmod.RunSpec, steps: int, into_mm: float | None, repeat: int) -> list[tuple[str, float, float]]:
+    """(part, its median cost per step in us, its share of the full step) for LIGGGHTS' pair and neighbour lists and
+    the bond kernel (their own timers) and for each part of DROPS (full minus without it), round-robin runs."""
+    runs: dict[str, list[dict[str, float]]] = {name: [] for name in ("full", *DROPS)}
+    for _ in range(repeat):
+        for name in runs:
+            runs[name].append(measure(spec, steps, None, into_mm, DROPS.get(name, ())))
+    per_step = {name: statistics.median(r["loop_s"] / r["steps"] for r in rs) for name, rs in runs.items()}
+    full = runs["full"]
+    parts = [(label, statistics.median(r[key] / r["steps"] for r in full)) for label, key in
+             (("LIGGGHTS pair", "pair_s"), ("neighbour lists", "neigh_s"), ("bond kernel", "bond_s"))]
+    parts += [(name, per_step["full"] - per_step[name]) for name in DROPS]
+    parts.append(("the rest (nve/sphere, gravity, callbacks)", per_step["full"] - sum(c for _, c in parts)))
+    parts.append(("whole step", per_step["full"]))
+    return [(label, 1e6 * c, c / per_step["full"]) for label, c in parts]
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--steps", type=int, default=2000, help="timesteps of the plain run (default 2000)")
@@ -166,7 +208,12 @@ def main(argv: list[str] | None = None) -> int:
                     help="measure every step of the real run's stroke (overrides --steps)")
     ap.add_argument("--into-mm", type=float, default=None,
                     help="first bring the blade this far into the straw (unmeasured), then measure")
+    ap.add_argument("--split", action="store_true",
+                    help="the step's cost per part: runs without each of the box walls, mesh walls and output")
+    ap.add_argument("--repeat", type=int, default=3, help="with --split: round-robin rounds (default 3)")
     args = ap.parse_args(argv)
+    if args.repeat < 1:
+        ap.error("--repeat must be >= 1")
     if args.steps <= 0:
         ap.error("--steps must be > 0")
     if args.into_mm is not None and args.into_mm < 0:
@@ -176,6 +223,11 @@ def main(argv: list[str] | None = None) -> int:
         spec = spec.with_values(specmod.parse_set(args.sets))
         where += " with " + ", ".join(args.sets)
     print(f"spec: {where}", flush=True)
+    if args.split:
+        print(f"per step, median of {args.repeat} round-robin rounds of {args.steps} steps each:")
+        for label, us, share in split(spec, args.steps, args.into_mm, args.repeat):
+            print(f"  {label:<42} {us:8.1f} us  {100 * share:5.1f} %")
+        return 0
     r = measure(spec, None if args.full_stroke else args.steps, args.keep, args.into_mm)
     print(f"(job built in {r['prep_s']:.1f} s, engine wall {r['wall_s']:.1f} s; "
           f"bond updates {r['bond_steps']:.0f})")
