@@ -20,8 +20,9 @@ and its half-speed check: per diameter and setting the mean F_max, its paired re
 t interval), the median paired difference and the packings that agree within 1 % (one packing that cuts along
 another path moves the mean, not the median), the mean broken-bond count and its difference from today, the median steps and wall per run and their
 ratios today / setting, and the mean share of a run's steps before the blade's first contact and after the straw
-is first severed (from each run's series.csv), and the runs whose cut stayed incomplete (`uncut`: their F_max is the
-squeeze at full stroke, not a cut); the last line is `speedup <ratio> at F_max error <pct>` for the last variant, the smallest
+is first severed (from each run's series.csv), the runs whose cut stayed incomplete (`uncut`: their F_max is the
+squeeze at full stroke, not a cut) and the complete cuts whose F_max comes after the straw was first severed (`late`:
+the blade pressing a fragment onto the anvil or a support, not the cut's peak); the last line is `speedup <ratio> at F_max error <pct>` for the last variant, the smallest
 wall ratio and the largest |mean F_max difference| over the diameters. --out DIR writes the runs (bench_run.csv) and
 the table (bench_run.json).
 """
@@ -43,7 +44,7 @@ from calib.io import write_csv_atomic, write_json  # noqa: E402
 from calib.model import simulate, spec  # noqa: E402
 from calib.run import run_jobs  # noqa: E402
 from calib.run.execution import default_store  # noqa: E402
-from calib.stages.run import load_with_overrides  # noqa: E402
+from calib.stages.run import load_with_overrides, peak_after_sever  # noqa: E402
 
 
 def cases(s: spec.RunSpec, new: dict, seeds: list[int], diameters: list[float]) -> list[tuple[str, float, int, dict]]:
@@ -93,6 +94,11 @@ def parse_variant(text: str) -> tuple[str, dict]:
     return name, spec.parse_set(body.split(","))
 
 
+def late_peak(summary: dict | None) -> bool | None:
+    """calib.stages.run.peak_after_sever of a run's summary; None for a run without one (failed)."""
+    return None if not summary else peak_after_sever(summary)
+
+
 def compare(runs: pd.DataFrame, names: list[str]) -> list[dict]:
     """Per diameter and setting: F_max mean and paired difference from today, bonds broken, steps, wall."""
     rows = []
@@ -113,6 +119,8 @@ def compare(runs: pd.DataFrame, names: list[str]) -> list[dict]:
                          "paired_median_pct": float(100 * np.median(rel)) if len(rel) else float("nan"),
                          "within_1pct": int(np.sum(np.abs(rel) <= 0.01)),
                          "incomplete": int((grp.loc[grp["setting"] == k, "cut_complete"] == False).sum()),  # noqa: E712
+                         "late": int(grp.loc[grp["setting"] == k].get("peak_after_sever", pd.Series(dtype=bool))
+                                     .fillna(False).astype(bool).sum()),
                          "bonds_broken_mean": float(bonds),
                          "bonds_diff_pct": float(100 * (bonds / wide["bonds_broken"]["today"].mean() - 1)),
                          "steps_median": float(med.loc[k, "steps"]), "wall_median_s": float(med.loc[k, "wall_s"]),
@@ -126,7 +134,7 @@ def compare(runs: pd.DataFrame, names: list[str]) -> list[dict]:
 def print_compare(rows: list[dict]) -> None:
     print(f"\n{'d mm':>5} {'setting':<10} {'n':>2} {'F_max N':>8} {'diff %':>7} {'paired % (95 % CI)':>26} "
           f"{'med %':>6} {'<=1%':>4} {'bonds':>7} {'diff %':>7} {'steps':>8} {'wall s':>7} {'steps x':>8} "
-          f"{'wall x':>7} {'pre %':>6} {'post %':>6} {'uncut':>5}")
+          f"{'wall x':>7} {'pre %':>6} {'post %':>6} {'uncut':>5} {'late':>4}")
     for r in rows:
         ci = "" if r["setting"] == "today" else \
             f"{r['paired_pct']:+.2f} ({r['ci_lo_pct']:+.2f} .. {r['ci_hi_pct']:+.2f})"
@@ -134,7 +142,8 @@ def print_compare(rows: list[dict]) -> None:
               f"{r['f_max_diff_pct']:>+7.2f} {ci:>26} {r['paired_median_pct']:>+6.2f} {r['within_1pct']:>4d} "
               f"{r['bonds_broken_mean']:>7.1f} {r['bonds_diff_pct']:>+7.2f} "
               f"{r['steps_median']:>8.0f} {r['wall_median_s']:>7.1f} {r['step_ratio']:>8.2f} {r['wall_ratio']:>7.2f} "
-              f"{100 * r['share_before_contact']:>6.1f} {100 * r['share_after_sever']:>6.1f} {r['incomplete']:>5d}")
+              f"{100 * r['share_before_contact']:>6.1f} {100 * r['share_after_sever']:>6.1f} {r['incomplete']:>5d} "
+              f"{r['late']:>4d}")
 
 
 def paired(wide: pd.DataFrame, a: str, b: str) -> str:
@@ -175,7 +184,7 @@ def main(argv: list[str] | None = None) -> int:
     runs = pd.DataFrame([{"setting": k, "diameter_mm": d, "seed": seed, "f_max_N": summ and summ["f_max_N"],
                           "bonds_broken": summ and summ["bonds_broken"], "dt_s": summ and summ["dt_s"],
                           "steps": summ and summ["steps"], "wall_s": summ and summ["wall_s"], "reason": reason,
-                          "cut_complete": summ and bool(summ["cut_complete"]),
+                          "cut_complete": summ and bool(summ["cut_complete"]), "peak_after_sever": late_peak(summ),
                           **dict(zip(("steps_before_contact", "steps_after_sever"), step_shares(run_dir)))}
                          for (k, d, seed, _), summ, reason, run_dir in zip(todo, rep.summaries, rep.rows["reason"],
                                                                            rep.rows["run_dir"])])

@@ -17,7 +17,8 @@ def runs() -> pd.DataFrame:
         for seed, (fm, ok) in enumerate(zip(f, complete), start=1):
             rows.append({"setting": setting, "diameter_mm": 6.0, "seed": seed, "f_max_N": fm, "bonds_broken": 10 * seed,
                          "steps": steps + seed, "wall_s": steps / 10, "cut_complete": ok,
-                         "steps_before_contact": 10.0, "steps_after_sever": 0.0})
+                         "steps_before_contact": 10.0, "steps_after_sever": 0.0,
+                         "peak_after_sever": None if not ok else (setting == "new" and seed == 4)})
     return pd.DataFrame(rows)
 
 
@@ -31,5 +32,15 @@ def test_compare_pairs_each_packing_with_today():
     assert (new["ci_lo_pct"], new["ci_hi_pct"]) == pytest.approx((100 * (mean - half), 100 * (mean + half)))
     assert new["paired_median_pct"] == pytest.approx(0.5 * (0.5 + 0.5))
     assert new["within_1pct"] == 2 and new["incomplete"] == 1 and rows["today"]["incomplete"] == 0
+    assert new["late"] == 1 and rows["today"]["late"] == 0
     assert new["step_ratio"] == pytest.approx(102.5 / 27.5)
     assert new["f_max_diff_pct"] == pytest.approx(100 * (10.225 / 10.0 - 1))
+
+
+def test_a_late_peak_is_one_after_the_straw_was_first_severed():
+    from bench.bench_run import late_peak
+
+    cut = {"cut_complete": True, "severed_at_mm": 7.96, "displacement_at_f_max_mm": 8.45}
+    assert late_peak(cut) is True
+    assert late_peak({**cut, "displacement_at_f_max_mm": 6.2}) is False
+    assert late_peak({**cut, "cut_complete": False}) is False and late_peak(None) is None

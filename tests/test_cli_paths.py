@@ -232,3 +232,16 @@ def test_bench_scripts_give_one_line_for_a_user_error(capsys):
     res = subprocess.run([sys.executable, str(ROOT / "bench" / "bench_run.py"), "--spec", str(ROOT / "nope.toml")],
                          capture_output=True, text=True)
     assert res.returncode == 2 and "nope.toml" in res.stderr and "Traceback" not in res.stderr
+
+
+def test_the_run_line_says_when_f_max_comes_after_the_straw_was_severed():
+    """A complete cut whose peak comes after the straw was first severed is the blade pressing a fragment: the one
+    line `calib run` prints says so; a peak before it, or an incomplete cut, prints as before."""
+    from calib.stages.run import summary_line
+
+    s = {"f_max_N": 9.09, "displacement_at_f_max_mm": 8.45, "cut_complete": True, "severed_at_mm": 7.96,
+         "bonds_broken": 1409, "bonds_total": 3640, "particles": 977, "solid_fraction": 0.636, "dt_s": 3.56e-7,
+         "steps": 51221}
+    assert "F_max = 9.09 N at 8.45 mm (AFTER the straw was severed at 7.96 mm: a fragment pressed" in summary_line(s)
+    assert "AFTER" not in summary_line({**s, "displacement_at_f_max_mm": 2.1})
+    assert "AFTER" not in summary_line({**s, "cut_complete": False, "severed_at_mm": None})

@@ -100,8 +100,18 @@ def load_with_overrides(path: Path, sets: list[str] | None) -> specmod.RunSpec:
     return s.with_values(specmod.parse_set(sets), where="--set: ") if sets else s
 
 
+def peak_after_sever(summary: Mapping[str, Any]) -> bool:
+    """Whether a complete cut's F_max comes after the straw was first severed: the blade pressing a fragment onto
+    the anvil or a support, not the cut's peak."""
+    sev = summary.get("severed_at_mm")
+    return bool(summary.get("cut_complete")) and sev is not None and summary["displacement_at_f_max_mm"] > sev
+
+
 def summary_line(summary: Mapping[str, Any]) -> str:
-    return (f"F_max = {summary['f_max_N']:.4g} N at {summary['displacement_at_f_max_mm']:.3g} mm; cut "
+    """One line per run; it says so when F_max comes after the straw was first severed (`peak_after_sever`)."""
+    late = (f" (AFTER the straw was severed at {summary['severed_at_mm']:.3g} mm: a fragment pressed, not the cut's "
+            "peak)" if peak_after_sever(summary) else "")
+    return (f"F_max = {summary['f_max_N']:.4g} N at {summary['displacement_at_f_max_mm']:.3g} mm{late}; cut "
             f"{'complete' if summary['cut_complete'] else 'INCOMPLETE'}; bonds {summary['bonds_broken']}/"
             f"{summary['bonds_total']} broken; {summary['particles']} particles (solid fraction "
             f"{summary['solid_fraction']:.3f}); dt {summary['dt_s']:.3g} s, {summary['steps']} steps")
