@@ -3,7 +3,7 @@ VENV := .venv/bin
 CALIB := $(VENV)/calib
 OUT ?= out
 
-.PHONY: setup engine example test check test-fast test-all bench bench-engine bench-runner bench-calibrate bench-paper bench-pack bench-run bench-run-tiny bench-run-spin bench-run-beta bench-run-dashpots bench-run-implicit bench-loop bench-convergence bench-diameter workflow paper-ci paper paper-loop paper-tables section-check quasi-static clean report-check
+.PHONY: setup engine example test check test-fast test-all bench bench-engine bench-runner bench-calibrate bench-paper bench-pack bench-run bench-run-tiny bench-run-spin bench-run-beta bench-run-dashpots bench-run-implicit bench-run-candidate bench-linearised bench-loop bench-convergence bench-diameter workflow paper-ci paper paper-loop paper-tables section-check quasi-static clean report-check
 
 setup:
 	@bash scripts/setup.sh
@@ -127,16 +127,44 @@ bench-run-dashpots: setup
 ## Implicit bond shear dashpots (pb_dashpot = "implicit": the same physics, no dt limit of their own) against today:
 ## the tiny straw at 5, 6 and 8 mm, packings 1-10, alone, without the facet's shear dashpot (also at half dt), with
 ## S = 2 and with the contact approach; the paper loop's model at 13, 15 and 17 mm, packings 1-5, alone, with S = 2 and
-## with the contact approach (docs/data/bench_run_spin/README.md "Implicit bond shear dashpots"; about 1.5 h on 2 cores).
-IMP_TINY ?= --variant "imp:pb_dashpot=implicit" --variant "impf0:pb_dashpot=implicit,facet_shear_damping=0" \
-	--variant "impf0_dt04:pb_dashpot=implicit,facet_shear_damping=0,dt_safety=0.4" \
-	--variant "impf0s2:pb_dashpot=implicit,facet_shear_damping=0,spin_inertia_mul=2" \
-	--variant "impf0s2c005:pb_dashpot=implicit,facet_shear_damping=0,spin_inertia_mul=2,approach=contact,clearance_mm=0.05"
-IMP_PAPER ?= --variant "imp:pb_dashpot=implicit" --variant "imps2:pb_dashpot=implicit,spin_inertia_mul=2" \
-	--variant "impc005:pb_dashpot=implicit,approach=contact,clearance_mm=0.05"
+## with the contact approach (docs/data/bench_run_spin/README.md "Implicit bond shear dashpots"; about 1.5 h on 2 cores),
+## each atom's dashpot matrix formed every step (implicit_every = 1).
+IMP_TINY ?= --variant "imp:pb_dashpot=implicit,implicit_every=1" \
+	--variant "impf0:pb_dashpot=implicit,implicit_every=1,facet_shear_damping=0" \
+	--variant "impf0_dt04:pb_dashpot=implicit,implicit_every=1,facet_shear_damping=0,dt_safety=0.4" \
+	--variant "impf0s2:pb_dashpot=implicit,implicit_every=1,facet_shear_damping=0,spin_inertia_mul=2" \
+	--variant "impf0s2c005:pb_dashpot=implicit,implicit_every=1,facet_shear_damping=0,spin_inertia_mul=2,approach=contact,clearance_mm=0.05"
+IMP_PAPER ?= --variant "imp:pb_dashpot=implicit,implicit_every=1" \
+	--variant "imps2:pb_dashpot=implicit,implicit_every=1,spin_inertia_mul=2" \
+	--variant "impc005:pb_dashpot=implicit,implicit_every=1,approach=contact,clearance_mm=0.05"
 bench-run-implicit: setup
 	$(RUN_TINY) --seeds 1,2,3,4,5,6,7,8,9,10 $(IMP_TINY) --out $(OUT)/bench-run-implicit/tiny
 	$(RUN_PAPER) $(IMP_PAPER) --out $(OUT)/bench-run-implicit/paper
+
+## The atoms' implicit dashpot matrices formed every 16 steps (implicit_every's default) against every step, and the
+## candidate scheme (implicit bond shear dashpots, half the contact shear dashpot, no facet shear dashpot, the contact
+## approach) against today: the tiny straw at 5, 6 and 8 mm, packings 1-5 and 1-10; the paper loop's model (S = 1) at
+## 13, 15 and 17 mm, packings 1-5 (docs/data/bench_run_spin/README.md "Cheaper implicit steps"; about 1 h on 2 cores).
+EVERY_TINY ?= --variant "imp:pb_dashpot=implicit,implicit_every=1" --variant "imp16:pb_dashpot=implicit" \
+	--variant "imp64:pb_dashpot=implicit,implicit_every=64"
+CAND_TINY ?= --variant "impf0cs05:pb_dashpot=implicit,facet_shear_damping=0,contact_shear_damping=0.5" \
+	--variant "impf0cs05c005:pb_dashpot=implicit,facet_shear_damping=0,contact_shear_damping=0.5,approach=contact,clearance_mm=0.05"
+CAND_PAPER ?= --variant "impc005:pb_dashpot=implicit,approach=contact,clearance_mm=0.05" \
+	--variant "impcs05c005:pb_dashpot=implicit,contact_shear_damping=0.5,approach=contact,clearance_mm=0.05"
+bench-run-candidate: setup
+	$(RUN_TINY) $(EVERY_TINY) --out $(OUT)/bench-run-candidate/tiny_every
+	$(RUN_TINY) --seeds 1,2,3,4,5,6,7,8,9,10 $(CAND_TINY) --out $(OUT)/bench-run-candidate/tiny
+	$(RUN_PAPER) $(CAND_PAPER) --out $(OUT)/bench-run-candidate/paper
+
+## The whole straw's stable dt on 5 snapshots of one cut, linearised, against calib's rule, explicit and implicit
+## (docs/data/linearised_cut/README.md; about 5 min).
+LIN = $(VENV)/python bench/linearised_cut.py --snapshots 5
+bench-linearised: setup
+	$(LIN) --spec campaigns/tiny.toml --out $(OUT)/bench-linearised/tiny_explicit
+	$(LIN) --spec campaigns/tiny.toml --set pb_dashpot=implicit --out $(OUT)/bench-linearised/tiny_implicit
+	$(LIN) --spec campaigns/tiny.toml --set pb_dashpot=implicit --set facet_shear_damping=0 \
+		--set contact_shear_damping=0.5 --out $(OUT)/bench-linearised/tiny_implicit_cheap
+	$(LIN) --spec campaigns/loop_paper.toml --set spin_inertia_mul=1 --out $(OUT)/bench-linearised/loop_paper_s1
 
 ## The loop's cost: calib loop on a lab-like tiny data set it makes (4 moisture levels x 8 specimens, a planted
 ## moisture effect), today's scheme against LOOP_VARIANTS, each from an empty run store (docs/data/bench_loop).
