@@ -62,6 +62,11 @@
 // C and its solve's factors are formed every K steps (K = 1: every step), on every setup call and after the atoms are
 // renumbered; a bond that breaks leaves them at once.  In between C lags the bonds' turning (by K steps at most),
 // and a step costs one 6 x 6 product per atom instead of the sums over the bonds and the solve.
+// Jacobi sweeps, `sweeps J` (with implicit; 0 = off): the atom's own block D = M + dt C_ii alone adds dt C_ii to its
+// inertia in every motion, a rigid one too (C is zero there).  Each sweep z <- D^-1 (F - dt C_off z) over the
+// neighbours' part C_off (the bonds' normals and contact offsets as C was formed) takes z towards the coupled
+// solve (M + dt C) z = F, F' = M z, under which a uniform force is a uniform acceleration; on a smooth motion the
+// error falls by r = dt c/(m + dt c) per sweep.  A sweep costs one pass over the bonds and one 6 x 6 product per atom.
 // Serial only (boundary f f f, one process): forces on ghost atoms are not reverse-communicated by fix external.
 
 #include "lammps.h"
@@ -136,23 +141,25 @@ struct Bonds {
   std::vector<double> mt;             // twisting moment on atom 2 about n
   std::vector<double> ep;             // ductile bonds: accumulated plastic excess, in units of the strength
   std::vector<char> cross;            // crosses the cut plane
+  std::vector<float> onx, ony, onz, oai, oaj;  // implicit sweeps: normal and contact offsets when C was formed
   size_t size() const { return t1.size(); }
   void remove(size_t k) {             // swap-remove bond k
     const size_t e = size() - 1;
-    auto mv = [&](auto &v) { v[k] = v[e]; v.pop_back(); };
+    auto mv = [&](auto &v) { if (v.empty()) return; v[k] = v[e]; v.pop_back(); };
     mv(t1); mv(t2); mv(i); mv(j); mv(d0); mv(A); mv(knA); mv(ksA); mv(rb2); mv(rbm);
     mv(cn); mv(cs); mv(tenA); mv(cohA); mv(dr); mv(mt); mv(ep); mv(cross);
-    mv(fsx); mv(fsy); mv(fsz); mv(mbx); mv(mby); mv(mbz);
+    mv(fsx); mv(fsy); mv(fsz); mv(mbx); mv(mby); mv(mbz); mv(onx); mv(ony); mv(onz); mv(oai); mv(oaj);
   }
   void permute(const std::vector<unsigned> &p) {  // bond k becomes old bond p[k]
     auto ap = [&](auto &v) {
+      if (v.empty()) return;
       auto t = v;
       for (size_t k = 0; k < p.size(); ++k) t[k] = v[p[k]];
       v.swap(t);
     };
     ap(t1); ap(t2); ap(i); ap(j); ap(d0); ap(A); ap(knA); ap(ksA); ap(rb2); ap(rbm);
     ap(cn); ap(cs); ap(tenA); ap(cohA); ap(dr); ap(mt); ap(ep); ap(cross);
-    ap(fsx); ap(fsy); ap(fsz); ap(mbx); ap(mby); ap(mbz);
+    ap(fsx); ap(fsy); ap(fsz); ap(mbx); ap(mby); ap(mbz); ap(onx); ap(ony); ap(onz); ap(oai); ap(oaj);
   }
 };
 
@@ -183,6 +190,8 @@ struct Model {
   int own_nlocal = -1;
   double own_dt = 0;
   bool own_valid = false;  // false once the atoms are renumbered (refresh_indices)
+  int sweeps = 0;          // implicit: Jacobi sweeps over the neighbours' part of C (0 = each atom's own part only)
+  std::vector<double> z, z2, y;  // implicit sweeps: per atom (v, w) iterates and right-hand side (6 each)
   double seconds = 0;     // wall time inside the bond callback
   double bond_steps = 0;  // number of bond updates done
 };
@@ -492,6 +501,10 @@ void own_shear(const Scratch &s, size_t k0, int m, const float *__restrict cs) {
                           c * (1 - nz * nz)};
     if (BI[k] != cur) { flush(); cur = BI[k]; }
     const double ai = s.ai[q], aj = s.aj[q], ii = ai * ai, jj = aj * aj;
+    if (g.sweeps) {
+      g.b.onx[k] = (float)nx; g.b.ony[k] = (float)ny; g.b.onz[k] = (float)nz;
+      g.b.oai[k] = (float)ai; g.b.oaj[k] = (float)aj;
+    }
     double *__restrict oj = acc + 15 * (size_t)BJ[k];
     for (int p = 0; p < 6; ++p) {
       sum_i[p] += pt[p]; sum_i[9 + p] += ii * pt[p];
@@ -541,25 +554,57 @@ void own_remove(int i, int j, double cs, Vec n, double ai, double aj, double dt)
   }
 }
 
-// F' = M (M + dt C)^-1 F for every atom with bonds (see the header), from the factors; torques come out divided by
-// S as with `spin S` alone (nve/sphere then turns the atom as if its inertia were S I).
-void implicit_shear(double *__restrict F, double *__restrict T, int nlocal) {
+// z = D^-1 (f, t) for atom i, D = M + dt C_ii its own block, from its factors (no bonds: M^-1 with S I).
+inline void own_solve(int i, const double *f, const double *t, double *z) {
+  const double *fc = g.fac.data() + 15 * (size_t)i;
+  const double m = g.lmp->atom->rmass[i], r = g.lmp->atom->radius[i], is = g.spin * 0.4 * m * r * r;
+  if (std::isnan(fc[0])) {
+    for (int p = 0; p < 3; ++p) { z[p] = f[p] / m; z[3 + p] = t[p] / is; }
+    return;
+  }
+  const Sym3 Ai{fc[0], fc[1], fc[2], fc[3], fc[4], fc[5]}, Si{fc[9], fc[10], fc[11], fc[12], fc[13], fc[14]};
+  const Vec bb{fc[6], fc[7], fc[8]}, fv = load(f);
+  const Vec zr = Si * (load(t) - cross(bb, Ai * fv));
+  const Vec zt = Ai * (fv + cross(bb, zr));
+  z[0] = zt.x; z[1] = zt.y; z[2] = zt.z; z[3] = zr.x; z[4] = zr.y; z[5] = zr.z;
+}
+
+// One Jacobi sweep on (M + dt C) z = F (`sweeps J`): y = F - dt C_off z over the bonds, C_off the neighbours' part
+// of C at the geometry it was formed with (bond k couples i and j by -P_i^T K P_j, K = cs Pt, P = [I, -a [n]x]), then
+// z2 = D^-1 y atom by atom.
+void jacobi_sweep(const double *__restrict F, const double *__restrict T, int nlocal, double dt) {
+  const Bonds &b = g.b;
+  double *__restrict y = g.y.data();
+  const double *__restrict z = g.z.data();
+  for (int i = 0; i < nlocal; ++i)
+    for (int p = 0; p < 3; ++p) { y[6 * i + p] = F[3 * i + p]; y[6 * i + 3 + p] = T[3 * i + p]; }
+  for (size_t k = 0; k < b.size(); ++k) {
+    const int i = b.i[k], j = b.j[k];
+    const Vec n{b.onx[k], b.ony[k], b.onz[k]};
+    const double ai = b.oai[k], aj = b.oaj[k], c = dt * b.cs[k];
+    // contact-point velocities of the iterates: P z = z_v + a z_w x n; their shear parts times dt cs
+    const Vec pi = load(z + 6 * i) + ai * cross(load(z + 6 * i + 3), n);
+    const Vec pj = load(z + 6 * j) + aj * cross(load(z + 6 * j + 3), n);
+    const Vec ki = c * (pi - dot(pi, n) * n), kj = c * (pj - dot(pj, n) * n);
+    add(y + 6 * i, kj); add(y + 6 * i + 3, ai * cross(n, kj));
+    add(y + 6 * j, ki); add(y + 6 * j + 3, aj * cross(n, ki));
+  }
+  for (int i = 0; i < nlocal; ++i) own_solve(i, y + 6 * i, y + 6 * i + 3, g.z2.data() + 6 * (size_t)i);
+  g.z.swap(g.z2);
+}
+
+// F' = M (M + dt C)^-1 F for every atom (see the header): z = D^-1 F from each atom's own block, then `sweeps` Jacobi
+// sweeps over its neighbours' part; torques come out divided by S as with `spin S` alone (nve/sphere then turns the
+// atom as if its inertia were S I).
+void implicit_shear(double *__restrict F, double *__restrict T, int nlocal, double dt) {
   Atom *atom = g.lmp->atom;
-  const double inv_s = 1.0 / g.spin;
+  g.z.resize(6 * (size_t)nlocal);
+  for (int i = 0; i < nlocal; ++i) own_solve(i, F + 3 * i, T + 3 * i, g.z.data() + 6 * (size_t)i);
+  if (g.sweeps) { g.z2.resize(g.z.size()); g.y.resize(g.z.size()); }
+  for (int sweep = 0; sweep < g.sweeps; ++sweep) jacobi_sweep(F, T, nlocal, dt);
   for (int i = 0; i < nlocal; ++i) {
-    const double *fc = g.fac.data() + 15 * (size_t)i;
-    double *f = F + 3 * i, *t = T + 3 * i;
-    if (std::isnan(fc[0])) {  // no bonds: M^-1 F as with `spin S` alone
-      for (int p = 0; p < 3; ++p) t[p] *= inv_s;
-      continue;
-    }
-    const double m = atom->rmass[i], r = atom->radius[i], inert = 0.4 * m * r * r;
-    const Sym3 Ai{fc[0], fc[1], fc[2], fc[3], fc[4], fc[5]}, Si{fc[9], fc[10], fc[11], fc[12], fc[13], fc[14]};
-    const Vec bb{fc[6], fc[7], fc[8]}, fv = load(f);
-    const Vec zr = Si * (load(t) - cross(bb, Ai * fv));
-    const Vec zt = Ai * (fv + cross(bb, zr));
-    f[0] = m * zt.x; f[1] = m * zt.y; f[2] = m * zt.z;
-    t[0] = inert * zr.x; t[1] = inert * zr.y; t[2] = inert * zr.z;
+    const double m = atom->rmass[i], r = atom->radius[i], inert = 0.4 * m * r * r, *z = g.z.data() + 6 * (size_t)i;
+    for (int p = 0; p < 3; ++p) { F[3 * i + p] = m * z[p]; T[3 * i + p] = inert * z[3 + p]; }
   }
 }
 
@@ -713,7 +758,7 @@ void bond_callback(void *, bigint step, int nlocal, int *, double **x, double **
   if (advance) g.bond_steps += (double)nb;
   if (g.local_alpha > 0) local_damping(F, V, T, W, 3 * nlocal, g.local_alpha);
   if (form) for (int i = 0; i < nlocal; ++i) factor_atom(i, dt);
-  if (g.implicit) implicit_shear(F, T, nlocal);
+  if (g.implicit) implicit_shear(F, T, nlocal, dt);
   else if (g.spin != 1) {
     const double inv = 1.0 / g.spin;
     for (int q = 0; q < 3 * nlocal; ++q) T[q] *= inv;
@@ -785,6 +830,10 @@ void bond_create(LAMMPS *lmp, const std::vector<std::string> &w) {
       g.implicit = val != 0;
       g.own_every = std::max(1, (int)val);
     }
+    else if (key == "sweeps") {  // implicit: Jacobi sweeps over the neighbours' part of the shear-dashpot matrix
+      if (!(val >= 0 && val == std::floor(val) && val <= 100)) die("calib_bond create: sweeps takes 0 .. 100");
+      g.sweeps = (int)val;
+    }
     else die("calib_bond create: unknown keyword " + key);
   }
   if (kn <= 0 || ks <= 0 || ten <= 0 || coh <= 0 || rmul <= 0 || gap < 0 || shell_k <= 0 || shell_s <= 0 ||
@@ -793,6 +842,7 @@ void bond_create(LAMMPS *lmp, const std::vector<std::string> &w) {
         "and 0 <= local < 1");
   if (g.implicit && (g.exact || g.local_alpha > 0))
     die("calib_bond create: implicit shear dashpots go with neither exact dashpots nor local damping");
+  if (g.sweeps && !g.implicit) die("calib_bond create: sweeps goes with implicit only");
   g.lmp = lmp;
   Atom *atom = lmp->atom;
   const int nlocal = atom->nlocal;
@@ -842,6 +892,8 @@ void bond_create(LAMMPS *lmp, const std::vector<std::string> &w) {
       B.cross.push_back(!std::isnan(cut_x) && (x[i][0] - cut_x) * (x[j][0] - cut_x) < 0);
     }
   }
+  if (g.sweeps)  // filled whenever C is formed (own_shear)
+    for (auto *v : {&B.onx, &B.ony, &B.onz, &B.oai, &B.oaj}) v->assign(B.size(), 0.0f);
   if (g.exact) {  // c -> (m_b/dt)(1 - exp(-c dt/m_b)), m_b the bond's share of its atoms' relative masses
     const double dt = lmp->update->dt;
     std::vector<int> nb(nlocal, 0);

@@ -36,9 +36,10 @@ PB_K = 2e9  # the tiny straw's pb_kn = pb_ks (Pa/m)
 GAP = 1e-6  # surface gap of the bonded pair: its contact does not act
 
 
-def pair_params(beta_n: float = 0.5, beta_s: float = 1.0, dashpot: str = "explicit", spin: float = 1.0) -> dict:
-    return {**params(pb_kn=PB_K, pb_ks=PB_K, pb_dashpot=dashpot, spin_inertia_mul=spin), "beta_n": beta_n,
-            "beta_s": beta_s}
+def pair_params(beta_n: float = 0.5, beta_s: float = 1.0, dashpot: str = "explicit", spin: float = 1.0,
+                sweeps: int = 0) -> dict:
+    return {**params(pb_kn=PB_K, pb_ks=PB_K, pb_dashpot=dashpot, spin_inertia_mul=spin, implicit_sweeps=sweeps),
+            "beta_n": beta_n, "beta_s": beta_s}
 
 
 def pair_mode(p: dict, mode: str) -> tuple[float, float, physics.DampingMatrix]:
@@ -68,6 +69,7 @@ def kicked_pair(exe: str, tmp: Path, dt: float, mode: str, p: dict, steps: int =
     kick, rel = (f"{v0!r} 0 0", "vx[2]-vx[1]") if mode == "normal" else \
         (f"0 {v0!r} 0", f"vy[2]-vy[1]-{R!r}*(omegaz[1]+omegaz[2])")
     exact = {"exact": " exact 1", "implicit": " implicit 1"}.get(p["pb_dashpot"], "")
+    exact += f" sweeps {p['implicit_sweeps']}" if p["pb_dashpot"] == "implicit" and p["implicit_sweeps"] else ""
     exact += f" spin {p['spin_inertia_mul']!r}" if p["spin_inertia_mul"] != 1 else ""
     deck = PREAMBLE + f"""\
 region box block -0.005 0.005 -0.005 0.005 -0.005 0.005 units box
@@ -209,6 +211,18 @@ def test_kicked_bonded_pair_follows_the_limit(exe, tmp_path, mode, dashpot, beta
     above = kicked_pair(exe, tmp_path / "above", 1.03 * limit, mode, p, steps=4000)
     assert bounded(below), np.abs(below).max()
     assert grew(above), np.abs(above).max()
+
+
+@pytest.mark.engine
+@pytest.mark.parametrize("beta_s,sweeps", [(1.0, 1), (1.0, 2), (4.0, 3)])
+def test_jacobi_sweeps_stay_bounded_at_the_implicit_limit(exe, tmp_path, beta_s, sweeps):
+    """Jacobi sweeps over the neighbours' part of the implicit shear dashpots (implicit_sweeps) keep the pair's
+    shear + spin mode bounded up to the rule's limit (its undamped 2/w): on the pair's opposite motion a sweep's
+    operator has the eigenvalue -r, r = dt c/(m + dt c), and 1 - (-r)^(J+1) <= 1 + r keeps the update's inertia
+    >= M + dt D. The rule is a lower bound for J >= 1 (the J = 2 pair first diverges between 1.1 and 1.2 x it)."""
+    p = pair_params(beta_s=beta_s, dashpot="implicit", sweeps=sweeps)
+    below = kicked_pair(exe, tmp_path, 0.97 * pair_limit(p, "shear + spin"), "shear + spin", p, steps=4000)
+    assert bounded(below), np.abs(below).max()
 
 
 @pytest.mark.engine

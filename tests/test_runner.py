@@ -153,16 +153,16 @@ def test_a_rendered_job_gets_its_engine_when_it_runs_with_the_key_runs_were_stor
 
 
 @pytest.mark.parametrize("values, key", [
-    ({}, "e965c5038b9ad76f2658dc8e56240340d76a1eb4ba9d8113be07ce4303858edd"),
-    ({"seed": 7}, "ae1b8f2628fb48c70de0e71432c1b2ea7b57b19234deb527334ef03bdd01b331"),
-    ({"pb_duct": 2.0}, "f5dbcece1a7c8cc6a37ad02b13da765948557e5809f88b4c76fc092d5892402c"),
+    ({}, "05998e1aede072cf4ac91d2af91f5bf6fd6c4f6557b521b71b2b841d4a356294"),
+    ({"seed": 7}, "73c167cbfa56f2d38fcafc5491f23f6bc93d8b0643931409aa6416b7e4428547"),
+    ({"pb_duct": 2.0}, "7c901cc0e10f1906d48de6c7cf7d0cf4919e9526afa91b9cdc17440202d20ecf"),
 ])
 def test_stored_runs_keep_their_keys(values, key):
     """Jobs of the tiny campaign (a fixed packing, a fixed engine build) keep the keys their runs were stored under
     whatever calib's modules are called, so a store made by an earlier calib is still found. A new spec key enters
     every job's params.json and spec.toml, so it changes these keys (as a new engine build does): re-pinned when
-    [run].spin_inertia_mul, [blade].approach, the contact and bond shear damping keys and [bond].implicit_every
-    were added."""
+    [run].spin_inertia_mul, [blade].approach, the contact and bond shear damping keys, [bond].implicit_every and
+    implicit_sweeps were added."""
     from calib.model import simulate, spec
 
     s = spec.load(REPO / "campaigns" / "tiny.toml").with_values(values)

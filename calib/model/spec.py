@@ -91,6 +91,10 @@ SCHEMA: dict[str, dict[str, Field]] = {
         "implicit_every": Field(16, "int+", "with pb_dashpot = implicit: the steps between formings of each atom's "
                                 "shear-dashpot matrix C and its solve's factors (1 = every step; a bond that breaks "
                                 "leaves C at once); C then lags the bonds' turning by that many steps"),
+        "implicit_sweeps": Field(0, "int0", "with pb_dashpot = implicit: Jacobi sweeps over the neighbours' part of "
+                                 "the shear dashpots (0 = each atom's own part only, which adds dt C to its inertia "
+                                 "in every motion; each sweep takes that added inertia down by a factor r = dt c/"
+                                 "(m + dt c) and costs one pass over the bonds; docs/physics.md)"),
         "pb_duct": Field(0.0, "nonneg", "bond ductility (0 = brittle): a bond at its strength yields and carries it "
                          "(perfectly plastic) until its plastic displacement reaches pb_duct x its elastic limit "
                          "(pb_ten/pb_kn in tension, pb_coh/pb_ks in shear), then breaks; fracture work x (1 + 2 "
