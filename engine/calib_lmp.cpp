@@ -185,13 +185,13 @@ struct Model {
   bool implicit = false;   // bond shear dashpots implicit in each atom's own velocity
   int own_every = 1;       // implicit: the atoms' shear-dashpot matrices are formed every own_every steps
   std::vector<double> own; // implicit: per atom, sum cs Pt (6), sum cs a n (3), sum cs a^2 Pt (6)
-  std::vector<double> fac; // implicit: per atom, its solve's factors A^-1 (6), dt b (3), S^-1 (6); NaN: no bonds
+  std::vector<double> fac; // implicit: per atom, its solve's factors A^-1 (6), dt b (3), S^-1 (6)
   bigint own_step = -1;    // the step, atom count and dt they were formed at
   int own_nlocal = -1;
   double own_dt = 0;
   bool own_valid = false;  // false once the atoms are renumbered (refresh_indices)
   int sweeps = 0;          // implicit: Jacobi sweeps over the neighbours' part of C (0 = each atom's own part only)
-  std::vector<double> z, z2, y;  // implicit sweeps: per atom (v, w) iterates and right-hand side (6 each)
+  std::vector<double> zv, zw, z2v, z2w, yv, yw;  // implicit: per atom iterates z = (v, w) and right-hand side y
   double seconds = 0;     // wall time inside the bond callback
   double bond_steps = 0;  // number of bond updates done
 };
@@ -253,6 +253,7 @@ struct Scratch {
   alignas(64) double fj[BLOCK][4];  // force on j (i gets -fj)
   alignas(64) double tj[BLOCK][4];  // torque on j
   alignas(64) double ti[BLOCK][4];  // torque on i
+  alignas(64) double fi[BLOCK][4];  // implicit sweeps: force on i
   alignas(64) double fn[BLOCK];  // normal force (N), for the break record
   alignas(64) double nx[BLOCK], ny[BLOCK], nz[BLOCK], ai[BLOCK], aj[BLOCK];  // unit normal, contact offsets
   uint64_t broken[BLOCK / 64];  // bit q: bond k0 + q breaks at this step
@@ -523,8 +524,12 @@ void factor_atom(int i, double dt) {
   Atom *atom = g.lmp->atom;
   const double *o = g.own.data() + 15 * (size_t)i;
   double *fc = g.fac.data() + 15 * (size_t)i;
-  if (o[0] <= 0 && o[3] <= 0 && o[5] <= 0) { fc[0] = NAN; return; }  // no bonds
   const double m = atom->rmass[i], r = atom->radius[i], inert = 0.4 * m * r * r, is = g.spin * inert;
+  if (o[0] <= 0 && o[3] <= 0 && o[5] <= 0) {  // no bonds: M^-1
+    const double v[15] = {1 / m, 0, 0, 1 / m, 0, 1 / m, 0, 0, 0, 1 / is, 0, 0, 1 / is, 0, 1 / is};
+    std::memcpy(fc, v, sizeof v);
+    return;
+  }
   const Sym3 A{m + dt * o[0], dt * o[1], dt * o[2], m + dt * o[3], dt * o[4], m + dt * o[5]};
   const Vec bb{dt * o[6], dt * o[7], dt * o[8]};
   const Sym3 Ai = A.inverse();
@@ -554,43 +559,94 @@ void own_remove(int i, int j, double cs, Vec n, double ai, double aj, double dt)
   }
 }
 
-// z = D^-1 (f, t) for atom i, D = M + dt C_ii its own block, from its factors (no bonds: M^-1 with S I).
-inline void own_solve(int i, const double *f, const double *t, double *z) {
-  const double *fc = g.fac.data() + 15 * (size_t)i;
-  const double m = g.lmp->atom->rmass[i], r = g.lmp->atom->radius[i], is = g.spin * 0.4 * m * r * r;
-  if (std::isnan(fc[0])) {
-    for (int p = 0; p < 3; ++p) { z[p] = f[p] / m; z[3 + p] = t[p] / is; }
-    return;
+// z = D^-1 (f, t) for every atom, D = M + dt C_ii its own block (no bonds: M), from its factors.
+void own_solve(const double *__restrict F, const double *__restrict T, double *__restrict ZV, double *__restrict ZW,
+               int nlocal) {
+  const double *__restrict fac = g.fac.data();
+  for (int i = 0; i < nlocal; ++i) {
+    const double *fc = fac + 15 * (size_t)i;
+    const Sym3 Ai{fc[0], fc[1], fc[2], fc[3], fc[4], fc[5]}, Si{fc[9], fc[10], fc[11], fc[12], fc[13], fc[14]};
+    const Vec bb{fc[6], fc[7], fc[8]}, fv = load(F + 3 * i);
+    const Vec zr = Si * (load(T + 3 * i) - cross(bb, Ai * fv));
+    const Vec zt = Ai * (fv + cross(bb, zr));
+    ZV[3 * i] = zt.x; ZV[3 * i + 1] = zt.y; ZV[3 * i + 2] = zt.z;
+    ZW[3 * i] = zr.x; ZW[3 * i + 1] = zr.y; ZW[3 * i + 2] = zr.z;
   }
-  const Sym3 Ai{fc[0], fc[1], fc[2], fc[3], fc[4], fc[5]}, Si{fc[9], fc[10], fc[11], fc[12], fc[13], fc[14]};
-  const Vec bb{fc[6], fc[7], fc[8]}, fv = load(f);
-  const Vec zr = Si * (load(t) - cross(bb, Ai * fv));
-  const Vec zt = Ai * (fv + cross(bb, zr));
-  z[0] = zt.x; z[1] = zt.y; z[2] = zt.z; z[3] = zr.x; z[4] = zr.y; z[5] = zr.z;
 }
 
-// One Jacobi sweep on (M + dt C) z = F (`sweeps J`): y = F - dt C_off z over the bonds, C_off the neighbours' part
-// of C at the geometry it was formed with (bond k couples i and j by -P_i^T K P_j, K = cs Pt, P = [I, -a [n]x]), then
-// z2 = D^-1 y atom by atom.
+struct SweepArgs {
+  const double *ZV, *ZW;
+  const int *BI, *BJ;
+  const float *NX, *NY, *NZ, *AI, *AJ, *CS;
+  double dt;
+};
+
+// One sweep's bond rows (`sweeps J`): bond k couples i and j by -P_i^T K P_j, K = dt cs Pt, P = [I, -a [n]x] at the
+// geometry C was formed with, so y_i gains P_i^T K P_j z_j = (k_j, a_i n x k_j), k_j = K (v_j + a_j w_j x n), and
+// y_j the same with i and j swapped.  Written once for SIMD vectors of W bonds, as pass1_block.
+template <class S>
+int sweep_block(const SweepArgs &A, Scratch &s, size_t k0, int q0, int m) {
+  typedef typename S::V V;
+  const int mw = q0 + ((m - q0) & ~(S::W - 1));
+  for (int q = q0; q < mw; q += S::W) {
+    const size_t k = k0 + q;
+    const V nx = S::ldf(A.NX + k), ny = S::ldf(A.NY + k), nz = S::ldf(A.NZ + k);
+    const V ai = S::ldf(A.AI + k), aj = S::ldf(A.AJ + k), c = A.dt * S::ldf(A.CS + k);
+    V vix, viy, viz, wix, wiy, wiz, vjx, vjy, vjz, wjx, wjy, wjz;
+    S::load3(A.ZV, A.BI + k, vix, viy, viz);
+    S::load3(A.ZW, A.BI + k, wix, wiy, wiz);
+    S::load3(A.ZV, A.BJ + k, vjx, vjy, vjz);
+    S::load3(A.ZW, A.BJ + k, wjx, wjy, wjz);
+    const V pix = vix + ai * (wiy * nz - wiz * ny), piy = viy + ai * (wiz * nx - wix * nz),
+            piz = viz + ai * (wix * ny - wiy * nx);
+    const V pjx = vjx + aj * (wjy * nz - wjz * ny), pjy = vjy + aj * (wjz * nx - wjx * nz),
+            pjz = vjz + aj * (wjx * ny - wjy * nx);
+    const V pin = pix * nx + piy * ny + piz * nz, pjn = pjx * nx + pjy * ny + pjz * nz;
+    const V kix = c * (pix - pin * nx), kiy = c * (piy - pin * ny), kiz = c * (piz - pin * nz);
+    const V kjx = c * (pjx - pjn * nx), kjy = c * (pjy - pjn * ny), kjz = c * (pjz - pjn * nz);
+    S::rows(s.fi + q, kjx, kjy, kjz);
+    S::rows(s.ti + q, ai * (ny * kjz - nz * kjy), ai * (nz * kjx - nx * kjz), ai * (nx * kjy - ny * kjx));
+    S::rows(s.fj + q, kix, kiy, kiz);
+    S::rows(s.tj + q, aj * (ny * kiz - nz * kiy), aj * (nz * kix - nx * kiz), aj * (nx * kiy - ny * kix));
+  }
+  return mw;
+}
+
+// One Jacobi sweep on (M + dt C) z = F: y = F - dt C_off z over the bonds, then z <- D^-1 y atom by atom.
 void jacobi_sweep(const double *__restrict F, const double *__restrict T, int nlocal, double dt) {
   const Bonds &b = g.b;
-  double *__restrict y = g.y.data();
-  const double *__restrict z = g.z.data();
-  for (int i = 0; i < nlocal; ++i)
-    for (int p = 0; p < 3; ++p) { y[6 * i + p] = F[3 * i + p]; y[6 * i + 3 + p] = T[3 * i + p]; }
-  for (size_t k = 0; k < b.size(); ++k) {
-    const int i = b.i[k], j = b.j[k];
-    const Vec n{b.onx[k], b.ony[k], b.onz[k]};
-    const double ai = b.oai[k], aj = b.oaj[k], c = dt * b.cs[k];
-    // contact-point velocities of the iterates: P z = z_v + a z_w x n; their shear parts times dt cs
-    const Vec pi = load(z + 6 * i) + ai * cross(load(z + 6 * i + 3), n);
-    const Vec pj = load(z + 6 * j) + aj * cross(load(z + 6 * j + 3), n);
-    const Vec ki = c * (pi - dot(pi, n) * n), kj = c * (pj - dot(pj, n) * n);
-    add(y + 6 * i, kj); add(y + 6 * i + 3, ai * cross(n, kj));
-    add(y + 6 * j, ki); add(y + 6 * j + 3, aj * cross(n, ki));
+  double *__restrict YV = g.yv.data(), *__restrict YW = g.yw.data();
+  std::memcpy(YV, F, sizeof(double) * 3 * (size_t)nlocal);
+  std::memcpy(YW, T, sizeof(double) * 3 * (size_t)nlocal);
+  const SweepArgs sa{g.zv.data(), g.zw.data(), b.i.data(), b.j.data(), b.onx.data(), b.ony.data(), b.onz.data(),
+                     b.oai.data(), b.oaj.data(), b.cs.data(), dt};
+  Scratch &s = scratch;
+  const size_t nb = b.size();
+  for (size_t k0 = 0; k0 < nb; k0 += BLOCK) {
+    const int m = (int)std::min<size_t>(BLOCK, nb - k0);
+    sweep_block<Simd1>(sa, s, k0, sweep_block<SimdN>(sa, s, k0, 0, m), m);
+    int cur = b.i[k0];
+    Row af = zero_row(), at = zero_row();  // atom i's share, summed over its group of bonds
+    for (int q = 0; q < m; ++q) {
+      const size_t k = k0 + q;
+      const int i = b.i[k], j = b.j[k];
+      add3(YV + 3 * j, load_row(s.fj[q]));
+      add3(YW + 3 * j, load_row(s.tj[q]));
+      if (i != cur) {
+        add3(YV + 3 * cur, af);
+        add3(YW + 3 * cur, at);
+        cur = i;
+        af = at = zero_row();
+      }
+      af = af + load_row(s.fi[q]);
+      at = at + load_row(s.ti[q]);
+    }
+    add3(YV + 3 * cur, af);
+    add3(YW + 3 * cur, at);
   }
-  for (int i = 0; i < nlocal; ++i) own_solve(i, y + 6 * i, y + 6 * i + 3, g.z2.data() + 6 * (size_t)i);
-  g.z.swap(g.z2);
+  own_solve(YV, YW, g.z2v.data(), g.z2w.data(), nlocal);
+  g.zv.swap(g.z2v);
+  g.zw.swap(g.z2w);
 }
 
 // F' = M (M + dt C)^-1 F for every atom (see the header): z = D^-1 F from each atom's own block, then `sweeps` Jacobi
@@ -598,13 +654,15 @@ void jacobi_sweep(const double *__restrict F, const double *__restrict T, int nl
 // atom as if its inertia were S I).
 void implicit_shear(double *__restrict F, double *__restrict T, int nlocal, double dt) {
   Atom *atom = g.lmp->atom;
-  g.z.resize(6 * (size_t)nlocal);
-  for (int i = 0; i < nlocal; ++i) own_solve(i, F + 3 * i, T + 3 * i, g.z.data() + 6 * (size_t)i);
-  if (g.sweeps) { g.z2.resize(g.z.size()); g.y.resize(g.z.size()); }
+  const size_t n3 = 3 * (size_t)nlocal;
+  for (auto *v : {&g.zv, &g.zw}) v->resize(n3);
+  if (g.sweeps) for (auto *v : {&g.z2v, &g.z2w, &g.yv, &g.yw}) v->resize(n3);
+  own_solve(F, T, g.zv.data(), g.zw.data(), nlocal);
   for (int sweep = 0; sweep < g.sweeps; ++sweep) jacobi_sweep(F, T, nlocal, dt);
+  const double *__restrict ZV = g.zv.data(), *__restrict ZW = g.zw.data();
   for (int i = 0; i < nlocal; ++i) {
-    const double m = atom->rmass[i], r = atom->radius[i], inert = 0.4 * m * r * r, *z = g.z.data() + 6 * (size_t)i;
-    for (int p = 0; p < 3; ++p) { F[3 * i + p] = m * z[p]; T[3 * i + p] = inert * z[3 + p]; }
+    const double m = atom->rmass[i], r = atom->radius[i], inert = 0.4 * m * r * r;
+    for (int p = 0; p < 3; ++p) { F[3 * i + p] = m * ZV[3 * i + p]; T[3 * i + p] = inert * ZW[3 * i + p]; }
   }
 }
 
