@@ -3,7 +3,7 @@ VENV := .venv/bin
 CALIB := $(VENV)/calib
 OUT ?= out
 
-.PHONY: setup engine example test check test-fast test-all bench bench-engine bench-runner bench-calibrate bench-paper bench-pack bench-run bench-run-tiny bench-run-spin bench-run-beta bench-run-dashpots bench-run-implicit bench-run-candidate bench-linearised bench-loop bench-convergence bench-diameter workflow paper-ci paper paper-loop paper-tables section-check quasi-static clean report-check
+.PHONY: setup engine example test check test-fast test-all bench bench-engine bench-runner bench-calibrate bench-paper bench-pack bench-run bench-run-tiny bench-run-spin bench-run-beta bench-run-dashpots bench-run-implicit bench-run-candidate bench-run-sweeps bench-linearised bench-loop bench-convergence bench-diameter workflow paper-ci paper paper-loop paper-tables section-check quasi-static clean report-check
 
 setup:
 	@bash scripts/setup.sh
@@ -155,6 +155,18 @@ bench-run-candidate: setup
 	$(RUN_TINY) $(EVERY_TINY) --out $(OUT)/bench-run-candidate/tiny_every
 	$(RUN_TINY) --seeds 1,2,3,4,5,6,7,8,9,10 $(CAND_TINY) --out $(OUT)/bench-run-candidate/tiny
 	$(RUN_PAPER) $(CAND_PAPER) --out $(OUT)/bench-run-candidate/paper
+
+## Jacobi sweeps over the neighbours' part of the implicit bond shear dashpots (implicit_sweeps = 2: no added inertia
+## on smooth motions) against today, alone and in the candidate scheme (half the contact shear dashpot, no facet shear
+## dashpot, the contact approach): the tiny straw at 5, 6 and 8 mm, packings 1-10; the paper loop's model (S = 1) at
+## 13, 15 and 17 mm, packings 1-5 (docs/data/bench_run_spin/README.md "Jacobi sweeps"; about 1 h on 2 cores).
+SWEEP_TINY ?= --variant "impj2:pb_dashpot=implicit,implicit_sweeps=2" \
+	--variant "candj2:pb_dashpot=implicit,implicit_sweeps=2,facet_shear_damping=0,contact_shear_damping=0.5,approach=contact,clearance_mm=0.05"
+SWEEP_PAPER ?= --variant "impj2:pb_dashpot=implicit,implicit_sweeps=2" \
+	--variant "candj2:pb_dashpot=implicit,implicit_sweeps=2,contact_shear_damping=0.5,approach=contact,clearance_mm=0.05"
+bench-run-sweeps: setup
+	$(RUN_TINY) --seeds 1,2,3,4,5,6,7,8,9,10 $(SWEEP_TINY) --out $(OUT)/bench-run-sweeps/tiny
+	$(RUN_PAPER) $(SWEEP_PAPER) --out $(OUT)/bench-run-sweeps/paper
 
 ## The whole straw's stable dt on 5 snapshots of one cut, linearised, against calib's rule, explicit and implicit
 ## (docs/data/linearised_cut/README.md; about 5 min).

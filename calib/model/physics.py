@@ -17,9 +17,12 @@ is bounded while w^2 dt^2 <= 2 (1 + a) (`exact_limit`, >= sqrt(2)/w), and summed
 damping ratio, so the bond dashpots alone never push the limit below sqrt(2)/w_max. Implicit bond shear dashpots
 (pb_dashpot = "implicit"): each atom's update takes its own part D of them at the new velocity,
 u+ = u - dt (M + dt D)^-1 (K x+ + C u), bounded while M + dt D - dt C/2 - dt^2 K/4 >= 0; their worst case in C
-(neighbours moving opposite) is 2 D, so they drop out of the rule. Rotational inertia scaling
-(spin_inertia_mul = S; the engine divides every torque by S): every sphere turns as if I = S 2/5 m r^2, which slows
-the shear + spin modes; the rule uses S I wherever I enters.
+(neighbours moving opposite) is 2 D, so they drop out of the rule. Jacobi sweeps over the neighbours' part
+(implicit_sweeps = J) take the update towards (M + dt C)^-1, which adds no inertia to a rigid motion; on the
+opposite motion a sweep's operator has the eigenvalue -r, r = dt D/(M + dt D), and the update's inertia
+M (1 + r)/((1 - r)(1 - (-r)^(J+1))) stays >= M + dt D, so the rule of J = 0 bounds it from below. Rotational
+inertia scaling (spin_inertia_mul = S; the engine divides every torque by S): every sphere turns as if
+I = S 2/5 m r^2, which slows the shear + spin modes; the rule uses S I wherever I enters.
 """
 from __future__ import annotations
 
