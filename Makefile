@@ -159,14 +159,22 @@ bench-run-candidate: setup
 ## Jacobi sweeps over the neighbours' part of the implicit bond shear dashpots (implicit_sweeps = 2: no added inertia
 ## on smooth motions) against today, alone and in the candidate scheme (half the contact shear dashpot, no facet shear
 ## dashpot, the contact approach): the tiny straw at 5, 6 and 8 mm, packings 1-10; the paper loop's model (S = 1) at
-## 13, 15 and 17 mm, packings 1-5 (docs/data/bench_run_spin/README.md "Jacobi sweeps"; about 1 h on 2 cores).
+## 13, 15 and 17 mm, packings 1-5; at 15 mm with 0, 1 and 2 sweeps and at half dt; with the contact approach alone
+## (docs/data/bench_run_spin/README.md "Jacobi sweeps"; about 1.5 h on 2 cores).
 SWEEP_TINY ?= --variant "impj2:pb_dashpot=implicit,implicit_sweeps=2" \
 	--variant "candj2:pb_dashpot=implicit,implicit_sweeps=2,facet_shear_damping=0,contact_shear_damping=0.5,approach=contact,clearance_mm=0.05"
 SWEEP_PAPER ?= --variant "impj2:pb_dashpot=implicit,implicit_sweeps=2" \
 	--variant "candj2:pb_dashpot=implicit,implicit_sweeps=2,contact_shear_damping=0.5,approach=contact,clearance_mm=0.05"
+SWEEPJ_PAPER ?= --diameters 15 --variant "imp:pb_dashpot=implicit" --variant "impj1:pb_dashpot=implicit,implicit_sweeps=1" \
+	--variant "impj2:pb_dashpot=implicit,implicit_sweeps=2" \
+	--variant "impj2dt04:pb_dashpot=implicit,implicit_sweeps=2,dt_safety=0.4"
+SWEEPA_PAPER ?= --variant "impj2:pb_dashpot=implicit,implicit_sweeps=2" \
+	--variant "impj2c005:pb_dashpot=implicit,implicit_sweeps=2,approach=contact,clearance_mm=0.05"
 bench-run-sweeps: setup
 	$(RUN_TINY) --seeds 1,2,3,4,5,6,7,8,9,10 $(SWEEP_TINY) --out $(OUT)/bench-run-sweeps/tiny
 	$(RUN_PAPER) $(SWEEP_PAPER) --out $(OUT)/bench-run-sweeps/paper
+	$(RUN_PAPER) $(SWEEPJ_PAPER) --out $(OUT)/bench-run-sweeps/paper15
+	$(RUN_PAPER) $(SWEEPA_PAPER) --out $(OUT)/bench-run-sweeps/paper_approach
 
 ## The whole straw's stable dt on 5 snapshots of one cut, linearised, against calib's rule, explicit and implicit
 ## (docs/data/linearised_cut/README.md; about 5 min).
