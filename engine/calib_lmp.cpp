@@ -5,7 +5,7 @@
 //
 //   calib_bond create FIXID gap G rmul L kn KN ks KS ten T coh C [betan B] [betas B] [cut_x X]
 //                     [shell_r R shell_kmul K shell_smul S] [axial_kmul K axial_smul S] [local A] [fa DEG]
-//                     [duct D] [exact 1] [implicit K] [spin S]
+//                     [duct D] [exact 1] [implicit K [sweeps J]] [spin S]
 //       Form bonds once between every pair whose surface gap is <= G (m) and install the bond force callback on the
 //       `fix FIXID all external pf/callback 1 1` defined earlier in the deck.  Bonds crossing the plane x = X are
 //       counted separately (the cut plane).
