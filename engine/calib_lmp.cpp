@@ -559,6 +559,32 @@ void own_remove(int i, int j, double cs, Vec n, double ai, double aj, double dt)
   }
 }
 
+// Pass 2 of a block of m bonds (BI, BJ from its first): add each bond's scratch rows onto its atoms in bond order.
+// Bonds are sorted by their first atom (refresh_indices), so atom i's share is summed in registers and stored once
+// per group.  Atom j gets (fj, tj); atom i gets ti and, with OWN_FI, its own force row fi (a Jacobi sweep's rows),
+// else -fj (Newton's third law, the bond forces).
+template <bool OWN_FI>
+void scatter_rows(const Scratch &s, const int *BI, const int *BJ, int m, double *__restrict F, double *__restrict T) {
+  int cur = BI[0];
+  Row af = zero_row(), at = zero_row();  // atom i's share, summed over its group of bonds
+  for (int q = 0; q < m; ++q) {
+    const int i = BI[q], j = BJ[q];
+    const Row f = load_row(s.fj[q]);
+    add3(F + 3 * j, f);
+    add3(T + 3 * j, load_row(s.tj[q]));
+    if (i != cur) {
+      add3(F + 3 * cur, af);
+      add3(T + 3 * cur, at);
+      cur = i;
+      af = at = zero_row();
+    }
+    af = OWN_FI ? af + load_row(s.fi[q]) : af - f;
+    at = at + load_row(s.ti[q]);
+  }
+  add3(F + 3 * cur, af);
+  add3(T + 3 * cur, at);
+}
+
 // z = D^-1 (f, t) for every atom, D = M + dt C_ii its own block (no bonds: M), from its factors.
 void own_solve(const double *__restrict F, const double *__restrict T, double *__restrict ZV, double *__restrict ZW,
                int nlocal) {
@@ -625,24 +651,7 @@ void jacobi_sweep(const double *__restrict F, const double *__restrict T, int nl
   for (size_t k0 = 0; k0 < nb; k0 += BLOCK) {
     const int m = (int)std::min<size_t>(BLOCK, nb - k0);
     sweep_block<Simd1>(sa, s, k0, sweep_block<SimdN>(sa, s, k0, 0, m), m);
-    int cur = b.i[k0];
-    Row af = zero_row(), at = zero_row();  // atom i's share, summed over its group of bonds
-    for (int q = 0; q < m; ++q) {
-      const size_t k = k0 + q;
-      const int i = b.i[k], j = b.j[k];
-      add3(YV + 3 * j, load_row(s.fj[q]));
-      add3(YW + 3 * j, load_row(s.tj[q]));
-      if (i != cur) {
-        add3(YV + 3 * cur, af);
-        add3(YW + 3 * cur, at);
-        cur = i;
-        af = at = zero_row();
-      }
-      af = af + load_row(s.fi[q]);
-      at = at + load_row(s.ti[q]);
-    }
-    add3(YV + 3 * cur, af);
-    add3(YW + 3 * cur, at);
+    scatter_rows<true>(s, b.i.data() + k0, b.j.data() + k0, m, YV, YW);
   }
   own_solve(YV, YW, g.z2v.data(), g.z2w.data(), nlocal);
   g.zv.swap(g.z2v);
@@ -764,8 +773,7 @@ void bond_callback(void *, bigint step, int nlocal, int *, double **x, double **
     // pass 1: per-bond physics, no aliasing stores; W bonds per SIMD vector, then the tail one by one
     pass1(pa, s, k0, m);
     // pass 2: record the (rare) breaks of this block and zero their forces, then scatter onto the atoms in bond
-    // order.  Bonds are sorted by their first atom (refresh_indices), so atom i's share is summed in registers and
-    // stored once per group.
+    // order (scatter_rows).
     int any = 0;
     for (int w = 0; w < BLOCK / 64; ++w) any |= s.broken[w] != 0;
     if (any && g.duct > 0) any = yield_block(pa, s, k0, m);  // yielding bonds carry their strength; some break
@@ -792,25 +800,7 @@ void bond_callback(void *, bigint step, int nlocal, int *, double **x, double **
       }
     }
     if (form) own_shear(s, k0, m, cs);
-    int cur = BI[k0];
-    Row af = zero_row(), at = zero_row();  // atom i's share, summed over its group of bonds
-    for (int q = 0; q < m; ++q) {
-      const size_t k = k0 + q;
-      const int i = BI[k], j = BJ[k];
-      const Row f = load_row(s.fj[q]), t = load_row(s.tj[q]);
-      add3(F + 3 * j, f);
-      add3(T + 3 * j, t);
-      if (i != cur) {
-        add3(F + 3 * cur, af);
-        add3(T + 3 * cur, at);
-        cur = i;
-        af = at = zero_row();
-      }
-      af = af - f;
-      at = at + load_row(s.ti[q]);
-    }
-    add3(F + 3 * cur, af);
-    add3(T + 3 * cur, at);
+    scatter_rows<false>(s, BI + k0, BJ + k0, m, F, T);
   }
   for (size_t r = broken_now.size(); r-- > 0;) b.remove(broken_now[r]);  // descending: pending indices stay put
   if (advance) g.bond_steps += (double)nb;

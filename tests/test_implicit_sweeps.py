@@ -22,12 +22,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from calib.errors import SpecError
-from calib.model import simulate, spec
-from calib.stages.run import load_with_overrides
 from tests.decks import PREAMBLE, contacts
 from tests.test_kicked_modes import GAP, PB_K
-from tests.test_timestep import TINY, D, M, R, RHO
+from tests.test_timestep import D, M, R, RHO
 
 N_BALLS = 3
 FORCE = (0.0, 2e-3, 1e-3)  # N on every ball, across the chain (along x)
@@ -127,15 +124,3 @@ def test_engine_sweeps_are_the_jacobi_iteration(exe, tmp_path, sweeps):
     # single-precision bond constants and geometry in the engine: 1e-6 of the largest entry
     np.testing.assert_allclose(got, expected, rtol=0, atol=1e-6 * np.abs(expected).max())
 
-
-def test_the_cut_deck_asks_for_sweeps_only_when_implicit_and_set():
-    base = load_with_overrides(TINY, None)
-
-    def bond_line(values: dict) -> str:
-        deck = simulate.build_job(base.with_values(values)).files["cut.in"]
-        return next(line for line in deck.splitlines() if line.startswith("calib_bond create"))
-    assert " sweeps" not in bond_line({"pb_dashpot": "implicit"})
-    assert bond_line({"pb_dashpot": "implicit", "implicit_sweeps": 2}).endswith(" implicit 16 sweeps 2")
-    assert " sweeps" not in bond_line({"implicit_sweeps": 2})  # explicit dashpots: nothing to sweep
-    with pytest.raises(SpecError, match=r"\[bond\]\.implicit_sweeps must be a whole number >= 0"):
-        spec.from_mapping({"bond": {"pb_dashpot": "implicit", "implicit_sweeps": -1}})

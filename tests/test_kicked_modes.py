@@ -245,12 +245,16 @@ def test_the_cut_deck_asks_for_exact_bond_dashpots_only_when_set():
     base = load_with_overrides(TINY, None)
     decks = {d: simulate.build_job(base.with_values({"pb_dashpot": d})).files["cut.in"]
              for d in ("explicit", "exact", "implicit")}
-    decks["implicit1"] = simulate.build_job(base.with_values({"pb_dashpot": "implicit", "implicit_every": 1})).files[
-        "cut.in"]
+    for name, values in {"implicit1": {"pb_dashpot": "implicit", "implicit_every": 1},
+                         "sweeps2": {"pb_dashpot": "implicit", "implicit_sweeps": 2},
+                         "explicit_sweeps2": {"implicit_sweeps": 2}}.items():
+        decks[name] = simulate.build_job(base.with_values(values)).files["cut.in"]
     bond = {d: re.search(r"^calib_bond create .*$", deck, re.M)[0] for d, deck in decks.items()}
     assert bond["exact"] == bond["explicit"] + " exact 1"
-    assert bond["implicit"] == bond["explicit"] + " implicit 16"  # implicit_every's default
+    assert bond["implicit"] == bond["explicit"] + " implicit 16"  # implicit_every's default; no sweeps
     assert bond["implicit1"] == bond["explicit"] + " implicit 1"
+    assert bond["sweeps2"] == bond["explicit"] + " implicit 16 sweeps 2"
+    assert bond["explicit_sweeps2"] == bond["explicit"]  # explicit dashpots: nothing to sweep
     # the rule knows: a larger automatic dt with exact bond dashpots
     assert float(re.search(r"^timestep (\S+)", decks["exact"], re.M)[1]) > \
         float(re.search(r"^timestep (\S+)", decks["explicit"], re.M)[1])
@@ -269,6 +273,8 @@ def test_pb_dashpot_takes_explicit_exact_or_implicit_only():
         spec.from_mapping({"bond": {"pb_dashpot": "implicit"}, "contact": {"local_damping": 0.5}})
     with pytest.raises(SpecError, match=r"\[bond\]\.implicit_every must be a positive integer"):
         spec.from_mapping({"bond": {"pb_dashpot": "implicit", "implicit_every": 0}})
+    with pytest.raises(SpecError, match=r"\[bond\]\.implicit_sweeps must be a whole number >= 0"):
+        spec.from_mapping({"bond": {"pb_dashpot": "implicit", "implicit_sweeps": -1}})
 
 
 def test_the_cut_deck_scales_the_spin_inertia_only_when_set():
