@@ -5,7 +5,8 @@
 //
 //   calib_bond create FIXID gap G rmul L kn KN ks KS ten T coh C [betan B] [betas B] [cut_x X]
 //                     [shell_r R shell_kmul K shell_smul S] [axial_kmul K axial_smul S] [local A] [fa DEG]
-//                     [duct D] [exact 1] [implicit K [sweeps J]] [spin S]
+//                     [duct D] [exact 1] [implicit K [sweeps J] [contacts 1 ckn KN ckt KT cgn GN cgt GT cmu MU]]
+//                     [spin S]
 //       Form bonds once between every pair whose surface gap is <= G (m) and install the bond force callback on the
 //       `fix FIXID all external pf/callback 1 1` defined earlier in the deck.  Bonds crossing the plane x = X are
 //       counted separately (the cut plane).
@@ -67,6 +68,13 @@
 // neighbours' part C_off (the bonds' normals and contact offsets as C was formed) takes z towards the coupled
 // solve (M + dt C) z = F, F' = M z, under which a uniform force is a uniform acceleration; on a smooth motion the
 // error falls by r = dt c/(m + dt c) per sweep.  A sweep costs one pass over the bonds and one 6 x 6 product per atom.
+// Implicit contact shear dashpots, `contacts 1` (with implicit; ckn, ckt, cgn, cgt, cmu: the deck's ball-ball kn, kt,
+// gamman, gammat per mass and friction of pair gran model hooke/stiffness tangential history): every step, the
+// ball-ball contacts whose tangential dashpot LIGGGHTS applied, i.e. touching and sticking (kt |shear| <= mu |Fn|,
+// Fn = kn dn - gamman meff vn, the shear history as the pair left it), join C as links like the bonds' shear
+// dashpots: normal from i to j, contact offsets Ri - dn/2 and -(Rj - dn/2) (LIGGGHTS' contact radii), cs = gammat
+// meff.  Contacts change every step, so C and every atom's factors are then formed every step (the bonds' part still
+// every K steps), and the sweeps pass over the contacts too.  A sliding contact (no dashpot) stays out of C.
 // Serial only (boundary f f f, one process): forces on ghost atoms are not reverse-communicated by fix external.
 
 #include "lammps.h"
@@ -74,9 +82,12 @@
 #include "comm.h"
 #include "fix.h"
 #include "fix_external.h"
+#include "force.h"
 #include "input.h"
 #include "modify.h"
+#include "neigh_list.h"
 #include "neighbor.h"
+#include "pair.h"
 #include "update.h"
 #include "library.h"
 
@@ -163,6 +174,15 @@ struct Bonds {
   }
 };
 
+// Dashpot links that are not bonds (`contacts 1`): atoms, normal from i to j, signed contact offsets (the contact
+// point is at x_i + ai n and x_j + aj n), shear dashpot (N s/m); the float layout of the bonds' sweep geometry.
+struct Links {
+  std::vector<int> i, j;
+  std::vector<float> nx, ny, nz, ai, aj, cs;
+  size_t size() const { return i.size(); }
+  void clear() { for (auto *v : {&i, &j}) v->clear(); for (auto *v : {&nx, &ny, &nz, &ai, &aj, &cs}) v->clear(); }
+};
+
 struct Model {
   LAMMPS *lmp = nullptr;
   Bonds b;
@@ -192,6 +212,11 @@ struct Model {
   bool own_valid = false;  // false once the atoms are renumbered (refresh_indices)
   int sweeps = 0;          // implicit: Jacobi sweeps over the neighbours' part of C (0 = each atom's own part only)
   std::vector<double> zv, zw, z2v, z2w, yv, yw;  // implicit: per atom iterates z = (v, w) and right-hand side y
+  bool contacts = false;   // implicit: the sticking ball-ball contacts' shear dashpots join C every step
+  double ckn = 0, ckt = 0, cgn = 0, cgt = 0, cmu = 0;  // the pair's kn, kt, gamman, gammat (per mass), friction
+  Links c;                 // contacts: this step's sticking ball-ball contacts
+  std::vector<double> ownc;  // contacts: own sums of the bonds (own) plus the contacts'
+  double contact_links = 0;  // contacts: links summed over the steps (CALIB_BOND_TIME)
   double seconds = 0;     // wall time inside the bond callback
   double bond_steps = 0;  // number of bond updates done
 };
@@ -520,9 +545,9 @@ void own_shear(const Scratch &s, size_t k0, int m, const float *__restrict cs) {
 // `implicit K` (see the header): the factors of atom i's solve of (M + dt C) z = F, C its own shear-dashpot matrix
 // [[T, -[b]x], [[b]x, Rr]] with T = sum cs Pt, b = sum cs a n, Rr = sum cs a^2 Pt.  By the Schur complement of
 // A = m + dt T: z_r = S^-1 (t - dt b x A^-1 f), z_t = A^-1 (f + dt b x z_r), S = S I + dt Rr + [dt b]x A^-1 [dt b]x.
-void factor_atom(int i, double dt) {
+void factor_atom(int i, double dt, const double *own) {
   Atom *atom = g.lmp->atom;
-  const double *o = g.own.data() + 15 * (size_t)i;
+  const double *o = own + 15 * (size_t)i;
   double *fc = g.fac.data() + 15 * (size_t)i;
   const double m = atom->rmass[i], r = atom->radius[i], inert = 0.4 * m * r * r, is = g.spin * inert;
   if (o[0] <= 0 && o[3] <= 0 && o[5] <= 0) {  // no bonds: M^-1
@@ -555,7 +580,58 @@ void own_remove(int i, int j, double cs, Vec n, double ai, double aj, double dt)
     double *o = g.own.data() + 15 * (size_t)atom_k;
     for (int p = 0; p < 6; ++p) { o[p] -= pt[p]; o[9 + p] -= a * a * pt[p]; }
     o[6] -= cs * a * n.x; o[7] -= cs * a * n.y; o[8] -= cs * a * n.z;
-    factor_atom(atom_k, dt);
+    factor_atom(atom_k, dt, g.own.data());
+  }
+}
+
+// `contacts 1` (see the header): this step's sticking ball-ball contacts, from pair gran's neighbour list and shear
+// history (LIGGGHTS' half list: each pair once; the history 3 values per neighbour), into g.c.
+void gather_contacts(int nlocal) {
+  Atom *atom = g.lmp->atom;
+  Pair *pair = g.lmp->force->pair;
+  NeighList *list = pair ? pair->list : nullptr, *hist = pair ? pair->listgranhistory : nullptr;
+  if (!list || !hist) die("calib_bond: contacts needs pair_style gran with tangential history");
+  Links &c = g.c;
+  c.clear();
+  const double *__restrict X = atom->x[0], *__restrict V = atom->v[0], *__restrict R = atom->radius;
+  const double *__restrict RM = atom->rmass;
+  for (int ii = 0; ii < list->inum; ++ii) {
+    const int i = list->ilist[ii];
+    const int *jlist = list->firstneigh[i];
+    const double *h = hist->firstdouble[i];
+    const Vec xi = load(X + 3 * i), vi = load(V + 3 * i);
+    for (int jj = 0; jj < list->numneigh[i]; ++jj) {
+      const int j = jlist[jj] & NEIGHMASK;
+      const Vec d = xi - load(X + 3 * j);
+      const double rsq = dot(d, d), radsum = R[i] + R[j];
+      if (rsq >= radsum * radsum) continue;
+      if (j >= nlocal) die("calib_bond: contacts with ghost atoms (run serial, boundary f f f)");
+      const double r = std::sqrt(rsq), dn = radsum - r, meff = RM[i] * RM[j] / (RM[i] + RM[j]);
+      const Vec en = (1.0 / r) * d;  // LIGGGHTS' normal, from j to i
+      const double fn = g.ckn * dn - g.cgn * meff * dot(vi - load(V + 3 * j), en);
+      const double *sh = h + 3 * jj;
+      if (g.ckt * std::sqrt(sh[0] * sh[0] + sh[1] * sh[1] + sh[2] * sh[2]) > g.cmu * std::fabs(fn)) continue;
+      c.i.push_back(i); c.j.push_back(j);
+      c.nx.push_back((float)-en.x); c.ny.push_back((float)-en.y); c.nz.push_back((float)-en.z);
+      c.ai.push_back((float)(R[i] - 0.5 * dn)); c.aj.push_back((float)-(R[j] - 0.5 * dn));
+      c.cs.push_back((float)(g.cgt * meff));
+    }
+  }
+}
+
+// Add the links of g.c to the own sums acc (as own_shear the bonds').
+void own_links(double *__restrict acc) {
+  const Links &c = g.c;
+  for (size_t k = 0; k < c.size(); ++k) {
+    const double cs = c.cs[k], nx = c.nx[k], ny = c.ny[k], nz = c.nz[k];
+    const double pt[6] = {cs * (1 - nx * nx), -cs * nx * ny, -cs * nx * nz, cs * (1 - ny * ny), -cs * ny * nz,
+                          cs * (1 - nz * nz)};
+    for (int pass = 0; pass < 2; ++pass) {
+      const double a = pass ? c.aj[k] : c.ai[k];
+      double *o = acc + 15 * (size_t)(pass ? c.j[k] : c.i[k]);
+      for (int p = 0; p < 6; ++p) { o[p] += pt[p]; o[9 + p] += a * a * pt[p]; }
+      o[6] += cs * a * nx; o[7] += cs * a * ny; o[8] += cs * a * nz;
+    }
   }
 }
 
@@ -652,6 +728,14 @@ void jacobi_sweep(const double *__restrict F, const double *__restrict T, int nl
     const int m = (int)std::min<size_t>(BLOCK, nb - k0);
     sweep_block<Simd1>(sa, s, k0, sweep_block<SimdN>(sa, s, k0, 0, m), m);
     scatter_rows<true>(s, b.i.data() + k0, b.j.data() + k0, m, YV, YW);
+  }
+  const Links &c = g.c;
+  const SweepArgs ca{g.zv.data(), g.zw.data(), c.i.data(), c.j.data(), c.nx.data(), c.ny.data(), c.nz.data(),
+                     c.ai.data(), c.aj.data(), c.cs.data(), dt};
+  for (size_t k0 = 0; k0 < c.size(); k0 += BLOCK) {
+    const int m = (int)std::min<size_t>(BLOCK, c.size() - k0);
+    sweep_block<Simd1>(ca, s, k0, sweep_block<SimdN>(ca, s, k0, 0, m), m);
+    scatter_rows<true>(s, c.i.data() + k0, c.j.data() + k0, m, YV, YW);
   }
   own_solve(YV, YW, g.z2v.data(), g.z2w.data(), nlocal);
   g.zv.swap(g.z2v);
@@ -805,7 +889,13 @@ void bond_callback(void *, bigint step, int nlocal, int *, double **x, double **
   for (size_t r = broken_now.size(); r-- > 0;) b.remove(broken_now[r]);  // descending: pending indices stay put
   if (advance) g.bond_steps += (double)nb;
   if (g.local_alpha > 0) local_damping(F, V, T, W, 3 * nlocal, g.local_alpha);
-  if (form) for (int i = 0; i < nlocal; ++i) factor_atom(i, dt);
+  if (g.contacts) {  // the bonds' sums plus this step's contacts', and every atom's factors from them
+    gather_contacts(nlocal);
+    g.ownc.assign(g.own.begin(), g.own.end());
+    own_links(g.ownc.data());
+    for (int i = 0; i < nlocal; ++i) factor_atom(i, dt, g.ownc.data());
+    if (advance) g.contact_links += (double)g.c.size();
+  } else if (form) for (int i = 0; i < nlocal; ++i) factor_atom(i, dt, g.own.data());
   if (g.implicit) implicit_shear(F, T, nlocal, dt);
   else if (g.spin != 1) {
     const double inv = 1.0 / g.spin;
@@ -878,6 +968,12 @@ void bond_create(LAMMPS *lmp, const std::vector<std::string> &w) {
       g.implicit = val != 0;
       g.own_every = std::max(1, (int)val);
     }
+    else if (key == "contacts") g.contacts = val != 0;  // implicit: contact shear dashpots too
+    else if (key == "ckn") g.ckn = val;
+    else if (key == "ckt") g.ckt = val;
+    else if (key == "cgn") g.cgn = val;
+    else if (key == "cgt") g.cgt = val;
+    else if (key == "cmu") g.cmu = val;
     else if (key == "sweeps") {  // implicit: Jacobi sweeps over the neighbours' part of the shear-dashpot matrix
       if (!(val >= 0 && val == std::floor(val) && val <= 100)) die("calib_bond create: sweeps takes 0 .. 100");
       g.sweeps = (int)val;
@@ -891,6 +987,11 @@ void bond_create(LAMMPS *lmp, const std::vector<std::string> &w) {
   if (g.implicit && (g.exact || g.local_alpha > 0))
     die("calib_bond create: implicit shear dashpots go with neither exact dashpots nor local damping");
   if (g.sweeps && !g.implicit) die("calib_bond create: sweeps goes with implicit only");
+  if (g.contacts && !g.implicit) die("calib_bond create: contacts goes with implicit only");
+  if (g.contacts && !(g.ckn > 0 && g.ckt > 0 && g.cgn >= 0 && g.cgt >= 0 && g.cmu >= 0))
+    die("calib_bond create: contacts needs ckn, ckt > 0 and cgn, cgt, cmu >= 0 (the deck's ball-ball contact)");
+  if (g.contacts && (!lmp->force->pair_style || std::strncmp(lmp->force->pair_style, "gran", 4) != 0))
+    die("calib_bond create: contacts needs pair_style gran (tangential history) defined before it");
   g.lmp = lmp;
   Atom *atom = lmp->atom;
   const int nlocal = atom->nlocal;
@@ -1147,7 +1248,8 @@ int main(int argc, char **argv) {
   }
   if (g.breaks) std::fclose(g.breaks);
   if (g.dump) std::fclose(g.dump);
-  std::printf("CALIB_BOND_TIME seconds %.6f bond_steps %.0f\n", g.seconds, g.bond_steps);
+  std::printf("CALIB_BOND_TIME seconds %.6f bond_steps %.0f contact_links %.0f\n", g.seconds, g.bond_steps,
+              g.contact_links);
   std::fflush(stdout);
   delete lmp;
   MPI_Finalize();

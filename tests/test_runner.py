@@ -153,16 +153,16 @@ def test_a_rendered_job_gets_its_engine_when_it_runs_with_the_key_runs_were_stor
 
 
 @pytest.mark.parametrize("values, key", [
-    ({}, "05998e1aede072cf4ac91d2af91f5bf6fd6c4f6557b521b71b2b841d4a356294"),
-    ({"seed": 7}, "73c167cbfa56f2d38fcafc5491f23f6bc93d8b0643931409aa6416b7e4428547"),
-    ({"pb_duct": 2.0}, "7c901cc0e10f1906d48de6c7cf7d0cf4919e9526afa91b9cdc17440202d20ecf"),
+    ({}, "77018bdc78e074b9d8245afbf4f5ee54920dffdcee8c190ea28559e8b31ec435"),
+    ({"seed": 7}, "a48b1f8c0ff3560f4cc0035e92bb957e5e090731807f422b5a068c229fbd4896"),
+    ({"pb_duct": 2.0}, "de0a8c611f2865439a3fdbdf7c68337ab03576fdf9b457774d52b9aca09a9d79"),
 ])
 def test_stored_runs_keep_their_keys(values, key):
     """Jobs of the tiny campaign (a fixed packing, a fixed engine build) keep the keys their runs were stored under
     whatever calib's modules are called, so a store made by an earlier calib is still found. A new spec key enters
     every job's params.json and spec.toml, so it changes these keys (as a new engine build does): re-pinned when
-    [run].spin_inertia_mul, [blade].approach, the contact and bond shear damping keys, [bond].implicit_every and
-    implicit_sweeps were added."""
+    [run].spin_inertia_mul, [blade].approach, the contact and bond shear damping keys, [bond].implicit_every,
+    implicit_sweeps and [contact].contact_dashpot were added."""
     from calib.model import simulate, spec
 
     s = spec.load(REPO / "campaigns" / "tiny.toml").with_values(values)

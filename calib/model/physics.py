@@ -174,7 +174,8 @@ def particle_springs(p: Mapping[str, Any], dt: float = 0.0,
     bn, bs = p["beta_n"], bond_beta_s(p)
     kn_f, ks_f, kn_c, ks_c = p["ball_facet_kn"], p["ball_facet_ks"], p["ball_ball_kn"], p["ball_ball_ks"]
     facet = Spring(kn_f, ks_f, gam["gn_bf"] * m, gam["gs_bf"] * m)
-    contact = Spring(kn_c, ks_c, gam["gn_bb"] * m / 2, gam["gs_bb"] * m / 2)
+    cs_c = 0.0 if p.get("contact_dashpot", "explicit") == "implicit" else gam["gs_bb"] * m / 2  # as the bonds'
+    contact = Spring(kn_c, ks_c, gam["gn_bb"] * m / 2, cs_c)
     geo = BondGeometry.of(r, r, p["pb_rmul"])
     kn_b, ks_b = p["pb_kn"] * geo.area, p["pb_ks"] * geo.area
     cn_b, cs_b = 2 * bn * math.sqrt(m / 2 * kn_b), 2 * bs * math.sqrt(m / 2 * ks_b)

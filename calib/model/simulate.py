@@ -169,7 +169,7 @@ def deck_variables(p: Mapping[str, Any], packing: Packing, blade_half_width_mm: 
         "beta_s": physics.bond_beta_s(p), "nsteps": nsteps, "every": every, "stop_frac": p["stop_frac"],
         "post_sever": post_sever, "local_damping": p["local_damping"], "pb_fa": p["pb_fa"],
         "pb_duct": p["pb_duct"], "pb_dashpot": p["pb_dashpot"], "implicit_every": p["implicit_every"],
-        "implicit_sweeps": p["implicit_sweeps"],
+        "implicit_sweeps": p["implicit_sweeps"], "contact_dashpot": p["contact_dashpot"],
         "spin": p["spin_inertia_mul"],
         "params_hash": params_hash(p), "sever_band": sever_band_mm(p, blade_half_width_mm) * 1e-3,
         "timestep": ts,

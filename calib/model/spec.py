@@ -60,6 +60,11 @@ SCHEMA: dict[str, dict[str, Field]] = {
                                        "gives (1 = like every contact, 0 = none); with facet_shear_damping and "
                                        "[bond].bond_shear_damping it tells which shear dashpot F_max depends on; valid "
                                        "where shown not to change F_max"),
+        "contact_dashpot": Field("explicit", "str", "how the ball-ball contact shear dashpots are integrated: explicit "
+                                 "(LIGGGHTS' -gammat meff v on the half-step velocity) or implicit (needs [bond]."
+                                 "pb_dashpot = implicit: every step the sticking contacts' dashpots join the atoms' "
+                                 "implicit solve with the bonds', so they do not bound dt; the same force on a steady "
+                                 "motion; docs/physics.md)"),
         "local_damping": Field(0.0, "frac", "PFC local damping coefficient alpha (0 = off): each particle's force and "
                                "moment components are reduced by alpha |F| against its velocity (non-viscous); a "
                                "numerical device for quasi-static runs, valid where shown not to change F_max "
@@ -262,6 +267,12 @@ def validate_consistency(spec: RunSpec, where: str = "", explicit: set[str] | No
     if p["pb_dashpot"] == "implicit" and p["local_damping"] > 0:
         raise SpecError(f"{where}[bond].pb_dashpot = 'implicit' does not go with [contact].local_damping > 0: set "
                         "local_damping = 0 or pb_dashpot = 'explicit'")
+    if p["contact_dashpot"] not in ("explicit", "implicit"):
+        raise SpecError(f"{where}[contact].contact_dashpot must be 'explicit' or 'implicit', got "
+                        f"{p['contact_dashpot']!r}")
+    if p["contact_dashpot"] == "implicit" and p["pb_dashpot"] != "implicit":
+        raise SpecError(f"{where}[contact].contact_dashpot = 'implicit' needs [bond].pb_dashpot = 'implicit' (the "
+                        "same solve): set pb_dashpot = 'implicit' or contact_dashpot = 'explicit'")
     if p["spin_inertia_mul"] < 1:
         raise SpecError(f"{where}[run].spin_inertia_mul must be >= 1 (1 = solid spheres), got {p['spin_inertia_mul']}")
     if p["local_damping"] >= 1:
