@@ -3,7 +3,7 @@ VENV := .venv/bin
 CALIB := $(VENV)/calib
 OUT ?= out
 
-.PHONY: setup engine example test check test-fast test-all bench bench-engine bench-runner bench-calibrate bench-paper bench-pack bench-run bench-run-tiny bench-run-spin bench-run-beta bench-run-dashpots bench-run-implicit bench-run-candidate bench-run-sweeps bench-linearised bench-loop bench-convergence bench-diameter workflow paper-ci paper paper-loop paper-tables section-check quasi-static clean report-check
+.PHONY: setup engine example test check test-fast test-all bench bench-engine bench-runner bench-calibrate bench-paper bench-pack bench-run bench-run-tiny bench-run-spin bench-run-beta bench-run-dashpots bench-run-implicit bench-run-candidate bench-run-sweeps bench-run-contacts bench-linearised bench-loop bench-convergence bench-diameter workflow paper-ci paper paper-loop paper-tables section-check quasi-static clean report-check
 
 setup:
 	@bash scripts/setup.sh
@@ -175,6 +175,24 @@ bench-run-sweeps: setup
 	$(RUN_PAPER) $(SWEEP_PAPER) --out $(OUT)/bench-run-sweeps/paper
 	$(RUN_PAPER) $(SWEEPJ_PAPER) --out $(OUT)/bench-run-sweeps/paper15
 	$(RUN_PAPER) $(SWEEPA_PAPER) --out $(OUT)/bench-run-sweeps/paper_approach
+
+## Implicit contact shear dashpots ([contact].contact_dashpot = "implicit", with 2 sweeps and no facet shear dashpot)
+## against today: the tiny straw at 5, 6 and 8 mm, packings 1-10, alone and with the contact approach; today and the
+## scheme at half their dt; the facet shear dashpot's removal alone and the scheme at today's dt; the paper loop's
+## model (S = 1) at 13, 15 and 17 mm, packings 1-5, alone and with the contact approach (docs/data/bench_run_spin/
+## README.md "Implicit contact shear dashpots"; about 1 h on 2 cores).
+IC = pb_dashpot=implicit,implicit_sweeps=2,contact_dashpot=implicit
+CONTACT_TINY ?= --variant "ic:$(IC),facet_shear_damping=0" --variant "ica:$(IC),facet_shear_damping=0,approach=contact"
+CONTACT_TINY_DT ?= --variant "half:dt_safety=0.4" --variant "ic:$(IC),facet_shear_damping=0" \
+	--variant "ichalf:$(IC),facet_shear_damping=0,dt_safety=0.4"
+CONTACT_TINY_PARTS ?= --variant "fsd0:facet_shear_damping=0" \
+	--variant "icdt:$(IC),facet_shear_damping=0,dt_s=1.129831e-07"
+CONTACT_PAPER ?= --variant "ic:$(IC)" --variant "ica:$(IC),approach=contact,clearance_mm=0.05"
+bench-run-contacts: setup
+	$(RUN_TINY) --seeds 1,2,3,4,5,6,7,8,9,10 $(CONTACT_TINY) --out $(OUT)/bench-run-contacts/tiny
+	$(RUN_TINY) --seeds 1,2,3,4,5,6,7,8,9,10 $(CONTACT_TINY_DT) --out $(OUT)/bench-run-contacts/tiny_dt
+	$(RUN_TINY) --seeds 1,2,3,4,5,6,7,8,9,10 $(CONTACT_TINY_PARTS) --out $(OUT)/bench-run-contacts/tiny_parts
+	$(RUN_PAPER) $(CONTACT_PAPER) --out $(OUT)/bench-run-contacts/paper
 
 ## The whole straw's stable dt on 5 snapshots of one cut, linearised, against calib's rule, explicit and implicit
 ## (docs/data/linearised_cut/README.md; about 5 min).

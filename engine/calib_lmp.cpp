@@ -183,6 +183,17 @@ struct Links {
   void clear() { for (auto *v : {&i, &j}) v->clear(); for (auto *v : {&nx, &ny, &nz, &ai, &aj, &cs}) v->clear(); }
 };
 
+// `contacts 1`: the pairs of pair gran's neighbour list that can touch before they are listed again (closer than
+// radsum + skin/2 when listed, with their shear history); listed again when LIGGGHTS rebuilds its list or an atom
+// has moved skin/4 since, so every touching pair is among them, in the list's order.
+struct Near {
+  std::vector<int> i, j;
+  std::vector<const double *> h;
+  std::vector<double> x0;  // the atoms' positions when listed
+  bigint stamp = -1;       // neighbor->ncalls then
+  int nlocal = -1;
+};
+
 struct Model {
   LAMMPS *lmp = nullptr;
   Bonds b;
@@ -215,6 +226,7 @@ struct Model {
   bool contacts = false;   // implicit: the sticking ball-ball contacts' shear dashpots join C every step
   double ckn = 0, ckt = 0, cgn = 0, cgt = 0, cmu = 0;  // the pair's kn, kt, gamman, gammat (per mass), friction
   Links c;                 // contacts: this step's sticking ball-ball contacts
+  Near near;               // contacts: the pairs that can touch
   std::vector<double> ownc;  // contacts: own sums of the bonds (own) plus the contacts'
   double contact_links = 0;  // contacts: links summed over the steps (CALIB_BOND_TIME)
   double seconds = 0;     // wall time inside the bond callback
@@ -584,38 +596,64 @@ void own_remove(int i, int j, double cs, Vec n, double ai, double aj, double dt)
   }
 }
 
-// `contacts 1` (see the header): this step's sticking ball-ball contacts, from pair gran's neighbour list and shear
-// history (LIGGGHTS' half list: each pair once; the history 3 values per neighbour), into g.c.
-void gather_contacts(int nlocal) {
+// List the pairs that can touch (Near) from pair gran's neighbour list.
+void list_near(int nlocal, double margin) {
   Atom *atom = g.lmp->atom;
   Pair *pair = g.lmp->force->pair;
   NeighList *list = pair ? pair->list : nullptr, *hist = pair ? pair->listgranhistory : nullptr;
   if (!list || !hist) die("calib_bond: contacts needs pair_style gran with tangential history");
-  Links &c = g.c;
-  c.clear();
-  const double *__restrict X = atom->x[0], *__restrict V = atom->v[0], *__restrict R = atom->radius;
-  const double *__restrict RM = atom->rmass;
+  Near &nr = g.near;
+  for (auto *v : {&nr.i, &nr.j}) v->clear();
+  nr.h.clear();
+  const double *__restrict X = atom->x[0], *__restrict R = atom->radius;
   for (int ii = 0; ii < list->inum; ++ii) {
     const int i = list->ilist[ii];
     const int *jlist = list->firstneigh[i];
-    const double *h = hist->firstdouble[i];
-    const Vec xi = load(X + 3 * i), vi = load(V + 3 * i);
+    const Vec xi = load(X + 3 * i);
     for (int jj = 0; jj < list->numneigh[i]; ++jj) {
       const int j = jlist[jj] & NEIGHMASK;
       const Vec d = xi - load(X + 3 * j);
-      const double rsq = dot(d, d), radsum = R[i] + R[j];
-      if (rsq >= radsum * radsum) continue;
+      const double reach = R[i] + R[j] + margin;
+      if (dot(d, d) >= reach * reach) continue;
       if (j >= nlocal) die("calib_bond: contacts with ghost atoms (run serial, boundary f f f)");
-      const double r = std::sqrt(rsq), dn = radsum - r, meff = RM[i] * RM[j] / (RM[i] + RM[j]);
-      const Vec en = (1.0 / r) * d;  // LIGGGHTS' normal, from j to i
-      const double fn = g.ckn * dn - g.cgn * meff * dot(vi - load(V + 3 * j), en);
-      const double *sh = h + 3 * jj;
-      if (g.ckt * std::sqrt(sh[0] * sh[0] + sh[1] * sh[1] + sh[2] * sh[2]) > g.cmu * std::fabs(fn)) continue;
-      c.i.push_back(i); c.j.push_back(j);
-      c.nx.push_back((float)-en.x); c.ny.push_back((float)-en.y); c.nz.push_back((float)-en.z);
-      c.ai.push_back((float)(R[i] - 0.5 * dn)); c.aj.push_back((float)-(R[j] - 0.5 * dn));
-      c.cs.push_back((float)(g.cgt * meff));
+      nr.i.push_back(i); nr.j.push_back(j); nr.h.push_back(hist->firstdouble[i] + 3 * jj);
     }
+  }
+  nr.x0.assign(X, X + 3 * (size_t)nlocal);
+  nr.stamp = g.lmp->neighbor->ncalls;
+  nr.nlocal = nlocal;
+}
+
+// `contacts 1` (see the header): this step's sticking ball-ball contacts (pair gran's half list: each pair once;
+// its shear history 3 values per neighbour), into g.c, from the pairs that can touch (Near).
+void gather_contacts(int nlocal) {
+  Atom *atom = g.lmp->atom;
+  const double *__restrict X = atom->x[0], *__restrict V = atom->v[0], *__restrict R = atom->radius;
+  const double *__restrict RM = atom->rmass;
+  Near &nr = g.near;
+  const double margin = 0.5 * g.lmp->neighbor->skin, moved2 = 0.25 * margin * margin;
+  bool relist = g.lmp->neighbor->ncalls != nr.stamp || nlocal != nr.nlocal;
+  for (int q = 0; !relist && q < nlocal; ++q) {
+    const double dx = X[3 * q] - nr.x0[3 * q], dy = X[3 * q + 1] - nr.x0[3 * q + 1], dz = X[3 * q + 2] - nr.x0[3 * q + 2];
+    relist = dx * dx + dy * dy + dz * dz > moved2;
+  }
+  if (relist) list_near(nlocal, margin);
+  Links &c = g.c;
+  c.clear();
+  for (size_t k = 0; k < nr.i.size(); ++k) {
+    const int i = nr.i[k], j = nr.j[k];
+    const Vec d = load(X + 3 * i) - load(X + 3 * j);
+    const double rsq = dot(d, d), radsum = R[i] + R[j];
+    if (rsq >= radsum * radsum) continue;
+    const double r = std::sqrt(rsq), dn = radsum - r, meff = RM[i] * RM[j] / (RM[i] + RM[j]);
+    const Vec en = (1.0 / r) * d;  // LIGGGHTS' normal, from j to i
+    const double fn = g.ckn * dn - g.cgn * meff * dot(load(V + 3 * i) - load(V + 3 * j), en);
+    const double *sh = nr.h[k];
+    if (g.ckt * std::sqrt(sh[0] * sh[0] + sh[1] * sh[1] + sh[2] * sh[2]) > g.cmu * std::fabs(fn)) continue;
+    c.i.push_back(i); c.j.push_back(j);
+    c.nx.push_back((float)-en.x); c.ny.push_back((float)-en.y); c.nz.push_back((float)-en.z);
+    c.ai.push_back((float)(R[i] - 0.5 * dn)); c.aj.push_back((float)-(R[j] - 0.5 * dn));
+    c.cs.push_back((float)(g.cgt * meff));
   }
 }
 
