@@ -23,10 +23,9 @@ import numpy as np
 import pytest
 
 from calib.model import physics
-from tests.decks import PREAMBLE
-from tests.test_implicit_sweeps import N_BALLS, jacobi, skew
+from tests.test_implicit_sweeps import N_BALLS, forces_after_setup, jacobi, row_of_balls, skew
 from tests.test_kicked_modes import PB_K, grew
-from tests.test_timestep import D, M, R, RHO, bounded
+from tests.test_timestep import D, M, R, bounded
 
 
 def settled(rel: np.ndarray) -> bool:
@@ -81,22 +80,8 @@ def run_deck(exe: str, tmp: Path, deck: str) -> str:
     return res.stdout
 
 
-def balls(n: int) -> str:
-    atoms = "\n".join(f"create_atoms 1 single {k * (D - OVERLAP)!r} 0 0 units box" for k in range(n))
-    return PREAMBLE + f"""\
-region box block -0.005 0.01 -0.005 0.005 -0.005 0.005 units box
-create_box 1 box
-{atoms}
-set atom * diameter {D!r} density {RHO!r}
-neighbor 0.0002 bin
-neigh_modify delay 0
-"""
-
-
 def engine_forces(exe: str, tmp: Path, gammat: float, sweeps: int) -> np.ndarray:
-    names = [f"{q}[{i + 1}]" for i in range(N_BALLS) for q in ("fx", "fy", "fz", "tqx", "tqy", "tqz")]
-    variables = "\n".join(f"variable q{k} equal {name}" for k, name in enumerate(names))
-    deck = balls(N_BALLS) + f"""\
+    return forces_after_setup(exe, tmp, row_of_balls(N_BALLS, D - OVERLAP) + f"""\
 {contact_lines(gammat)}
 timestep {DT!r}
 fix integr all nve/sphere
@@ -104,15 +89,7 @@ fix push all addforce {FORCE[0]!r} {FORCE[1]!r} {FORCE[2]!r}
 fix pb all external pf/callback 1 1
 calib_bond create pb gap 1e-5 rmul 0.5 kn {PB_K!r} ks {PB_K!r} ten 1e12 coh 1e12 betan 0 betas 0 \
 implicit 1 sweeps {sweeps}{contact_flag(gammat)}
-{variables}
-thermo_style custom step {' '.join(f'v_q{k}' for k in range(len(names)))}
-thermo_modify format float %.15g
-run 0
-"""
-    out = run_deck(exe, tmp, deck)
-    row = re.search(r"^\s*0((?:\s+\S+){%d})\s*$" % len(names), out, re.M)
-    assert row, out[-2000:]
-    return np.array([float(v) for v in row.group(1).split()])
+""")
 
 
 GAMMAT = 4e5  # 1/s: dt cs / m = 0.4 at DT, the own block alone then cuts the force by a fifth
@@ -147,7 +124,7 @@ def kicked(exe: str, tmp: Path, dt: float, implicit: bool, sweeps: int = 0, step
     gammat = Z / pair_mode(1.0)[1]  # z is linear in gammat
     flag = f" implicit 1 sweeps {sweeps}{contact_flag(gammat)}" if implicit else ""
     v0 = 1e-6  # m/s: the contact's shear spring force stays 1e-3 of its friction limit (it sticks)
-    deck = balls(2) + f"""\
+    deck = row_of_balls(2, D - OVERLAP) + f"""\
 {contact_lines(gammat)}
 timestep {dt!r}
 fix integr all nve/sphere

@@ -67,19 +67,40 @@ def jacobi(mass: np.ndarray, dtc: np.ndarray, f: np.ndarray, sweeps: int) -> np.
     return mass @ z
 
 
-def engine_forces(exe: str, tmp: Path, sweeps: int) -> np.ndarray:
-    """(f, torque) of every ball after the setup call of a chain under FORCE, implicit shear dashpots, J sweeps."""
-    tmp.mkdir(parents=True, exist_ok=True)
-    atoms = "\n".join(f"create_atoms 1 single {k * (D + GAP)!r} 0 0 units box" for k in range(N_BALLS))
-    names = [f"{q}[{i + 1}]" for i in range(N_BALLS) for q in ("fx", "fy", "fz", "tqx", "tqy", "tqz")]
-    variables = "\n".join(f"variable q{k} equal {name}" for k, name in enumerate(names))
-    deck = PREAMBLE + f"""\
+def row_of_balls(n: int, spacing: float) -> str:
+    """A deck's start: n balls of diameter D along x, `spacing` apart centre to centre, in a closed box."""
+    atoms = "\n".join(f"create_atoms 1 single {k * spacing!r} 0 0 units box" for k in range(n))
+    return PREAMBLE + f"""\
 region box block -0.005 0.01 -0.005 0.005 -0.005 0.005 units box
 create_box 1 box
 {atoms}
 set atom * diameter {D!r} density {RHO!r}
 neighbor 0.0002 bin
 neigh_modify delay 0
+"""
+
+
+def forces_after_setup(exe: str, tmp: Path, deck: str) -> np.ndarray:
+    """(f, torque) of each of the N_BALLS balls LIGGGHTS holds after the setup call (run 0) of `deck`."""
+    tmp.mkdir(parents=True, exist_ok=True)
+    names = [f"{q}[{i + 1}]" for i in range(N_BALLS) for q in ("fx", "fy", "fz", "tqx", "tqy", "tqz")]
+    variables = "\n".join(f"variable q{k} equal {name}" for k, name in enumerate(names))
+    (tmp / "chain.in").write_text(deck + f"""\
+{variables}
+thermo_style custom step {' '.join(f'v_q{k}' for k in range(len(names)))}
+thermo_modify format float %.15g
+run 0
+""")
+    res = subprocess.run([exe, "-in", "chain.in"], cwd=tmp, capture_output=True, text=True, timeout=60)
+    assert res.returncode == 0, res.stdout[-2000:] + res.stderr[-2000:]
+    row = re.search(r"^\s*0((?:\s+\S+){%d})\s*$" % len(names), res.stdout, re.M)
+    assert row, res.stdout[-2000:]
+    return np.array([float(v) for v in row.group(1).split()])
+
+
+def engine_forces(exe: str, tmp: Path, sweeps: int) -> np.ndarray:
+    """(f, torque) of every ball after the setup call of a chain under FORCE, implicit shear dashpots, J sweeps."""
+    return forces_after_setup(exe, tmp, row_of_balls(N_BALLS, D + GAP) + f"""\
 {contacts()}
 timestep {DT!r}
 fix integr all nve/sphere
@@ -87,17 +108,7 @@ fix push all addforce {FORCE[0]!r} {FORCE[1]!r} {FORCE[2]!r}
 fix pb all external pf/callback 1 1
 calib_bond create pb gap 1e-5 rmul 0.5 kn {PB_K!r} ks {PB_K!r} ten 1e12 coh 1e12 betan 0.5 betas 1.0 \
 implicit 1 sweeps {sweeps}
-{variables}
-thermo_style custom step {' '.join(f'v_q{k}' for k in range(len(names)))}
-thermo_modify format float %.15g
-run 0
-"""
-    (tmp / "chain.in").write_text(deck)
-    res = subprocess.run([exe, "-in", "chain.in"], cwd=tmp, capture_output=True, text=True, timeout=60)
-    assert res.returncode == 0, res.stdout[-2000:] + res.stderr[-2000:]
-    row = re.search(r"^\s*0((?:\s+\S+){%d})\s*$" % len(names), res.stdout, re.M)
-    assert row, res.stdout[-2000:]
-    return np.array([float(v) for v in row.group(1).split()])
+""")
 
 
 def uniform_force() -> np.ndarray:
