@@ -179,8 +179,8 @@ bench-run-sweeps: setup
 ## Implicit contact shear dashpots ([contact].contact_dashpot = "implicit", with 2 sweeps and no facet shear dashpot)
 ## against today: the tiny straw at 5, 6 and 8 mm, packings 1-10, alone and with the contact approach; today and the
 ## scheme at half their dt; the facet shear dashpot's removal alone and the scheme at today's dt; the paper loop's
-## model (S = 1) at 13, 15 and 17 mm, packings 1-5, alone and with the contact approach; the tiny straw at 6 mm on
-## packings 1-30, and at 150, 230 and 330 ns on packings 1-10 (docs/data/bench_run_spin/
+## model (S = 1) at 13, 15 and 17 mm, packings 1-5, alone and with the contact approach; the tiny straw at 5, 6 and
+## 8 mm on packings 1-30, and at 150, 230 and 330 ns on packings 1-10 (docs/data/bench_run_spin/
 ## README.md "Implicit contact shear dashpots"; about 1 h on 2 cores).
 IC = pb_dashpot=implicit,implicit_sweeps=2,contact_dashpot=implicit
 CONTACT_TINY ?= --variant "ic:$(IC),facet_shear_damping=0" --variant "ica:$(IC),facet_shear_damping=0,approach=contact"
@@ -196,6 +196,8 @@ bench-run-contacts: setup
 	$(RUN_PAPER) $(CONTACT_PAPER) --out $(OUT)/bench-run-contacts/paper
 	$(RUN_TINY) --seeds 1,2,3,4,5,6,7,8,9,10,11,12,13,14,15,16,17,18,19,20,21,22,23,24,25,26,27,28,29,30 --diameters 6 --variant "ic:$(IC),facet_shear_damping=0" \
 		--out $(OUT)/bench-run-contacts/tiny30
+	$(RUN_TINY) --seeds 1,2,3,4,5,6,7,8,9,10,11,12,13,14,15,16,17,18,19,20,21,22,23,24,25,26,27,28,29,30 --diameters 5,8 \
+		--variant "ic:$(IC),facet_shear_damping=0" --out $(OUT)/bench-run-contacts/tiny30_58
 	$(RUN_TINY) --seeds 1,2,3,4,5,6,7,8,9,10 --diameters 6 --variant "dt150:$(IC),facet_shear_damping=0,dt_s=1.5e-07" \
 		--variant "dt230:$(IC),facet_shear_damping=0,dt_s=2.3e-07" \
 		--variant "dt330:$(IC),facet_shear_damping=0,dt_s=3.3e-07" --out $(OUT)/bench-run-contacts/tiny_dtscan
