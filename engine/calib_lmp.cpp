@@ -1243,6 +1243,7 @@ void calib_bond(LAMMPS *lmp, const std::vector<std::string> &w) {
     if (w.size() != 3 || w[2] != "reset") die("calib_bond timer reset");
     g.seconds = 0;
     g.bond_steps = 0;
+    g.contact_links = 0;
   } else die("calib_bond: unknown sub-command " + w[1]);
 }
 
