@@ -3,7 +3,7 @@ VENV := .venv/bin
 CALIB := $(VENV)/calib
 OUT ?= out
 
-.PHONY: setup engine example test check test-fast test-all bench bench-engine bench-runner bench-calibrate bench-paper bench-pack bench-run bench-run-tiny bench-run-spin bench-run-beta bench-run-dashpots bench-run-implicit bench-run-candidate bench-run-sweeps bench-run-contacts bench-linearised bench-loop bench-convergence bench-diameter workflow paper-ci paper paper-loop paper-tables section-check quasi-static clean report-check
+.PHONY: setup engine example test check test-fast test-all bench bench-engine bench-runner bench-start bench-calibrate bench-paper bench-pack bench-run bench-run-tiny bench-run-spin bench-run-beta bench-run-dashpots bench-run-implicit bench-run-candidate bench-run-sweeps bench-run-contacts bench-linearised bench-loop bench-convergence bench-diameter workflow paper-ci paper paper-loop paper-tables section-check quasi-static clean report-check
 
 setup:
 	@bash scripts/setup.sh
@@ -179,10 +179,12 @@ bench-run-sweeps: setup
 ## Implicit contact shear dashpots ([contact].contact_dashpot = "implicit", with 2 sweeps and no facet shear dashpot)
 ## against today: the tiny straw at 5, 6 and 8 mm, packings 1-10, alone and with the contact approach; today and the
 ## scheme at half their dt; the facet shear dashpot's removal alone and the scheme at today's dt; the paper loop's
-## model (S = 1) at 13, 15 and 17 mm, packings 1-5, alone and with the contact approach; the tiny straw at 5, 6 and
-## 8 mm on packings 1-30, and at 150, 230 and 330 ns on packings 1-10 (docs/data/bench_run_spin/
-## README.md "Implicit contact shear dashpots"; about 1 h on 2 cores).
+## model (S = 1) at 13, 15 and 17 mm, packings 1-5, alone and with the contact approach, and the scheme on packings
+## 1-15 at 15 mm and 1-10 at 13 and 17 mm; the tiny straw at 5, 6 and 8 mm on packings 1-30, and at 150, 230 and
+## 330 ns on packings 1-10 (docs/data/bench_run_spin/README.md "Implicit contact shear dashpots"; about 2.5 h on 2
+## cores).
 IC = pb_dashpot=implicit,implicit_sweeps=2,contact_dashpot=implicit
+SEEDS30 = 1,2,3,4,5,6,7,8,9,10,11,12,13,14,15,16,17,18,19,20,21,22,23,24,25,26,27,28,29,30
 CONTACT_TINY ?= --variant "ic:$(IC),facet_shear_damping=0" --variant "ica:$(IC),facet_shear_damping=0,approach=contact"
 CONTACT_TINY_DT ?= --variant "half:dt_safety=0.4" --variant "ic:$(IC),facet_shear_damping=0" \
 	--variant "ichalf:$(IC),facet_shear_damping=0,dt_safety=0.4"
@@ -194,16 +196,17 @@ bench-run-contacts: setup
 	$(RUN_TINY) --seeds 1,2,3,4,5,6,7,8,9,10 $(CONTACT_TINY_DT) --out $(OUT)/bench-run-contacts/tiny_dt
 	$(RUN_TINY) --seeds 1,2,3,4,5,6,7,8,9,10 $(CONTACT_TINY_PARTS) --out $(OUT)/bench-run-contacts/tiny_parts
 	$(RUN_PAPER) $(CONTACT_PAPER) --out $(OUT)/bench-run-contacts/paper
-	$(RUN_TINY) --seeds 1,2,3,4,5,6,7,8,9,10,11,12,13,14,15,16,17,18,19,20,21,22,23,24,25,26,27,28,29,30 --diameters 6 --variant "ic:$(IC),facet_shear_damping=0" \
-		--out $(OUT)/bench-run-contacts/tiny30
-	$(RUN_TINY) --seeds 1,2,3,4,5,6,7,8,9,10,11,12,13,14,15,16,17,18,19,20,21,22,23,24,25,26,27,28,29,30 --diameters 5,8 \
-		--variant "ic:$(IC),facet_shear_damping=0" --out $(OUT)/bench-run-contacts/tiny30_58
+	$(RUN_PAPER) --seeds 1,2,3,4,5,6,7,8,9,10,11,12,13,14,15 --diameters 15 --variant "ic:$(IC)" \
+		--out $(OUT)/bench-run-contacts/paper15
+	$(RUN_PAPER) --seeds 1,2,3,4,5,6,7,8,9,10 --diameters 13,17 --variant "ic:$(IC)" --out $(OUT)/bench-run-contacts/paper1317
+	CALIB_STORE=$(OUT)/bench-run-contacts/store30 $(RUN_TINY) --seeds $(SEEDS30) \
+		--variant "ic:$(IC),facet_shear_damping=0" --out $(OUT)/bench-run-contacts/tiny30
 	$(RUN_TINY) --seeds 1,2,3,4,5,6,7,8,9,10 --diameters 6 --variant "dt150:$(IC),facet_shear_damping=0,dt_s=1.5e-07" \
 		--variant "dt230:$(IC),facet_shear_damping=0,dt_s=2.3e-07" \
 		--variant "dt330:$(IC),facet_shear_damping=0,dt_s=3.3e-07" --out $(OUT)/bench-run-contacts/tiny_dtscan
 
-## The whole straw's stable dt on 5 snapshots of one cut, linearised, against calib's rule, explicit and implicit
-## (docs/data/linearised_cut/README.md; about 5 min).
+## The whole straw's stable dt on 5 snapshots of one cut, linearised, against calib's rule, explicit, implicit bond
+## and implicit bond + contact shear dashpots (docs/data/linearised_cut/README.md; about 8 min).
 LIN = $(VENV)/python bench/linearised_cut.py --snapshots 5
 bench-linearised: setup
 	$(LIN) --spec campaigns/tiny.toml --out $(OUT)/bench-linearised/tiny_explicit
@@ -211,6 +214,10 @@ bench-linearised: setup
 	$(LIN) --spec campaigns/tiny.toml --set pb_dashpot=implicit --set facet_shear_damping=0 \
 		--set contact_shear_damping=0.5 --out $(OUT)/bench-linearised/tiny_implicit_cheap
 	$(LIN) --spec campaigns/loop_paper.toml --set spin_inertia_mul=1 --out $(OUT)/bench-linearised/loop_paper_s1
+	$(LIN) --spec campaigns/tiny.toml --set pb_dashpot=implicit --set implicit_sweeps=2 --set contact_dashpot=implicit \
+		--set facet_shear_damping=0 --out $(OUT)/bench-linearised/tiny_contacts
+	$(LIN) --spec campaigns/loop_paper.toml --set spin_inertia_mul=1 --set pb_dashpot=implicit --set implicit_sweeps=2 \
+		--set contact_dashpot=implicit --out $(OUT)/bench-linearised/loop_paper_s1_contacts
 
 ## The loop's cost: calib loop on a lab-like tiny data set it makes (4 moisture levels x 8 specimens, a planted
 ## moisture effect), today's scheme against LOOP_VARIANTS, each from an empty run store (docs/data/bench_loop).
@@ -231,6 +238,13 @@ bench-diameter: setup
 
 bench-runner: setup
 	$(VENV)/python bench/bench_runner.py --jobs 2 --n 8 --factory bench.runner_jobs:tiny
+
+## An engine's start-up, Open MPI's default singleton against calib's isolated one, on a one-line deck and a whole
+## tiny cut at 5 mm, today's scheme and the implicit one (docs/data/bench_start/README.md; about 3 min).
+bench-start: setup
+	$(VENV)/python bench/bench_start.py --out $(OUT)/bench-start/today
+	$(VENV)/python bench/bench_start.py --set diameter_mm=5 --set pb_dashpot=implicit --set implicit_sweeps=2 \
+		--set contact_dashpot=implicit --set facet_shear_damping=0 --out $(OUT)/bench-start/ic
 
 quasi-static: setup
 	$(VENV)/python bench/quasi_static.py --spec campaigns/zheng2021.toml

@@ -16,12 +16,14 @@ contact-point velocity v_j + w_j x (a_j n) - v_i - w_i x (a_i n). Contacts stick
 contact dashpots are the deck's gamman / gammat times the pair's effective mass (m_i for a wall); the springs'
 geometric (pre-stress) stiffness is left out.
 
-Per snapshot two bounds of velocity Verlet with dashpots at the half-step velocity: explicit, M - dt C/2 - dt^2 K/4
->= 0, and implicit bond shear dashpots (pb_dashpot = "implicit"), M + dt D - dt C/2 - dt^2 K/4 >= 0 with D per
-atom the own part sum cs P^T (I - n n^T) P, P = [I, -a [n]x], of its bonds' shear dashpots. The largest dt of each
+Per snapshot three bounds of velocity Verlet with dashpots at the half-step velocity (SCHEMES): explicit,
+M - dt C/2 - dt^2 K/4 >= 0; implicit bond shear dashpots (pb_dashpot = "implicit"), M + dt D - dt C/2 - dt^2 K/4 >= 0
+with D per atom the own part sum cs P^T (I - n n^T) P, P = [I, -a [n]x], of its bonds' shear dashpots; and implicit
+contact shear dashpots as well (`implicit_contacts`: contact_dashpot = "implicit"), D then also summed over the
+atom's ball-ball contacts (the facet contacts' dashpots stay explicit). The largest dt of each
 (bracketed bisection with Newton and chord steps on the largest eigenvalue of the M^-1/2-normalised
 dt (C/2 - D) + dt^2 K/4, which is convex in dt) is printed beside the undamped limit 2/w_max, calib's rule for that
-scheme (`physics.stiffest_mode(simulate.stiffest_bond_params(p))`, p with pb_dashpot set to the scheme), the rule
+scheme (`physics.stiffest_mode(simulate.stiffest_bond_params(p))`, p with the scheme's values), the rule
 with the snapshot's own spring counts (the smallest rule over the (facet springs, contacts, bonds) of its free
 particles) and the particles carrying the limiting mode (their share of it, and their springs). --out DIR writes
 linearised_cut.csv (one row per snapshot and scheme) and linearised_cut.json. The spec's own dashpots are the
@@ -55,7 +57,10 @@ from calib.model import geometry, physics, simulate  # noqa: E402
 from calib.stages.run import load_with_overrides  # noqa: E402
 
 log = logging.getLogger("linearised_cut")
-SCHEMES = ("explicit", "implicit")
+SCHEMES = {"explicit": {"pb_dashpot": "explicit", "contact_dashpot": "explicit"},
+           "implicit": {"pb_dashpot": "implicit", "contact_dashpot": "explicit"},
+           "implicit_contacts": {"pb_dashpot": "implicit", "contact_dashpot": "implicit"}}
+"""Each bound's dashpot scheme, as spec values: its rule is calib's with these (and D its implicit own part)."""
 DENSE_DOF = 600  # below this many dof the eigenvalues are dense (numpy); above, Lanczos (scipy eigsh)
 
 
@@ -96,13 +101,19 @@ class Turns:
 
 @dataclass(frozen=True)
 class System:
-    """The linearised straw on its free dof: mass diagonal, K, C, D (sparse), and each dof's atom index."""
+    """The linearised straw on its free dof: mass diagonal, K, C, D (the bonds' own shear part), Dc (the bonds' and
+    the ball-ball contacts'; sparse), and each dof's atom index."""
 
     m: np.ndarray
     K: sp.csr_matrix
     C: sp.csr_matrix
     D: sp.csr_matrix
     atom: np.ndarray
+    Dc: sp.csr_matrix | None = None
+
+    def own(self, scheme: str) -> sp.csr_matrix | None:
+        """The implicit own part of a scheme of SCHEMES (None: explicit)."""
+        return {"explicit": None, "implicit": self.D, "implicit_contacts": self.Dc}[scheme]
 
 
 def skew(n: np.ndarray) -> np.ndarray:
@@ -165,9 +176,10 @@ def turn_form(t: Turns, size: int, ground: int) -> sp.csr_matrix:
     return scatter(k, pair_dofs(t.i, t.j, ground), size)
 
 
-def own_shear(s: Springs, size: int) -> sp.csr_matrix:
-    """D: per atom, sum over its bonds of cs P^T (I - n n^T) P with its own offset (a_i for i, a_j for j)."""
-    b = s.bond
+def own_shear(s: Springs, size: int, contacts: bool = False) -> sp.csr_matrix:
+    """D: per atom, sum over its bonds (with contacts: and its ball-ball contacts, j >= 0) of cs P^T (I - n n^T) P
+    with its own offset (a_i for i, a_j for j)."""
+    b = s.bond | (s.j >= 0) if contacts else s.bond
     parts = []
     for atom, a in ((s.i[b], s.ai[b]), (s.j[b], s.aj[b])):
         keep = atom >= 0
@@ -186,12 +198,12 @@ def assemble(mass: np.ndarray, radius: np.ndarray, free: np.ndarray, springs: Sp
     size = 6 * (n_atoms + 1)
     K, C = spring_forms(springs, size, n_atoms)
     K = K + turn_form(turns, size, n_atoms)
-    D = own_shear(springs, size)
+    D, Dc = own_shear(springs, size), own_shear(springs, size, contacts=True)
     inertia = spin * 0.4 * mass * radius ** 2
     m = np.column_stack([mass, mass, mass, inertia, inertia, inertia]).ravel()
     keep = (6 * np.flatnonzero(free)[:, None] + np.arange(6)).ravel()
     sub = lambda a: a[keep][:, keep].tocsr()  # noqa: E731
-    return System(m[keep], sub(K), sub(C), sub(D), keep // 6)
+    return System(m[keep], sub(K), sub(C), sub(D), keep // 6, sub(Dc))
 
 
 # ----------------------------------------------------------------------------------------------- stability bounds
@@ -206,10 +218,12 @@ def top_eig(a: sp.csr_matrix, v0: np.ndarray | None = None) -> tuple[float, np.n
     return float(w[0]), v[:, 0]
 
 
-def normalised(sys_: System) -> tuple[sp.csr_matrix, sp.csr_matrix, sp.csr_matrix]:
-    """M^-1/2 K M^-1/2, M^-1/2 C M^-1/2, M^-1/2 D M^-1/2."""
+def normalised(sys_: System, scheme: str = "implicit") -> tuple[sp.csr_matrix, sp.csr_matrix, sp.csr_matrix]:
+    """M^-1/2 K M^-1/2, M^-1/2 C M^-1/2 and M^-1/2 D M^-1/2 of the scheme's own part D (zero when explicit)."""
     s = sp.diags(1.0 / np.sqrt(sys_.m))
-    return tuple((s @ x @ s).tocsr() for x in (sys_.K, sys_.C, sys_.D))  # type: ignore[return-value]
+    d = sys_.own(scheme)
+    zero = sp.csr_matrix(sys_.K.shape)
+    return tuple((s @ x @ s).tocsr() for x in (sys_.K, sys_.C, zero if d is None else d))  # type: ignore
 
 
 def undamped_limit(sys_: System) -> float:
@@ -217,13 +231,13 @@ def undamped_limit(sys_: System) -> float:
     return 2.0 / math.sqrt(top_eig(normalised(sys_)[0])[0])
 
 
-def stable_limit(sys_: System, implicit: bool, rtol: float = 1e-7) -> tuple[float, np.ndarray]:
-    """Largest dt with lambda_max(f(dt)) <= 1, f(dt) = dt (c/2 - d) + dt^2 k/4 (mass-normalised; d = 0 when
-    explicit): M (+ dt D) - dt C/2 - dt^2 K/4 >= 0. lambda_max(f(dt)) is convex in dt and 0 at dt = 0, so the
+def stable_limit(sys_: System, scheme: str, rtol: float = 1e-7) -> tuple[float, np.ndarray]:
+    """Largest dt with lambda_max(f(dt)) <= 1, f(dt) = dt (c/2 - d) + dt^2 k/4 (mass-normalised; d the scheme's own
+    part, 0 when explicit): M (+ dt D) - dt C/2 - dt^2 K/4 >= 0. lambda_max(f(dt)) is convex in dt and 0 at dt = 0, so the
     bracket [lo, hi] shrinks by Newton steps from hi (an upper bound), chords (a lower bound) and bisection.
     Returns dt and the limiting eigenvector (normalised coordinates)."""
-    k, c, d = normalised(sys_)
-    b = c / 2 - d if implicit else c / 2
+    k, c, d = normalised(sys_, scheme)
+    b = c / 2 - d
     v: np.ndarray | None = None
 
     def ev(dt: float) -> tuple[float, float, np.ndarray]:
@@ -509,11 +523,11 @@ def snapshot_rows(snap: Snapshot, p: Mapping[str, Any], rules: Mapping[str, floa
     free_atoms = np.unique(sysm.atom)
     undamped = undamped_limit(sysm)
     rows = []
-    for scheme in SCHEMES:
-        q = simulate.stiffest_bond_params({**p, "pb_dashpot": scheme})
+    for scheme, values in SCHEMES.items():
+        q = simulate.stiffest_bond_params({**p, **values})
         tuples = {tuple(int(v) for v in c) for c in snap.counts[free_atoms]}
         own, worst = min((rule_at_counts(q, t), t) for t in tuples)  # type: ignore[arg-type]
-        dt, vec = stable_limit(sysm, scheme == "implicit")
+        dt, vec = stable_limit(sysm, scheme)
         share, spin_share = mode_shares(sysm, vec)
         n90 = int(np.searchsorted(share.cumsum().to_numpy(), 0.9) + 1)
         lead = [f"{snap.ids[a]}:{100 * s:.0f}%({'/'.join(str(v) for v in snap.counts[a])})"
@@ -579,8 +593,8 @@ def measure(s: Any, snapshots: int, folder: Path) -> dict[str, Any]:
     log.info("engine %s s; dumps every %d steps, first contact at step %d; snapshots %s", wall, every, s0, steps)
     x0 = read_data_atoms(job.files["straw.data"])
     blade, supports = mesh_triangles(folder / "blade.stl"), mesh_triangles(folder / "supports.stl")
-    rules = {k: physics.stiffest_mode(simulate.stiffest_bond_params({**p, "pb_dashpot": k}))["dt_limit_s"]
-             for k in SCHEMES}
+    rules = {k: physics.stiffest_mode(simulate.stiffest_bond_params({**p, **v}))["dt_limit_s"]
+             for k, v in SCHEMES.items()}
     rows = []
     for k, st in enumerate(steps):
         shift = np.array([0.0, 0.0, -deck["speed"] * st * deck["dt"]])
@@ -599,11 +613,11 @@ def measure(s: Any, snapshots: int, folder: Path) -> dict[str, Any]:
 
 def print_table(rows: list[dict], dt_s: float) -> None:
     print(f"deck dt {1e9 * dt_s:.4g} ns")
-    print(f"{'#':>2} {'travel mm':>9} {'past mm':>7} {'scheme':<8} {'part.':>5} {'cont.':>5} {'facet':>5} "
+    print(f"{'#':>2} {'travel mm':>9} {'past mm':>7} {'scheme':<17} {'part.':>5} {'cont.':>5} {'facet':>5} "
           f"{'bonds':>5} {'limit ns':>9} {'2/w ns':>8} {'rule ns':>8} {'rule/lim':>8} {'own ns':>7} {'own at':>8} "
           f"{'spin':>5} {'n90':>4}  top particles id:share(facet/contacts/bonds)")
     for r in rows:
-        print(f"{r['snapshot']:>2} {r['travel_mm']:>9.3f} {r['past_contact_mm']:>7.3f} {r['scheme']:<8} "
+        print(f"{r['snapshot']:>2} {r['travel_mm']:>9.3f} {r['past_contact_mm']:>7.3f} {r['scheme']:<17} "
               f"{r['particles']:>5} {r['contacts']:>5} {r['facet_springs']:>5} {r['bonds']:>5} "
               f"{r['limit_ns']:>9.4g} {r['undamped_ns']:>8.4g} {r['rule_ns']:>8.4g} {r['rule_over_limit']:>8.3f} "
               f"{r['rule_own_counts_ns']:>7.4g} {r['rule_own_counts']:>8} {r['mode_spin_share']:>5.2f} "

@@ -1,5 +1,6 @@
 """No engine outlives calib: calib is SIGKILLed (as an out-of-memory killer or a batch scheduler's hard stop would)
-while its engines cut, and within 5 s no process it started is left: not calib-lmp, not its Open MPI helper orted.
+while its engines cut, and within 5 s no process it started is left. The engines start as isolated Open MPI
+singletons (calib.model.engine.SINGLETON_MPI): no orted helper runs beside them.
 
 The processes of one calib are found by a tag in their environment (every child inherits calib's), not by name,
 since other tests may run engines at the same time. An engine is forked by calib's pool threads, and the kernel's
@@ -51,8 +52,8 @@ def engines(tag: str) -> dict[int, str]:
 
 
 def kill_while_cutting(args: list[str], tmp: Path, n_engines: int = 1, cwd: Path = ROOT) -> float:
-    """Start `calib ARGS` (its own store), SIGKILL it once n_engines engines and an orted run, and return the
-    seconds until none of its processes is left (failing if one is after GONE_WITHIN_S)."""
+    """Start `calib ARGS` (its own store), SIGKILL it once n_engines engines run, and return the seconds until none
+    of its processes is left (failing if one is after GONE_WITHIN_S, or if an orted ran beside the engines)."""
     tag = uuid.uuid4().hex
     env = {**os.environ, TAG: tag, "CALIB_STORE": str(tmp / "store")}
     with open(tmp / "calib.log", "wb") as log:
@@ -62,7 +63,7 @@ def kill_while_cutting(args: list[str], tmp: Path, n_engines: int = 1, cwd: Path
         deadline = time.monotonic() + 300
         while True:
             names = list(engines(tag).values())
-            if sum(n.startswith("calib-lmp") for n in names) >= n_engines and "orted" in names:
+            if sum(n.startswith("calib-lmp") for n in names) >= n_engines:
                 break
             assert proc.poll() is None, f"calib ended before its engines ran: {(tmp / 'calib.log').read_text()}"
             assert time.monotonic() < deadline, "no engine started within 300 s"
@@ -82,6 +83,7 @@ def kill_while_cutting(args: list[str], tmp: Path, n_engines: int = 1, cwd: Path
         except ProcessLookupError:
             pass
     assert not left, f"left {GONE_WITHIN_S:g} s after calib was killed: {left} (running then: {running})"
+    assert "orted" not in running.values(), f"an Open MPI orted ran beside the engines: {running}"
     print(f"{' '.join(args[:1])}: {len(running)} engine processes gone {gone_s:.2f} s after SIGKILL")
     return gone_s
 

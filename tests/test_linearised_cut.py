@@ -39,7 +39,7 @@ def one_ball(normal, kn=2e4, ks=5e4, cn=0.3, cs=0.8, spin=1.0) -> lc.System:
 def test_ball_on_facet_matches_the_particle_rule_blocks(normal, spin):
     kn, ks, cn, cs = 2e4, 5e4, 0.3, 0.8
     sysm = one_ball(normal, kn, ks, cn, cs, spin)
-    dt, _ = lc.stable_limit(sysm, implicit=False)
+    dt, _ = lc.stable_limit(sysm, "explicit")
     inertia = spin * 0.4 * M * R * R
     scale = np.outer(*2 * [np.array([1 / math.sqrt(M), 1 / math.sqrt(inertia)])])
     block = np.array([[1.0, R], [R, R * R]])
@@ -54,6 +54,7 @@ def test_ball_on_facet_matches_the_particle_rule_blocks(normal, spin):
     ws = math.sqrt(ks / m_mode)
     assert dt == pytest.approx(physics.damped_limit(ws, cs / (2 * m_mode * ws)), rel=1e-6)
     assert lc.undamped_limit(sysm) == pytest.approx(2 / ws, rel=1e-9)
+    assert lc.stable_limit(sysm, "implicit_contacts")[0] == pytest.approx(dt, rel=1e-9)  # facet dashpots: explicit
 
 
 def test_rolling_on_a_facet_strains_no_spring():
@@ -113,8 +114,8 @@ def test_bonded_pair_shear_dashpot_bounds():
     for side in (slice(0, 6), slice(6, 12)):
         D[side, side] = J[:, side].T @ (cs * (np.eye(3) - nn)) @ J[:, side]
     undamped = 2 / math.sqrt(np.linalg.eigvalsh(K * s).max())
-    explicit, _ = lc.stable_limit(sysm, implicit=False)
-    implicit, _ = lc.stable_limit(sysm, implicit=True)
+    explicit, _ = lc.stable_limit(sysm, "explicit")
+    implicit, _ = lc.stable_limit(sysm, "implicit")
     assert lc.undamped_limit(sysm) == pytest.approx(undamped, rel=1e-9)
     assert explicit < 0.9 * undamped
     assert explicit == pytest.approx(physics.stable_dt(K * s, C * s), rel=1e-6)
@@ -133,9 +134,28 @@ def test_implicit_pair_equal_spheres_is_the_undamped_shear_mode():
     ksa, a = float(g["springs"].ks[0]), g["d"] / 2  # the contact point sits mid-gap: lever arm d/2, not R
     w = math.sqrt(ksa * 2 * (1 / M + a * a / (0.4 * M * R * R)))
     assert lc.undamped_limit(sysm) == pytest.approx(2 / w, rel=1e-9)
-    assert lc.stable_limit(sysm, implicit=True)[0] == pytest.approx(2 / w, rel=1e-6)
-    assert lc.stable_limit(sysm, implicit=False)[0] == pytest.approx(physics.damped_limit(w, cs * w / (2 * ksa)),
+    assert lc.stable_limit(sysm, "implicit")[0] == pytest.approx(2 / w, rel=1e-6)
+    assert lc.stable_limit(sysm, "explicit")[0] == pytest.approx(physics.damped_limit(w, cs * w / (2 * ksa)),
                                                                      rel=1e-6)
+
+
+def test_implicit_contact_pair_is_the_undamped_shear_mode():
+    """Two equal touching balls with a contact's shear spring and dashpot only (no bond): with the contacts' shear
+    dashpots implicit (`implicit_contacts`) the limit is the shear + spin mode's 2/w whatever cs; implicit bond
+    dashpots alone leave it explicit, at that mode's damped limit, zeta = cs w / (2 ks)."""
+    ks, cs = 5e4, 2.0
+    s = springs(0, 1, (0.6, 0.0, 0.8), R, -R, 0.0, ks, 0.0, cs)
+    sysm = lc.assemble(np.array([M, M]), np.array([R, R]), np.array([True, True]), s, NO_TURNS)
+    w = math.sqrt(ks * 2 * (1 / M + R * R / (0.4 * M * R * R)))  # relative shear of the contact point, m/7
+    damped = physics.damped_limit(w, cs * w / (2 * ks))
+    assert lc.undamped_limit(sysm) == pytest.approx(2 / w, rel=1e-9)
+    assert lc.stable_limit(sysm, "implicit_contacts")[0] == pytest.approx(2 / w, rel=1e-6)
+    assert lc.stable_limit(sysm, "implicit")[0] == pytest.approx(damped, rel=1e-6)
+    assert lc.stable_limit(sysm, "explicit")[0] == pytest.approx(damped, rel=1e-6)
+    J = hand_rows(s.n[0], R, -R)
+    nt = np.eye(3) - np.outer(s.n[0], s.n[0])
+    assert sysm.D.nnz == 0 or np.abs(sysm.D.toarray()).max() == 0
+    assert np.allclose(sysm.Dc.toarray()[:6, :6], cs * J[:, :6].T @ nt @ J[:, :6])
 
 
 def test_own_shear_is_each_atoms_part():

@@ -478,6 +478,18 @@ def test_each_engine_gets_its_own_mpi_session_directory_removed_after_it(tmp_pat
     assert not any(Path(d).exists() for d in seen)
 
 
+def test_engines_start_as_isolated_singletons_unless_the_caller_says_otherwise(monkeypatch):
+    """No orted and no network transports by default (MPI_Init 0.1 s instead of 0.35-0.55 s, `make bench-start`);
+    an OMPI_MCA_ value the caller's environment sets wins over calib's."""
+    from calib.model import engine
+
+    monkeypatch.delenv("OMPI_MCA_btl", raising=False)
+    monkeypatch.setenv("OMPI_MCA_pml", "ucx")
+    with engine.private_mpi_session() as env:
+        assert env["OMPI_MCA_ess_singleton_isolated"] == "1" and env["OMPI_MCA_btl"] == "self"
+        assert env["OMPI_MCA_pml"] == "ucx"
+
+
 def test_jobs_0_keeps_every_core_busy_for_the_cuts_and_the_packings(monkeypatch, tmp_path: Path, inv: Path) -> None:
     """--jobs 0 (every verb's default) means one engine per core, in run_jobs and for simulate_rows' packings; it
     used to reach run_jobs as None, which ran one engine at a time."""

@@ -38,15 +38,23 @@ def liggghts_exe() -> Path:
     return Path(exe)
 
 
+SINGLETON_MPI = {"OMPI_MCA_ess_singleton_isolated": "1", "OMPI_MCA_pml": "ob1", "OMPI_MCA_btl": "self"}
+"""Open MPI settings for a one-process engine: no orted, no network transports probed (private_mpi_session)."""
+
+
 @contextmanager
 def private_mpi_session() -> Iterator[dict[str, str]]:
     """The environment for one engine process, with an Open MPI session directory of its own.
 
     Every LIGGGHTS process is an MPI singleton; by default they all create /tmp/ompi.<host>.<uid>, and Open MPI 4
     fails MPI_Init ("A call to mkdir was unable to create the desired directory ... File exists") when two create it
-    at the same moment (open-mpi/ompi#8510). A private orte_tmpdir_base removes the shared directory."""
+    at the same moment (open-mpi/ompi#8510). A private orte_tmpdir_base removes the shared directory.
+
+    The engines never talk to another rank, so the singleton starts isolated (no orted helper) with only the
+    in-process transport (SINGLETON_MPI): MPI_Init then takes about 0.1 s instead of 0.35-0.55 s, which is a fifth
+    of a tiny cut's wall (`make bench-start`). A value the caller's environment sets is kept."""
     with tempfile.TemporaryDirectory(prefix="calib-mpi-") as d:
-        yield {**os.environ, "OMPI_MCA_orte_tmpdir_base": d}
+        yield {**SINGLETON_MPI, **os.environ, "OMPI_MCA_orte_tmpdir_base": d}
 
 
 PR_SET_PDEATHSIG = 1
@@ -117,8 +125,8 @@ def _kill_unclaimed(fut: Future[subprocess.Popen[Any]]) -> None:
 
 def start(argv: Sequence[str], **popen: Any) -> subprocess.Popen[Any]:
     """subprocess.Popen(argv, **popen) for an engine that the kernel SIGKILLs when this process dies, by any
-    signal, from whichever thread it is called (see _Forker). Its Open MPI helper (orted) leaves with it: the
-    singleton's orted exits when its parent's pipe closes."""
+    signal, from whichever thread it is called (see _Forker). Under private_mpi_session it has no Open MPI helper
+    (orted); one that another environment starts exits when its parent's pipe closes."""
     _prctl()
     fut = _FORKER.submit(functools.partial(subprocess.Popen, list(argv), preexec_fn=functools.partial(
         die_with_parent, os.getpid()), **popen))
