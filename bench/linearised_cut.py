@@ -108,8 +108,8 @@ class System:
     K: sp.csr_matrix
     C: sp.csr_matrix
     D: sp.csr_matrix
+    Dc: sp.csr_matrix
     atom: np.ndarray
-    Dc: sp.csr_matrix | None = None
 
     def own(self, scheme: str) -> sp.csr_matrix | None:
         """The implicit own part of a scheme of SCHEMES (None: explicit)."""
@@ -203,7 +203,7 @@ def assemble(mass: np.ndarray, radius: np.ndarray, free: np.ndarray, springs: Sp
     m = np.column_stack([mass, mass, mass, inertia, inertia, inertia]).ravel()
     keep = (6 * np.flatnonzero(free)[:, None] + np.arange(6)).ravel()
     sub = lambda a: a[keep][:, keep].tocsr()  # noqa: E731
-    return System(m[keep], sub(K), sub(C), sub(D), keep // 6, sub(Dc))
+    return System(m[keep], sub(K), sub(C), sub(D), sub(Dc), keep // 6)
 
 
 # ----------------------------------------------------------------------------------------------- stability bounds
@@ -223,7 +223,7 @@ def normalised(sys_: System, scheme: str = "implicit") -> tuple[sp.csr_matrix, s
     s = sp.diags(1.0 / np.sqrt(sys_.m))
     d = sys_.own(scheme)
     zero = sp.csr_matrix(sys_.K.shape)
-    return tuple((s @ x @ s).tocsr() for x in (sys_.K, sys_.C, zero if d is None else d))  # type: ignore
+    return tuple((s @ x @ s).tocsr() for x in (sys_.K, sys_.C, zero if d is None else d))  # type: ignore[return-value]
 
 
 def undamped_limit(sys_: System) -> float:
@@ -233,8 +233,8 @@ def undamped_limit(sys_: System) -> float:
 
 def stable_limit(sys_: System, scheme: str, rtol: float = 1e-7) -> tuple[float, np.ndarray]:
     """Largest dt with lambda_max(f(dt)) <= 1, f(dt) = dt (c/2 - d) + dt^2 k/4 (mass-normalised; d the scheme's own
-    part, 0 when explicit): M (+ dt D) - dt C/2 - dt^2 K/4 >= 0. lambda_max(f(dt)) is convex in dt and 0 at dt = 0, so the
-    bracket [lo, hi] shrinks by Newton steps from hi (an upper bound), chords (a lower bound) and bisection.
+    part, 0 when explicit): M (+ dt D) - dt C/2 - dt^2 K/4 >= 0. lambda_max(f(dt)) is convex in dt and 0 at dt = 0,
+    so the bracket [lo, hi] shrinks by Newton steps from hi (an upper bound), chords (a lower bound) and bisection.
     Returns dt and the limiting eigenvector (normalised coordinates)."""
     k, c, d = normalised(sys_, scheme)
     b = c / 2 - d
