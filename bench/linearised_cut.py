@@ -176,10 +176,9 @@ def turn_form(t: Turns, size: int, ground: int) -> sp.csr_matrix:
     return scatter(k, pair_dofs(t.i, t.j, ground), size)
 
 
-def own_shear(s: Springs, size: int, contacts: bool = False) -> sp.csr_matrix:
-    """D: per atom, sum over its bonds (with contacts: and its ball-ball contacts, j >= 0) of cs P^T (I - n n^T) P
-    with its own offset (a_i for i, a_j for j)."""
-    b = s.bond | (s.j >= 0) if contacts else s.bond
+def own_shear(s: Springs, size: int, b: np.ndarray) -> sp.csr_matrix:
+    """D: per atom, sum over its springs of the mask b (its bonds; or its ball-ball contacts) of
+    cs P^T (I - n n^T) P with its own offset (a_i for i, a_j for j)."""
     parts = []
     for atom, a in ((s.i[b], s.ai[b]), (s.j[b], s.aj[b])):
         keep = atom >= 0
@@ -198,7 +197,8 @@ def assemble(mass: np.ndarray, radius: np.ndarray, free: np.ndarray, springs: Sp
     size = 6 * (n_atoms + 1)
     K, C = spring_forms(springs, size, n_atoms)
     K = K + turn_form(turns, size, n_atoms)
-    D, Dc = own_shear(springs, size), own_shear(springs, size, contacts=True)
+    D = own_shear(springs, size, springs.bond)
+    Dc = D + own_shear(springs, size, ~springs.bond & (springs.j >= 0))  # plus the ball-ball contacts' (not walls)
     inertia = spin * 0.4 * mass * radius ** 2
     m = np.column_stack([mass, mass, mass, inertia, inertia, inertia]).ravel()
     keep = (6 * np.flatnonzero(free)[:, None] + np.arange(6)).ravel()
