@@ -153,6 +153,8 @@ struct Bonds {
   std::vector<double> ep;             // ductile bonds: accumulated plastic excess, in units of the strength
   std::vector<char> cross;            // crosses the cut plane
   std::vector<float> onx, ony, onz, oai, oaj;  // implicit sweeps: normal and contact offsets when C was formed
+  std::vector<double> rsum, meff;     // contacts: R1 + R2 and the pair's m1 m2/(m1 + m2)
+  std::vector<const double *> h;      // contacts: the pair's shear history in pair gran's list (null: cannot touch)
   size_t size() const { return t1.size(); }
   void remove(size_t k) {             // swap-remove bond k
     const size_t e = size() - 1;
@@ -160,6 +162,7 @@ struct Bonds {
     mv(t1); mv(t2); mv(i); mv(j); mv(d0); mv(A); mv(knA); mv(ksA); mv(rb2); mv(rbm);
     mv(cn); mv(cs); mv(tenA); mv(cohA); mv(dr); mv(mt); mv(ep); mv(cross);
     mv(fsx); mv(fsy); mv(fsz); mv(mbx); mv(mby); mv(mbz); mv(onx); mv(ony); mv(onz); mv(oai); mv(oaj);
+    mv(rsum); mv(meff); mv(h);
   }
   void permute(const std::vector<unsigned> &p) {  // bond k becomes old bond p[k]
     auto ap = [&](auto &v) {
@@ -171,21 +174,36 @@ struct Bonds {
     ap(t1); ap(t2); ap(i); ap(j); ap(d0); ap(A); ap(knA); ap(ksA); ap(rb2); ap(rbm);
     ap(cn); ap(cs); ap(tenA); ap(cohA); ap(dr); ap(mt); ap(ep); ap(cross);
     ap(fsx); ap(fsy); ap(fsz); ap(mbx); ap(mby); ap(mbz); ap(onx); ap(ony); ap(onz); ap(oai); ap(oaj);
+    ap(rsum); ap(meff); ap(h);
   }
 };
 
 // Dashpot links that are not bonds (`contacts 1`): atoms, normal from i to j, signed contact offsets (the contact
 // point is at x_i + ai n and x_j + aj n), shear dashpot (N s/m); the float layout of the bonds' sweep geometry.
+// The arrays hold `cap` rows, the first n of them links: put() writes row n and keeps it only when asked (keep), so
+// the test that decides needs no branch.
 struct Links {
   std::vector<int> i, j;
   std::vector<float> nx, ny, nz, ai, aj, cs;
-  size_t size() const { return i.size(); }
-  void clear() { for (auto *v : {&i, &j}) v->clear(); for (auto *v : {&nx, &ny, &nz, &ai, &aj, &cs}) v->clear(); }
+  size_t n = 0;
+  size_t size() const { return n; }
+  void clear() { n = 0; }
+  void reserve(size_t cap) {
+    if (i.size() >= cap) return;
+    for (auto *v : {&i, &j}) v->resize(cap);
+    for (auto *v : {&nx, &ny, &nz, &ai, &aj, &cs}) v->resize(cap);
+  }
+  void put(bool keep, int a, int b, double x, double y, double z, double pa, double pb, double c) {
+    i[n] = a; j[n] = b; nx[n] = (float)x; ny[n] = (float)y; nz[n] = (float)z;
+    ai[n] = (float)pa; aj[n] = (float)pb; cs[n] = (float)c;
+    n += keep;
+  }
 };
 
 // `contacts 1`: the pairs of pair gran's neighbour list that can touch before they are listed again (closer than
 // radsum + skin/2 when listed, with their shear history); listed again when LIGGGHTS rebuilds its list or an atom
-// has moved skin/4 since, so every touching pair is among them, in the list's order.
+// has moved skin/4 since, so every touching pair is among them, in the list's order.  A bonded pair's history goes
+// to its bond (Bonds::h), whose pass 1 tests its contact; Near keeps the unbonded pairs.
 struct Near {
   std::vector<int> i, j;
   std::vector<const double *> h;
@@ -293,6 +311,7 @@ struct Scratch {
   alignas(64) double fi[BLOCK][4];  // implicit sweeps: force on i
   alignas(64) double fn[BLOCK];  // normal force (N), for the break record
   alignas(64) double nx[BLOCK], ny[BLOCK], nz[BLOCK], ai[BLOCK], aj[BLOCK];  // unit normal, contact offsets
+  alignas(64) double dist[BLOCK], vn[BLOCK];  // contacts: distance and normal velocity (j from i) of the atoms
   uint64_t broken[BLOCK / 64];  // bit q: bond k0 + q breaks at this step
 };
 
@@ -310,7 +329,8 @@ struct Pass1Args {
   double *FSX, *FSY, *FSZ, *MBX, *MBY, *MBZ, *MT;
   double dt, adv;  // adv = 1 advances the state, 0 re-applies it (setup call)
   double tan_fa;   // tan of the bond friction angle: shear strength coh - sigma tan(fa)
-  bool own;        // implicit shear dashpots: keep each bond's normal and contact offsets for own_shear
+  bool own;        // keep each bond's normal and contact offsets (own_shear; bonded_contacts)
+  bool contacts;   // keep its distance and normal velocity (bonded_contacts)
 };
 
 // One bond at a time (the tail of each block, and builds without AVX2): the same template code on plain doubles.
@@ -404,6 +424,8 @@ struct Simd4 {
 };
 #endif
 std::vector<size_t> broken_now;
+struct Unbonded { int i, j; const double *h; };  // contacts: the pairs of this step's broken bonds, for Near
+std::vector<Unbonded> unbonded;
 
 // A scratch row (x, y, z, 0) in a register, for pass 2: one AVX vector, else the plain Vec.
 #if defined(__AVX2__)
@@ -480,6 +502,7 @@ int pass1_block(const Pass1Args &A, Scratch &s, size_t k0, int q0, int m) {
     if (A.own) {
       S::sta(s.nx + q, nx); S::sta(s.ny + q, ny); S::sta(s.nz + q, nz); S::sta(s.ai + q, ai); S::sta(s.aj + q, aj);
     }
+    if (A.contacts) { S::sta(s.dist + q, dist); S::sta(s.vn + q, vn); }
     // force on j: spring (tension pulls j toward i) + shear + dashpots; i gets the opposite
     const V c = -fn - S::ldf(A.cn + k) * vn, csk = S::ldf(A.cs + k);
     const V fx = c * nx + fsx - csk * vtx, fy = c * ny + fsy - csk * vty, fz = c * nz + fsz - csk * vtz;
@@ -596,15 +619,23 @@ void own_remove(int i, int j, double cs, Vec n, double ai, double aj, double dt)
   }
 }
 
-// List the pairs that can touch (Near) from pair gran's neighbour list.
+// List the pairs that can touch (Near) from pair gran's neighbour list: a bonded pair's shear history goes to its
+// bond (found through the bonds of the pair's lower atom), the others to Near.
 void list_near(int nlocal, double margin) {
   Atom *atom = g.lmp->atom;
   Pair *pair = g.lmp->force->pair;
   NeighList *list = pair ? pair->list : nullptr, *hist = pair ? pair->listgranhistory : nullptr;
   if (!list || !hist) die("calib_bond: contacts needs pair_style gran with tangential history");
   Near &nr = g.near;
+  Bonds &b = g.b;
   for (auto *v : {&nr.i, &nr.j}) v->clear();
   nr.h.clear();
+  std::fill(b.h.begin(), b.h.end(), nullptr);
+  std::vector<int> first(nlocal + 1, 0), of(b.size());  // the bonds of each lower atom (CSR)
+  for (size_t k = 0; k < b.size(); ++k) ++first[std::min(b.i[k], b.j[k]) + 1];
+  for (int a = 0; a < nlocal; ++a) first[a + 1] += first[a];
+  std::vector<int> fill(first.begin(), first.end() - 1);
+  for (size_t k = 0; k < b.size(); ++k) of[fill[std::min(b.i[k], b.j[k])]++] = (int)k;
   const double *__restrict X = atom->x[0], *__restrict R = atom->radius;
   for (int ii = 0; ii < list->inum; ++ii) {
     const int i = list->ilist[ii];
@@ -616,7 +647,13 @@ void list_near(int nlocal, double margin) {
       const double reach = R[i] + R[j] + margin;
       if (dot(d, d) >= reach * reach) continue;
       if (j >= nlocal) die("calib_bond: contacts with ghost atoms (run serial, boundary f f f)");
-      nr.i.push_back(i); nr.j.push_back(j); nr.h.push_back(hist->firstdouble[i] + 3 * jj);
+      const double *h = hist->firstdouble[i] + 3 * jj;
+      const int lo = std::min(i, j), hi = std::max(i, j);
+      int bond = -1;
+      for (int q = first[lo]; q < first[lo + 1] && bond < 0; ++q)
+        if (std::max(b.i[of[q]], b.j[of[q]]) == hi) bond = of[q];
+      if (bond >= 0) { b.h[bond] = h; continue; }
+      nr.i.push_back(i); nr.j.push_back(j); nr.h.push_back(h);
     }
   }
   nr.x0.assign(X, X + 3 * (size_t)nlocal);
@@ -624,12 +661,10 @@ void list_near(int nlocal, double margin) {
   nr.nlocal = nlocal;
 }
 
-// `contacts 1` (see the header): this step's sticking ball-ball contacts (pair gran's half list: each pair once;
-// its shear history 3 values per neighbour), into g.c, from the pairs that can touch (Near).
-void gather_contacts(int nlocal) {
-  Atom *atom = g.lmp->atom;
-  const double *__restrict X = atom->x[0], *__restrict V = atom->v[0], *__restrict R = atom->radius;
-  const double *__restrict RM = atom->rmass;
+// `contacts 1`: list the pairs that can touch again when LIGGGHTS rebuilt its list, the atoms changed or one moved
+// skin/4 since they were listed; empty this step's links.  Before the bond pass, which tests the bonded pairs.
+void update_near(int nlocal) {
+  const double *__restrict X = g.lmp->atom->x[0];
   Near &nr = g.near;
   const double margin = 0.5 * g.lmp->neighbor->skin, moved2 = 0.25 * margin * margin;
   bool relist = g.lmp->neighbor->ncalls != nr.stamp || nlocal != nr.nlocal;
@@ -638,22 +673,49 @@ void gather_contacts(int nlocal) {
     relist = dx * dx + dy * dy + dz * dz > moved2;
   }
   if (relist) list_near(nlocal, margin);
+  g.c.clear();
+  g.c.reserve(g.b.size());
+}
+
+// A ball-ball contact's shear dashpot acts (LIGGGHTS applies it) while the pair touches and sticks: kt |shear| <=
+// mu |Fn|, Fn = kn dn - gamman meff vn (vn: the normal velocity of j from i; the shear history as the pair left it).
+inline bool sticks(double dn, double meff, double vn, const double *sh) {
+  const double fn = g.ckn * dn - g.cgn * meff * vn;
+  return (dn > 0) & (g.ckt * std::sqrt(sh[0] * sh[0] + sh[1] * sh[1] + sh[2] * sh[2]) <= g.cmu * std::fabs(fn));
+}
+
+// `contacts 1` (see the header): the block's bonded pairs that touch and stick this step join g.c, from pass 1's
+// distance, normal velocity, normal and contact offsets (a bonded pair's contact point, Ri - dn/2 from i, is the
+// bond's: (d + Ri - Rj)/2).
+void bonded_contacts(const Scratch &s, size_t k0, int m) {
+  static const double none[3] = {0.0, 0.0, 0.0};
+  const Bonds &b = g.b;
   Links &c = g.c;
-  c.clear();
+  for (int q = 0; q < m; ++q) {
+    const size_t k = k0 + q;
+    const double *h = b.h[k];
+    const double meff = b.meff[k];
+    const bool keep = (h != nullptr) & sticks(b.rsum[k] - s.dist[q], meff, s.vn[q], h ? h : none);
+    c.put(keep, b.i[k], b.j[k], s.nx[q], s.ny[q], s.nz[q], s.ai[q], s.aj[q], g.cgt * meff);
+  }
+}
+
+// `contacts 1` (see the header): this step's sticking unbonded ball-ball contacts (pair gran's half list: each pair
+// once; its shear history 3 values per neighbour), into g.c, from the pairs that can touch (Near).
+void gather_contacts() {
+  Atom *atom = g.lmp->atom;
+  const double *__restrict X = atom->x[0], *__restrict V = atom->v[0], *__restrict R = atom->radius;
+  const double *__restrict RM = atom->rmass;
+  const Near &nr = g.near;
+  Links &c = g.c;
+  c.reserve(c.size() + nr.i.size());
   for (size_t k = 0; k < nr.i.size(); ++k) {
     const int i = nr.i[k], j = nr.j[k];
-    const Vec d = load(X + 3 * i) - load(X + 3 * j);
-    const double rsq = dot(d, d), radsum = R[i] + R[j];
-    if (rsq >= radsum * radsum) continue;
-    const double r = std::sqrt(rsq), dn = radsum - r, meff = RM[i] * RM[j] / (RM[i] + RM[j]);
-    const Vec en = (1.0 / r) * d;  // LIGGGHTS' normal, from j to i
-    const double fn = g.ckn * dn - g.cgn * meff * dot(load(V + 3 * i) - load(V + 3 * j), en);
-    const double *sh = nr.h[k];
-    if (g.ckt * std::sqrt(sh[0] * sh[0] + sh[1] * sh[1] + sh[2] * sh[2]) > g.cmu * std::fabs(fn)) continue;
-    c.i.push_back(i); c.j.push_back(j);
-    c.nx.push_back((float)-en.x); c.ny.push_back((float)-en.y); c.nz.push_back((float)-en.z);
-    c.ai.push_back((float)(R[i] - 0.5 * dn)); c.aj.push_back((float)-(R[j] - 0.5 * dn));
-    c.cs.push_back((float)(g.cgt * meff));
+    const Vec d = load(X + 3 * j) - load(X + 3 * i);
+    const double r = norm(d), dn = R[i] + R[j] - r, meff = RM[i] * RM[j] / (RM[i] + RM[j]);
+    const Vec n = (1.0 / r) * d;  // from i to j
+    const bool keep = sticks(dn, meff, dot(load(V + 3 * j) - load(V + 3 * i), n), nr.h[k]);
+    c.put(keep, i, j, n.x, n.y, n.z, R[i] - 0.5 * dn, -(R[j] - 0.5 * dn), g.cgt * meff);
   }
 }
 
@@ -875,6 +937,7 @@ void bond_callback(void *, bigint step, int nlocal, int *, double **x, double **
   double *__restrict MT = b.mt.data();
   Scratch &s = scratch;
   broken_now.clear();
+  unbonded.clear();
   const size_t nb = b.size();
   const double adv = advance ? 1.0 : 0.0;
   // implicit: the atoms' own shear-dashpot sums and factors are formed on the setup call, every own_every steps and
@@ -883,7 +946,8 @@ void bond_callback(void *, bigint step, int nlocal, int *, double **x, double **
   const bool form = g.implicit && (!advance || step - g.own_step >= g.own_every || !g.own_valid ||
                                    g.own_nlocal != nlocal || g.own_dt != dt);
   const Pass1Args pa{X, V, W, BI, BJ, d0, knA, ksA, rb2, rbm, cn, cs, tenA, cohA, DR,
-                     FSX, FSY, FSZ, MBX, MBY, MBZ, MT, dt, adv, g.tan_fa, form};
+                     FSX, FSY, FSZ, MBX, MBY, MBZ, MT, dt, adv, g.tan_fa, form || g.contacts, g.contacts};
+  if (g.contacts) update_near(nlocal);
   if (form) {
     g.own.assign(15 * (size_t)nlocal, 0.0);
     g.fac.resize(15 * (size_t)nlocal);
@@ -894,6 +958,7 @@ void bond_callback(void *, bigint step, int nlocal, int *, double **x, double **
     for (int w = 0; w < BLOCK / 64; ++w) s.broken[w] = 0;
     // pass 1: per-bond physics, no aliasing stores; W bonds per SIMD vector, then the tail one by one
     pass1(pa, s, k0, m);
+    if (g.contacts) bonded_contacts(s, k0, m);
     // pass 2: record the (rare) breaks of this block and zero their forces, then scatter onto the atoms in bond
     // order (scatter_rows).
     int any = 0;
@@ -924,11 +989,16 @@ void bond_callback(void *, bigint step, int nlocal, int *, double **x, double **
     if (form) own_shear(s, k0, m, cs);
     scatter_rows<false>(s, BI + k0, BJ + k0, m, F, T);
   }
-  for (size_t r = broken_now.size(); r-- > 0;) b.remove(broken_now[r]);  // descending: pending indices stay put
+  for (size_t r = broken_now.size(); r-- > 0;) {  // descending: pending indices stay put
+    const size_t k = broken_now[r];
+    if (g.contacts && b.h[k]) unbonded.push_back({b.i[k], b.j[k], b.h[k]});  // its contact stays (step's links: in)
+    b.remove(k);
+  }
   if (advance) g.bond_steps += (double)nb;
   if (g.local_alpha > 0) local_damping(F, V, T, W, 3 * nlocal, g.local_alpha);
   if (g.contacts) {  // the bonds' sums plus this step's contacts', and every atom's factors from them
-    gather_contacts(nlocal);
+    gather_contacts();
+    for (const Unbonded &u : unbonded) { g.near.i.push_back(u.i); g.near.j.push_back(u.j); g.near.h.push_back(u.h); }
     g.ownc.assign(g.own.begin(), g.own.end());
     own_links(g.ownc.data());
     for (int i = 0; i < nlocal; ++i) factor_atom(i, dt, g.ownc.data());
@@ -1077,6 +1147,14 @@ void bond_create(LAMMPS *lmp, const std::vector<std::string> &w) {
       B.mt.push_back(0.0);
       B.ep.push_back(0.0);
       B.cross.push_back(!std::isnan(cut_x) && (x[i][0] - cut_x) * (x[j][0] - cut_x) < 0);
+    }
+  }
+  if (g.contacts) {  // the bonded pairs' contacts (their shear history: list_near)
+    B.h.assign(B.size(), nullptr);
+    for (size_t k = 0; k < B.size(); ++k) {
+      const int i = B.i[k], j = B.j[k];
+      B.rsum.push_back(atom->radius[i] + atom->radius[j]);
+      B.meff.push_back(atom->rmass[i] * atom->rmass[j] / (atom->rmass[i] + atom->rmass[j]));
     }
   }
   if (g.sweeps)  // filled whenever C is formed (own_shear)

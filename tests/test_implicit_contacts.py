@@ -6,11 +6,15 @@ LIGGGHTS' pair gran (hooke/stiffness, tangential history) gives a sticking conta
 engine adds every sticking contact's dashpot to the matrix C of the implicit solve (M + dt C) z = F, F' = M z, as
 it does a bond's shear dashpot, every step; the Jacobi sweeps pass over the contacts too.
 
+The engine finds a bonded pair's contact in the bond pass (the pair's shear history handed to its bond) and the
+other pairs' among the pairs that can touch; a bond that breaks hands its pair's contact to the latter.
+
 Checked: (1) three overlapping balls in a row (bonds without dashpots hold them), a uniform force on each, run 0:
-the engine's F' equals the Jacobi iteration built here from the contacts' analytic dashpot and geometry; (2) two
-such balls kicked sideways (the contact's shear + spin mode, damping ratio 3): with the explicit contact dashpot
-bounded at 0.97 x and diverging at 1.03 x its damped limit; implicit, bounded at 0.97 x the undamped 2/w (6 x
-further) and diverging at 1.03 x it.
+the engine's F' equals the Jacobi iteration built here from the contacts' analytic dashpot and geometry, also when
+the last pair touches without a bond; (2) two such balls kicked sideways (the contact's shear + spin mode, damping
+ratio 3): with the explicit contact dashpot bounded at 0.97 x and diverging at 1.03 x its damped limit; implicit,
+bounded at 0.97 x the undamped 2/w (6 x further) and diverging at 1.03 x it, and still bounded there when the bond
+breaks at the first step and the contact alone is left (explicit, its dashpot would diverge there).
 """
 from __future__ import annotations
 
@@ -80,15 +84,20 @@ def run_deck(exe: str, tmp: Path, deck: str) -> str:
     return res.stdout
 
 
-def engine_forces(exe: str, tmp: Path, gammat: float, sweeps: int) -> np.ndarray:
+def engine_forces(exe: str, tmp: Path, gammat: float, sweeps: int, unbonded_last: bool = False) -> np.ndarray:
+    """F' after the setup call; with `unbonded_last` the last ball is 20 um further out while the bonds form and put
+    back after, so that the last pair touches without a bond (the others' bonds are at rest: no force)."""
+    away = "group last id {0}\ndisplace_atoms last move {1!r} 0 0 units box\n"
     return forces_after_setup(exe, tmp, row_of_balls(N_BALLS, D - OVERLAP) + f"""\
 {contact_lines(gammat)}
 timestep {DT!r}
 fix integr all nve/sphere
 fix push all addforce {FORCE[0]!r} {FORCE[1]!r} {FORCE[2]!r}
 fix pb all external pf/callback 1 1
+{away.format(N_BALLS, 2e-5) if unbonded_last else ""}\
 calib_bond create pb gap 1e-5 rmul 0.5 kn {PB_K!r} ks {PB_K!r} ten 1e12 coh 1e12 betan 0 betas 0 \
 implicit 1 sweeps {sweeps}{contact_flag(gammat)}
+{"displace_atoms last move -2e-05 0 0 units box" if unbonded_last else ""}
 """)
 
 
@@ -96,15 +105,15 @@ GAMMAT = 4e5  # 1/s: dt cs / m = 0.4 at DT, the own block alone then cuts the fo
 
 
 @pytest.mark.engine
-@pytest.mark.parametrize("sweeps", [0, 1, 3])
-def test_engine_contact_dashpots_are_the_jacobi_iteration(exe, tmp_path, sweeps):
+@pytest.mark.parametrize("sweeps, unbonded_last", [(0, False), (1, False), (3, False), (1, True), (3, True)])
+def test_engine_contact_dashpots_are_the_jacobi_iteration(exe, tmp_path, sweeps, unbonded_last):
     mass, dtc = chain_system(GAMMAT, DT)
     f = np.tile([*FORCE, 0.0, 0.0, 0.0], N_BALLS)
     f[0] -= KC * OVERLAP  # the contacts' normal springs push the end balls outwards
     f[6 * (N_BALLS - 1)] += KC * OVERLAP
     expected = jacobi(mass, dtc, f, sweeps)
     assert np.abs(expected - f).max() > 0.1 * np.abs(f).max() if sweeps == 0 else True
-    got = engine_forces(exe, tmp_path, GAMMAT, sweeps)
+    got = engine_forces(exe, tmp_path, GAMMAT, sweeps, unbonded_last)
     np.testing.assert_allclose(got, expected, rtol=0, atol=2e-6 * np.abs(expected).max())
 
 
@@ -120,7 +129,8 @@ def pair_mode(gammat: float) -> tuple[float, float]:
 Z = 3.0  # the mode's damping ratio: the explicit limit is (sqrt(10) - 3) = 0.16 of the undamped 2/w
 
 
-def kicked(exe: str, tmp: Path, dt: float, implicit: bool, sweeps: int = 0, steps: int = 4000) -> np.ndarray:
+def kicked(exe: str, tmp: Path, dt: float, implicit: bool, sweeps: int = 0, steps: int = 4000,
+           coh: float = 1e12, squeeze: float = 0.0) -> np.ndarray:
     gammat = Z / pair_mode(1.0)[1]  # z is linear in gammat
     flag = f" implicit 1 sweeps {sweeps}{contact_flag(gammat)}" if implicit else ""
     v0 = 1e-6  # m/s: the contact's shear spring force stays 1e-3 of its friction limit (it sticks)
@@ -129,8 +139,19 @@ def kicked(exe: str, tmp: Path, dt: float, implicit: bool, sweeps: int = 0, step
 timestep {dt!r}
 fix integr all nve/sphere
 fix pb all external pf/callback 1 1
-calib_bond create pb gap 1e-5 rmul 0.5 kn {PB_K!r} ks {PB_K!r} ten 1e12 coh 1e12 betan 0 betas 0{flag}
+calib_bond create pb gap 1e-5 rmul 0.5 kn {PB_K!r} ks {PB_K!r} ten 1e12 coh {coh!r} betan 0 betas 0{flag}
+calib_bond breaks breaks.csv
+group one id 1
 group two id 2
+variable sqr equal sqrt((x[2]-x[1])^2+(y[2]-y[1])^2+(z[2]-z[1])^2)
+variable sqx equal {squeeze!r}*(x[2]-x[1])/v_sqr
+variable sqy equal {squeeze!r}*(y[2]-y[1])/v_sqr
+variable sqz equal {squeeze!r}*(z[2]-z[1])/v_sqr
+variable nqx equal -v_sqx
+variable nqy equal -v_sqy
+variable nqz equal -v_sqz
+fix sq1 one addforce v_sqx v_sqy v_sqz
+fix sq2 two addforce v_nqx v_nqy v_nqz
 velocity two set 0 {v0!r} 0 units box
 variable rel equal vy[2]-vy[1]-{R!r}*(omegaz[1]+omegaz[2])
 thermo_style custom step v_rel
@@ -161,6 +182,21 @@ def test_implicit_contact_dashpot_frees_the_mode_up_to_its_spring(exe, tmp_path,
     assert settled(kicked(exe, tmp_path / "below", 0.97 * 2 / w, True, sweeps, steps=8000))
     if sweeps == 0:  # J >= 1: the rule is a lower bound (tests/test_kicked_modes.py)
         assert grew(kicked(exe, tmp_path / "above", 1.03 * 2 / w, True, sweeps))
+
+
+@pytest.mark.engine
+def test_a_broken_bonds_contact_stays_implicit(exe, tmp_path):
+    """The bond (shear strength 1 uPa) breaks at the first step of the kick; its pair's contact, pressed by 1e-4 N
+    along the line of centres (overlap 1-40 nm as the pair rings normally), then carries the mode alone (w_c = sqrt(kt / (m/7)), damping ratio
+    z w / w_c) at 0.97 x the bonded pair's 2/w, where that contact's dashpot taken explicitly would diverge."""
+    w, z = pair_mode(Z / pair_mode(1.0)[1])
+    w_c = math.sqrt(KC / physics.shear_mode_mass(M, R, M, R))
+    dt = 0.97 * 2 / w
+    assert dt > 1.5 * physics.damped_limit(w_c, z * w / w_c)
+    rel = kicked(exe, tmp_path, dt, True, 2, steps=8000, coh=1e-6, squeeze=1e-4)
+    breaks = (tmp_path / "breaks.csv").read_text().splitlines()
+    assert len(breaks) == 2 and breaks[1].startswith("1,"), breaks
+    assert np.isfinite(rel).all() and np.abs(rel).max() <= rel[0] and np.abs(rel[-20:]).max() < 0.5 * rel[0]
 
 
 def test_implicit_contact_dashpots_drop_out_of_the_rule():
