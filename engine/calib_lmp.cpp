@@ -155,6 +155,7 @@ struct Bonds {
   std::vector<float> onx, ony, onz, oai, oaj;  // implicit sweeps: normal and contact offsets when C was formed
   std::vector<double> rsum, meff;     // contacts: R1 + R2 and the pair's m1 m2/(m1 + m2)
   std::vector<const double *> h;      // contacts: the pair's shear history in pair gran's list (null: cannot touch)
+  std::vector<float> cc, csw;         // contacts: its contact's shear dashpot while it sticks (else 0), cs + cc
   size_t size() const { return t1.size(); }
   void remove(size_t k) {             // swap-remove bond k
     const size_t e = size() - 1;
@@ -162,7 +163,7 @@ struct Bonds {
     mv(t1); mv(t2); mv(i); mv(j); mv(d0); mv(A); mv(knA); mv(ksA); mv(rb2); mv(rbm);
     mv(cn); mv(cs); mv(tenA); mv(cohA); mv(dr); mv(mt); mv(ep); mv(cross);
     mv(fsx); mv(fsy); mv(fsz); mv(mbx); mv(mby); mv(mbz); mv(onx); mv(ony); mv(onz); mv(oai); mv(oaj);
-    mv(rsum); mv(meff); mv(h);
+    mv(rsum); mv(meff); mv(h); mv(cc); mv(csw);
   }
   void permute(const std::vector<unsigned> &p) {  // bond k becomes old bond p[k]
     auto ap = [&](auto &v) {
@@ -174,7 +175,7 @@ struct Bonds {
     ap(t1); ap(t2); ap(i); ap(j); ap(d0); ap(A); ap(knA); ap(ksA); ap(rb2); ap(rbm);
     ap(cn); ap(cs); ap(tenA); ap(cohA); ap(dr); ap(mt); ap(ep); ap(cross);
     ap(fsx); ap(fsy); ap(fsz); ap(mbx); ap(mby); ap(mbz); ap(onx); ap(ony); ap(onz); ap(oai); ap(oaj);
-    ap(rsum); ap(meff); ap(h);
+    ap(rsum); ap(meff); ap(h); ap(cc); ap(csw);
   }
 };
 
@@ -247,6 +248,7 @@ struct Model {
   Near near;               // contacts: the pairs that can touch
   std::vector<double> ownc;  // contacts: own sums of the bonds (own) plus the contacts'
   double contact_links = 0;  // contacts: links summed over the steps (CALIB_BOND_TIME)
+  size_t bonded_links = 0;   // contacts: this step's sticking contacts of bonded pairs
   double seconds = 0;     // wall time inside the bond callback
   double bond_steps = 0;  // number of bond updates done
 };
@@ -329,7 +331,7 @@ struct Pass1Args {
   double *FSX, *FSY, *FSZ, *MBX, *MBY, *MBZ, *MT;
   double dt, adv;  // adv = 1 advances the state, 0 re-applies it (setup call)
   double tan_fa;   // tan of the bond friction angle: shear strength coh - sigma tan(fa)
-  bool own;        // keep each bond's normal and contact offsets (own_shear; bonded_contacts)
+  bool own;        // implicit shear dashpots: keep each bond's normal and contact offsets for own_shear
   bool contacts;   // keep its distance and normal velocity (bonded_contacts)
 };
 
@@ -562,7 +564,7 @@ void own_shear(const Scratch &s, size_t k0, int m, const float *__restrict cs) {
                           c * (1 - nz * nz)};
     if (BI[k] != cur) { flush(); cur = BI[k]; }
     const double ai = s.ai[q], aj = s.aj[q], ii = ai * ai, jj = aj * aj;
-    if (g.sweeps) {
+    if (g.sweeps || g.contacts) {
       g.b.onx[k] = (float)nx; g.b.ony[k] = (float)ny; g.b.onz[k] = (float)nz;
       g.b.oai[k] = (float)ai; g.b.oaj[k] = (float)aj;
     }
@@ -580,14 +582,11 @@ void own_shear(const Scratch &s, size_t k0, int m, const float *__restrict cs) {
 // `implicit K` (see the header): the factors of atom i's solve of (M + dt C) z = F, C its own shear-dashpot matrix
 // [[T, -[b]x], [[b]x, Rr]] with T = sum cs Pt, b = sum cs a n, Rr = sum cs a^2 Pt.  By the Schur complement of
 // A = m + dt T: z_r = S^-1 (t - dt b x A^-1 f), z_t = A^-1 (f + dt b x z_r), S = S I + dt Rr + [dt b]x A^-1 [dt b]x.
-void factor_atom(int i, double dt, const double *own) {
-  Atom *atom = g.lmp->atom;
-  const double *o = own + 15 * (size_t)i;
-  double *fc = g.fac.data() + 15 * (size_t)i;
-  const double m = atom->rmass[i], r = atom->radius[i], inert = 0.4 * m * r * r, is = g.spin * inert;
+// The factors v (A^-1, dt b, S^-1) from the own sums o, mass m and spin inertia is; no bonds: M^-1.
+__attribute__((always_inline)) inline void factors(double m, double is, double dt, const double *o, double *v) {
   if (o[0] <= 0 && o[3] <= 0 && o[5] <= 0) {  // no bonds: M^-1
-    const double v[15] = {1 / m, 0, 0, 1 / m, 0, 1 / m, 0, 0, 0, 1 / is, 0, 0, 1 / is, 0, 1 / is};
-    std::memcpy(fc, v, sizeof v);
+    const double w[15] = {1 / m, 0, 0, 1 / m, 0, 1 / m, 0, 0, 0, 1 / is, 0, 0, 1 / is, 0, 1 / is};
+    for (int p = 0; p < 15; ++p) v[p] = w[p];
     return;
   }
   const Sym3 A{m + dt * o[0], dt * o[1], dt * o[2], m + dt * o[3], dt * o[4], m + dt * o[5]};
@@ -599,9 +598,34 @@ void factor_atom(int i, double dt, const double *own) {
   const Sym3 Sc{is + dt * o[9] + c0.x, dt * o[10] + c1.x, dt * o[11] + c2.x,
                 is + dt * o[12] + c1.y, dt * o[13] + c2.y, is + dt * o[14] + c2.z};
   const Sym3 Si = Sc.inverse();
-  const double v[15] = {Ai.xx, Ai.xy, Ai.xz, Ai.yy, Ai.yz, Ai.zz, bb.x, bb.y, bb.z,
+  const double w[15] = {Ai.xx, Ai.xy, Ai.xz, Ai.yy, Ai.yz, Ai.zz, bb.x, bb.y, bb.z,
                         Si.xx, Si.xy, Si.xz, Si.yy, Si.yz, Si.zz};
-  std::memcpy(fc, v, sizeof v);
+  for (int p = 0; p < 15; ++p) v[p] = w[p];
+}
+
+// Atom i's factors into g.fac (15 arrays of g.own_nlocal values: the solve reads them across atoms).
+void factor_atom(int i, double dt, const double *own) {
+  Atom *atom = g.lmp->atom;
+  const double m = atom->rmass[i], r = atom->radius[i], inert = 0.4 * m * r * r, is = g.spin * inert;
+  double v[15];
+  factors(m, is, dt, own + 15 * (size_t)i, v);
+  const size_t n = (size_t)g.own_nlocal;
+  for (int p = 0; p < 15; ++p) g.fac[p * n + i] = v[p];
+}
+
+// Every atom's factors (factor_atom), into g.fac.
+void factor_all(int nlocal, double dt, const double *__restrict own) {
+  Atom *atom = g.lmp->atom;
+  const double *__restrict RM = atom->rmass, *__restrict RR = atom->radius;
+  double *__restrict fc = g.fac.data();
+  const size_t n = (size_t)nlocal;
+  const double spin = g.spin;
+  for (int i = 0; i < nlocal; ++i) {
+    const double m = RM[i], is = spin * (0.4 * m * RR[i] * RR[i]);
+    double v[15];
+    factors(m, is, dt, own + 15 * (size_t)i, v);
+    for (int p = 0; p < 15; ++p) fc[p * n + i] = v[p];
+  }
 }
 
 // A bond that breaks between two formings of the factors: its shear dashpot leaves its atoms' sums now (at the
@@ -684,19 +708,50 @@ inline bool sticks(double dn, double meff, double vn, const double *sh) {
   return (dn > 0) & (g.ckt * std::sqrt(sh[0] * sh[0] + sh[1] * sh[1] + sh[2] * sh[2]) <= g.cmu * std::fabs(fn));
 }
 
-// `contacts 1` (see the header): the block's bonded pairs that touch and stick this step join g.c, from pass 1's
-// distance, normal velocity, normal and contact offsets (a bonded pair's contact point, Ri - dn/2 from i, is the
-// bond's: (d + Ri - Rj)/2).
+// `contacts 1` (see the header): the block's bonded pairs that touch and stick this step, from pass 1's distance and
+// normal velocity.  A bonded pair's contact point, Ri - dn/2 from i, is the bond's ((d + Ri - Rj)/2) and its normal
+// the bond's, so its shear dashpot cgt meff joins the bond's link (cc; csw = cs + cc, the sweeps' dashpot) at the
+// geometry C's bond part was formed with.
 void bonded_contacts(const Scratch &s, size_t k0, int m) {
-  static const double none[3] = {0.0, 0.0, 0.0};
-  const Bonds &b = g.b;
-  Links &c = g.c;
+  Bonds &b = g.b;
+  const double ckn = g.ckn, cgn = g.cgn, ckt = g.ckt, cmu = g.cmu, cgt = g.cgt;
+  const double *const *__restrict H = b.h.data() + k0;
+  const double *__restrict rsum = b.rsum.data() + k0, *__restrict meff = b.meff.data() + k0;
+  const float *__restrict cs = b.cs.data() + k0;
+  float *__restrict cc = b.cc.data() + k0, *__restrict csw = b.csw.data() + k0;
+  size_t kept = 0;
   for (int q = 0; q < m; ++q) {
-    const size_t k = k0 + q;
-    const double *h = b.h[k];
-    const double meff = b.meff[k];
-    const bool keep = (h != nullptr) & sticks(b.rsum[k] - s.dist[q], meff, s.vn[q], h ? h : none);
-    c.put(keep, b.i[k], b.j[k], s.nx[q], s.ny[q], s.nz[q], s.ai[q], s.aj[q], g.cgt * meff);
+    const double dn = rsum[q] - s.dist[q];
+    const double *sh = H[q];
+    float c = 0.0f;
+    if (dn > 0 && sh) {
+      const double fn = ckn * dn - cgn * meff[q] * s.vn[q];
+      if (ckt * std::sqrt(sh[0] * sh[0] + sh[1] * sh[1] + sh[2] * sh[2]) <= cmu * std::fabs(fn)) {
+        c = (float)(cgt * meff[q]);
+        ++kept;
+      }
+    }
+    cc[q] = c;
+    csw[q] = cs[q] + c;
+  }
+  g.bonded_links += kept;
+}
+
+// Add the bonded pairs' sticking contacts (cc) to the own sums acc, at the bonds' formed geometry (as own_shear).
+void own_bonded(double *__restrict acc) {
+  const Bonds &b = g.b;
+  for (size_t k = 0; k < b.size(); ++k) {
+    const double cs = b.cc[k];
+    if (cs == 0.0) continue;
+    const double nx = b.onx[k], ny = b.ony[k], nz = b.onz[k];
+    const double pt[6] = {cs * (1 - nx * nx), -cs * nx * ny, -cs * nx * nz, cs * (1 - ny * ny), -cs * ny * nz,
+                          cs * (1 - nz * nz)};
+    for (int pass = 0; pass < 2; ++pass) {
+      const double a = pass ? b.oaj[k] : b.oai[k];
+      double *o = acc + 15 * (size_t)(pass ? b.j[k] : b.i[k]);
+      for (int p = 0; p < 6; ++p) { o[p] += pt[p]; o[9 + p] += a * a * pt[p]; }
+      o[6] += cs * a * nx; o[7] += cs * a * ny; o[8] += cs * a * nz;
+    }
   }
 }
 
@@ -764,11 +819,12 @@ void scatter_rows(const Scratch &s, const int *BI, const int *BJ, int m, double 
 // z = D^-1 (f, t) for every atom, D = M + dt C_ii its own block (no bonds: M), from its factors.
 void own_solve(const double *__restrict F, const double *__restrict T, double *__restrict ZV, double *__restrict ZW,
                int nlocal) {
-  const double *__restrict fac = g.fac.data();
+  const double *__restrict f = g.fac.data();
+  const size_t n = (size_t)nlocal;
   for (int i = 0; i < nlocal; ++i) {
-    const double *fc = fac + 15 * (size_t)i;
-    const Sym3 Ai{fc[0], fc[1], fc[2], fc[3], fc[4], fc[5]}, Si{fc[9], fc[10], fc[11], fc[12], fc[13], fc[14]};
-    const Vec bb{fc[6], fc[7], fc[8]}, fv = load(F + 3 * i);
+    const Sym3 Ai{f[i], f[n + i], f[2 * n + i], f[3 * n + i], f[4 * n + i], f[5 * n + i]};
+    const Sym3 Si{f[9 * n + i], f[10 * n + i], f[11 * n + i], f[12 * n + i], f[13 * n + i], f[14 * n + i]};
+    const Vec bb{f[6 * n + i], f[7 * n + i], f[8 * n + i]}, fv = load(F + 3 * i);
     const Vec zr = Si * (load(T + 3 * i) - cross(bb, Ai * fv));
     const Vec zt = Ai * (fv + cross(bb, zr));
     ZV[3 * i] = zt.x; ZV[3 * i + 1] = zt.y; ZV[3 * i + 2] = zt.z;
@@ -821,7 +877,7 @@ void jacobi_sweep(const double *__restrict F, const double *__restrict T, int nl
   std::memcpy(YV, F, sizeof(double) * 3 * (size_t)nlocal);
   std::memcpy(YW, T, sizeof(double) * 3 * (size_t)nlocal);
   const SweepArgs sa{g.zv.data(), g.zw.data(), b.i.data(), b.j.data(), b.onx.data(), b.ony.data(), b.onz.data(),
-                     b.oai.data(), b.oaj.data(), b.cs.data(), dt};
+                     b.oai.data(), b.oaj.data(), (g.contacts ? b.csw : b.cs).data(), dt};
   Scratch &s = scratch;
   const size_t nb = b.size();
   for (size_t k0 = 0; k0 < nb; k0 += BLOCK) {
@@ -946,8 +1002,8 @@ void bond_callback(void *, bigint step, int nlocal, int *, double **x, double **
   const bool form = g.implicit && (!advance || step - g.own_step >= g.own_every || !g.own_valid ||
                                    g.own_nlocal != nlocal || g.own_dt != dt);
   const Pass1Args pa{X, V, W, BI, BJ, d0, knA, ksA, rb2, rbm, cn, cs, tenA, cohA, DR,
-                     FSX, FSY, FSZ, MBX, MBY, MBZ, MT, dt, adv, g.tan_fa, form || g.contacts, g.contacts};
-  if (g.contacts) update_near(nlocal);
+                     FSX, FSY, FSZ, MBX, MBY, MBZ, MT, dt, adv, g.tan_fa, form, g.contacts};
+  if (g.contacts) { update_near(nlocal); g.bonded_links = 0; }
   if (form) {
     g.own.assign(15 * (size_t)nlocal, 0.0);
     g.fac.resize(15 * (size_t)nlocal);
@@ -958,7 +1014,6 @@ void bond_callback(void *, bigint step, int nlocal, int *, double **x, double **
     for (int w = 0; w < BLOCK / 64; ++w) s.broken[w] = 0;
     // pass 1: per-bond physics, no aliasing stores; W bonds per SIMD vector, then the tail one by one
     pass1(pa, s, k0, m);
-    if (g.contacts) bonded_contacts(s, k0, m);
     // pass 2: record the (rare) breaks of this block and zero their forces, then scatter onto the atoms in bond
     // order (scatter_rows).
     int any = 0;
@@ -987,11 +1042,15 @@ void bond_callback(void *, bigint step, int nlocal, int *, double **x, double **
       }
     }
     if (form) own_shear(s, k0, m, cs);
+    if (g.contacts) bonded_contacts(s, k0, m);  // after own_shear: a forming step's geometry
     scatter_rows<false>(s, BI + k0, BJ + k0, m, F, T);
   }
   for (size_t r = broken_now.size(); r-- > 0;) {  // descending: pending indices stay put
     const size_t k = broken_now[r];
-    if (g.contacts && b.h[k]) unbonded.push_back({b.i[k], b.j[k], b.h[k]});  // its contact stays (step's links: in)
+    if (g.contacts && b.h[k]) {  // its contact stays: this step a link of its own, then one of Near's pairs
+      unbonded.push_back({b.i[k], b.j[k], b.h[k]});
+      g.c.put(b.cc[k] > 0, b.i[k], b.j[k], b.onx[k], b.ony[k], b.onz[k], b.oai[k], b.oaj[k], b.cc[k]);
+    }
     b.remove(k);
   }
   if (advance) g.bond_steps += (double)nb;
@@ -1000,10 +1059,11 @@ void bond_callback(void *, bigint step, int nlocal, int *, double **x, double **
     gather_contacts();
     for (const Unbonded &u : unbonded) { g.near.i.push_back(u.i); g.near.j.push_back(u.j); g.near.h.push_back(u.h); }
     g.ownc.assign(g.own.begin(), g.own.end());
+    own_bonded(g.ownc.data());
     own_links(g.ownc.data());
-    for (int i = 0; i < nlocal; ++i) factor_atom(i, dt, g.ownc.data());
-    if (advance) g.contact_links += (double)g.c.size();
-  } else if (form) for (int i = 0; i < nlocal; ++i) factor_atom(i, dt, g.own.data());
+    factor_all(nlocal, dt, g.ownc.data());
+    if (advance) g.contact_links += (double)(g.c.size() + g.bonded_links);
+  } else if (form) factor_all(nlocal, dt, g.own.data());
   if (g.implicit) implicit_shear(F, T, nlocal, dt);
   else if (g.spin != 1) {
     const double inv = 1.0 / g.spin;
@@ -1157,7 +1217,8 @@ void bond_create(LAMMPS *lmp, const std::vector<std::string> &w) {
       B.meff.push_back(atom->rmass[i] * atom->rmass[j] / (atom->rmass[i] + atom->rmass[j]));
     }
   }
-  if (g.sweeps)  // filled whenever C is formed (own_shear)
+  if (g.contacts) for (auto *v : {&B.cc, &B.csw}) v->assign(B.size(), 0.0f);
+  if (g.sweeps || g.contacts)  // filled whenever C is formed (own_shear)
     for (auto *v : {&B.onx, &B.ony, &B.onz, &B.oai, &B.oaj}) v->assign(B.size(), 0.0f);
   if (g.exact) {  // c -> (m_b/dt)(1 - exp(-c dt/m_b)), m_b the bond's share of its atoms' relative masses
     const double dt = lmp->update->dt;
