@@ -75,6 +75,10 @@
 // dashpots: normal from i to j, contact offsets Ri - dn/2 and -(Rj - dn/2) (LIGGGHTS' contact radii), cs = gammat
 // meff.  Contacts change every step, so C and every atom's factors are then formed every step (the bonds' part still
 // every K steps), and the sweeps pass over the contacts too.  A sliding contact (no dashpot) stays out of C.
+// A bonded pair keeps its contact, and nearly every touching pair in a straw is bonded: its contact is tested in the
+// bond pass (the bond holds the pair's shear history) and its dashpot joins the bond's link, at the normal and
+// contact offsets (the bond's: (d + Ri - Rj)/2 from i) C's bond part was formed with; the unbonded pairs are
+// tested apart, and a bond that breaks hands its pair's contact to them.
 // Serial only (boundary f f f, one process): forces on ghost atoms are not reverse-communicated by fix external.
 
 #include "lammps.h"
