@@ -586,48 +586,79 @@ void own_shear(const Scratch &s, size_t k0, int m, const float *__restrict cs) {
 // `implicit K` (see the header): the factors of atom i's solve of (M + dt C) z = F, C its own shear-dashpot matrix
 // [[T, -[b]x], [[b]x, Rr]] with T = sum cs Pt, b = sum cs a n, Rr = sum cs a^2 Pt.  By the Schur complement of
 // A = m + dt T: z_r = S^-1 (t - dt b x A^-1 f), z_t = A^-1 (f + dt b x z_r), S = S I + dt Rr + [dt b]x A^-1 [dt b]x.
-// The factors v (A^-1, dt b, S^-1) from the own sums o, mass m and spin inertia is; no bonds: M^-1.
-__attribute__((always_inline)) inline void factors(double m, double is, double dt, const double *o, double *v) {
-  if (o[0] <= 0 && o[3] <= 0 && o[5] <= 0) {  // no bonds: M^-1
-    const double w[15] = {1 / m, 0, 0, 1 / m, 0, 1 / m, 0, 0, 0, 1 / is, 0, 0, 1 / is, 0, 1 / is};
-    for (int p = 0; p < 15; ++p) v[p] = w[p];
-    return;
+// The factors v (A^-1, dt b, S^-1) from the own sums o, mass m and spin inertia is; no bonds (o[0], o[3], o[5] <= 0):
+// M^-1.  Written once for a double and for a GCC vector of 8 atoms (factor_all): T is either.
+template <class T> struct V3t { T x, y, z; };
+template <class T> inline V3t<T> crs(V3t<T> a, V3t<T> b) {
+  return {a.y * b.z - a.z * b.y, a.z * b.x - a.x * b.z, a.x * b.y - a.y * b.x};
+}
+template <class T> struct S3t {
+  T xx, xy, xz, yy, yz, zz;
+  V3t<T> operator*(V3t<T> v) const {
+    return {xx * v.x + xy * v.y + xz * v.z, xy * v.x + yy * v.y + yz * v.z, xz * v.x + yz * v.y + zz * v.z};
   }
-  const Sym3 A{m + dt * o[0], dt * o[1], dt * o[2], m + dt * o[3], dt * o[4], m + dt * o[5]};
-  const Vec bb{dt * o[6], dt * o[7], dt * o[8]};
-  const Sym3 Ai = A.inverse();
+  S3t inverse() const {
+    const T cxx = yy * zz - yz * yz, cxy = xz * yz - xy * zz, cxz = xy * yz - xz * yy;
+    const T inv = 1.0 / (xx * cxx + xy * cxy + xz * cxz);
+    return {cxx * inv, cxy * inv, cxz * inv, (xx * zz - xz * xz) * inv, (xy * xz - xx * yz) * inv,
+            (xx * yy - xy * xy) * inv};
+  }
+};
+inline double pick(bool c, double a, double b) { return c ? a : b; }
+template <class M, class T> inline T pick(M c, T a, T b) { return c ? a : b; }
+
+template <class T>
+__attribute__((always_inline)) inline void factors(T m, T is, double dt, const T *o, T *v) {
+  const T z{};
+  const S3t<T> A{m + dt * o[0], dt * o[1], dt * o[2], m + dt * o[3], dt * o[4], m + dt * o[5]};
+  const V3t<T> bb{dt * o[6], dt * o[7], dt * o[8]};
+  const S3t<T> Ai = A.inverse();
   // S's (p, q) entry is D_pq + (b x (Ai (b x e_q)))_p
-  const Vec ex{0.0, bb.z, -bb.y}, ey{-bb.z, 0.0, bb.x}, ez{bb.y, -bb.x, 0.0};  // b x e_x, b x e_y, b x e_z
-  const Vec c0 = cross(bb, Ai * ex), c1 = cross(bb, Ai * ey), c2 = cross(bb, Ai * ez);
-  const Sym3 Sc{is + dt * o[9] + c0.x, dt * o[10] + c1.x, dt * o[11] + c2.x,
-                is + dt * o[12] + c1.y, dt * o[13] + c2.y, is + dt * o[14] + c2.z};
-  const Sym3 Si = Sc.inverse();
-  const double w[15] = {Ai.xx, Ai.xy, Ai.xz, Ai.yy, Ai.yz, Ai.zz, bb.x, bb.y, bb.z,
-                        Si.xx, Si.xy, Si.xz, Si.yy, Si.yz, Si.zz};
-  for (int p = 0; p < 15; ++p) v[p] = w[p];
+  const V3t<T> ex{z, bb.z, -bb.y}, ey{-bb.z, z, bb.x}, ez{bb.y, -bb.x, z};  // b x e_x, b x e_y, b x e_z
+  const V3t<T> c0 = crs(bb, Ai * ex), c1 = crs(bb, Ai * ey), c2 = crs(bb, Ai * ez);
+  const S3t<T> Sc{is + dt * o[9] + c0.x, dt * o[10] + c1.x, dt * o[11] + c2.x,
+                  is + dt * o[12] + c1.y, dt * o[13] + c2.y, is + dt * o[14] + c2.z};
+  const S3t<T> Si = Sc.inverse();
+  const T im = 1.0 / m, ii = 1.0 / is;
+  const T w[15] = {Ai.xx, Ai.xy, Ai.xz, Ai.yy, Ai.yz, Ai.zz, bb.x, bb.y, bb.z,
+                   Si.xx, Si.xy, Si.xz, Si.yy, Si.yz, Si.zz};
+  const T none[15] = {im, z, z, im, z, im, z, z, z, ii, z, z, ii, z, ii};
+  const auto free = (o[0] <= 0) & (o[3] <= 0) & (o[5] <= 0);
+  for (int p = 0; p < 15; ++p) v[p] = pick(free, none[p], w[p]);
 }
 
 // Atom i's factors into g.fac (15 arrays of g.own_nlocal values: the solve reads them across atoms).
 void factor_atom(int i, double dt, const double *own) {
   Atom *atom = g.lmp->atom;
-  const double m = atom->rmass[i], r = atom->radius[i], inert = 0.4 * m * r * r, is = g.spin * inert;
+  const double m = atom->rmass[i], r = atom->radius[i];
   double v[15];
-  factors(m, is, dt, own + 15 * (size_t)i, v);
+  factors<double>(m, g.spin * (0.4 * m * r * r), dt, own + 15 * (size_t)i, v);
   const size_t n = (size_t)g.own_nlocal;
   for (int p = 0; p < 15; ++p) g.fac[p * n + i] = v[p];
 }
 
-// Every atom's factors (factor_atom), into g.fac.
+// Every atom's factors (factor_atom), into g.fac: 8 atoms at a time as one GCC vector each, then one by one.
+typedef double v8d __attribute__((vector_size(64)));
 void factor_all(int nlocal, double dt, const double *__restrict own) {
   Atom *atom = g.lmp->atom;
   const double *__restrict RM = atom->rmass, *__restrict RR = atom->radius;
   double *__restrict fc = g.fac.data();
   const size_t n = (size_t)nlocal;
   const double spin = g.spin;
-  for (int i = 0; i < nlocal; ++i) {
-    const double m = RM[i], is = spin * (0.4 * m * RR[i] * RR[i]);
+  int i = 0;
+  for (; i + 8 <= nlocal; i += 8) {
+    v8d o[15], v[15], m, r;
+    for (int k = 0; k < 8; ++k) {
+      for (int p = 0; p < 15; ++p) o[p][k] = own[15 * (size_t)(i + k) + p];
+      m[k] = RM[i + k]; r[k] = RR[i + k];
+    }
+    factors<v8d>(m, spin * (0.4 * m * r * r), dt, o, v);
+    for (int p = 0; p < 15; ++p) std::memcpy(fc + p * n + i, &v[p], sizeof(v8d));
+  }
+  for (; i < nlocal; ++i) {
+    const double m = RM[i];
     double v[15];
-    factors(m, is, dt, own + 15 * (size_t)i, v);
+    factors<double>(m, spin * (0.4 * m * RR[i] * RR[i]), dt, own + 15 * (size_t)i, v);
     for (int p = 0; p < 15; ++p) fc[p * n + i] = v[p];
   }
 }
