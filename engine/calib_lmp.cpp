@@ -623,8 +623,8 @@ __attribute__((always_inline)) inline void factors(T m, T is, double dt, const T
   const T w[15] = {Ai.xx, Ai.xy, Ai.xz, Ai.yy, Ai.yz, Ai.zz, bb.x, bb.y, bb.z,
                    Si.xx, Si.xy, Si.xz, Si.yy, Si.yz, Si.zz};
   const T none[15] = {im, z, z, im, z, im, z, z, z, ii, z, z, ii, z, ii};
-  const auto free = (o[0] <= 0) & (o[3] <= 0) & (o[5] <= 0);
-  for (int p = 0; p < 15; ++p) v[p] = pick(free, none[p], w[p]);
+  const auto nobond = (o[0] <= 0) & (o[3] <= 0) & (o[5] <= 0);
+  for (int p = 0; p < 15; ++p) v[p] = pick(nobond, none[p], w[p]);
 }
 
 // Atom i's factors into g.fac (15 arrays of g.own_nlocal values: the solve reads them across atoms).
