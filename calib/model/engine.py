@@ -26,7 +26,7 @@ SOURCE = ROOT / "engine" / "calib_lmp.cpp"
 BUILD_DIR = ROOT / "engine" / "build"
 MPI_INC = "/usr/lib/x86_64-linux-gnu/openmpi/include"
 MPI_LIB = "/usr/lib/x86_64-linux-gnu/openmpi/lib"
-CXXFLAGS = ["-O3", "-march=native", "-fno-math-errno", "-std=c++14", "-DOMPI_SKIP_MPICXX", "-DLAMMPS_SMALLBIG"]
+CXXFLAGS = ["-O3", "-march=native", "-fno-math-errno", "-ffp-contract=off", "-std=c++14", "-DOMPI_SKIP_MPICXX", "-DLAMMPS_SMALLBIG"]
 INSTALL_HINT = "install it with: make setup (apt-get install liggghts libliggghts-dev libopenmpi-dev g++)"
 
 
