@@ -160,6 +160,7 @@ struct Bonds {
   std::vector<double> rsum, meff;     // contacts: R1 + R2 and the pair's m1 m2/(m1 + m2)
   std::vector<const double *> h;      // contacts: the pair's shear history in pair gran's list (null: cannot touch)
   std::vector<float> cc, csw;         // contacts: its contact's shear dashpot while it sticks (else 0), cs + cc
+  std::vector<float> ccs;             // contacts: the cc its atoms' sums ownb hold
   size_t size() const { return t1.size(); }
   void remove(size_t k) {             // swap-remove bond k
     const size_t e = size() - 1;
@@ -167,7 +168,7 @@ struct Bonds {
     mv(t1); mv(t2); mv(i); mv(j); mv(d0); mv(A); mv(knA); mv(ksA); mv(rb2); mv(rbm);
     mv(cn); mv(cs); mv(tenA); mv(cohA); mv(dr); mv(mt); mv(ep); mv(cross);
     mv(fsx); mv(fsy); mv(fsz); mv(mbx); mv(mby); mv(mbz); mv(onx); mv(ony); mv(onz); mv(oai); mv(oaj);
-    mv(rsum); mv(meff); mv(h); mv(cc); mv(csw);
+    mv(rsum); mv(meff); mv(h); mv(cc); mv(csw); mv(ccs);
   }
   void permute(const std::vector<unsigned> &p) {  // bond k becomes old bond p[k]
     auto ap = [&](auto &v) {
@@ -179,7 +180,7 @@ struct Bonds {
     ap(t1); ap(t2); ap(i); ap(j); ap(d0); ap(A); ap(knA); ap(ksA); ap(rb2); ap(rbm);
     ap(cn); ap(cs); ap(tenA); ap(cohA); ap(dr); ap(mt); ap(ep); ap(cross);
     ap(fsx); ap(fsy); ap(fsz); ap(mbx); ap(mby); ap(mbz); ap(onx); ap(ony); ap(onz); ap(oai); ap(oaj);
-    ap(rsum); ap(meff); ap(h); ap(cc); ap(csw);
+    ap(rsum); ap(meff); ap(h); ap(cc); ap(csw); ap(ccs);
   }
 };
 
@@ -251,6 +252,11 @@ struct Model {
   Links c;                 // contacts: this step's sticking ball-ball contacts
   Near near;               // contacts: the pairs that can touch
   std::vector<double> ownc;  // contacts: own sums of the bonds (own) plus the contacts'
+  std::vector<double> ownb;  // contacts: own sums of the bonded pairs' sticking contacts (ccs), kept between steps
+  std::vector<unsigned> flipped;  // contacts: this step's bonds whose cc differs from ccs
+  std::vector<int> dirty;          // contacts: atoms whose own sums changed this step (refactored)
+  std::vector<char> is_dirty;      // contacts: per atom, in dirty
+  std::vector<int> linked;         // contacts: the atoms of the previous step's links
   double contact_links = 0;  // contacts: links summed over the steps (CALIB_BOND_TIME)
   size_t bonded_links = 0;   // contacts: this step's sticking contacts of bonded pairs
   double seconds = 0;     // wall time inside the bond callback
@@ -663,6 +669,39 @@ void factor_all(int nlocal, double dt, const double *__restrict own) {
   }
 }
 
+// The factors of the atoms idx[0..n) (factor_atom), 8 at a time as in factor_all.
+void factor_list(const int *__restrict idx, int cnt, int nlocal, double dt, const double *__restrict own) {
+  Atom *atom = g.lmp->atom;
+  const double *__restrict RM = atom->rmass, *__restrict RR = atom->radius;
+  double *__restrict fc = g.fac.data();
+  const size_t n = (size_t)nlocal;
+  const double spin = g.spin;
+  int q = 0;
+  for (; q + 8 <= cnt; q += 8) {
+    v8d o[15], v[15], m, r;
+    for (int k = 0; k < 8; ++k) {
+      const int i = idx[q + k];
+      for (int p = 0; p < 15; ++p) o[p][k] = own[15 * (size_t)i + p];
+      m[k] = RM[i]; r[k] = RR[i];
+    }
+    factors<v8d>(m, spin * (0.4 * m * r * r), dt, o, v);
+    for (int p = 0; p < 15; ++p)
+      for (int k = 0; k < 8; ++k) fc[p * n + idx[q + k]] = v[p][k];
+  }
+  for (; q < cnt; ++q) {
+    const int i = idx[q];
+    const double m = RM[i];
+    double v[15];
+    factors<double>(m, spin * (0.4 * m * RR[i] * RR[i]), dt, own + 15 * (size_t)i, v);
+    for (int p = 0; p < 15; ++p) fc[p * n + i] = v[p];
+  }
+}
+
+// `contacts 1`: atom a's own sums change this step (its factors are formed again).
+inline void mark_dirty(int a) {
+  if (!g.is_dirty[a]) { g.is_dirty[a] = 1; g.dirty.push_back(a); }
+}
+
 // A bond that breaks between two formings of the factors: its shear dashpot leaves its atoms' sums now (at the
 // bond's current normal), and their factors are formed again.
 void own_remove(int i, int j, double cs, Vec n, double ai, double aj, double dt) {
@@ -674,7 +713,8 @@ void own_remove(int i, int j, double cs, Vec n, double ai, double aj, double dt)
     double *o = g.own.data() + 15 * (size_t)atom_k;
     for (int p = 0; p < 6; ++p) { o[p] -= pt[p]; o[9 + p] -= a * a * pt[p]; }
     o[6] -= cs * a * n.x; o[7] -= cs * a * n.y; o[8] -= cs * a * n.z;
-    factor_atom(atom_k, dt, g.own.data());
+    if (g.contacts) mark_dirty(atom_k);  // formed from ownc after the bond pass
+    else factor_atom(atom_k, dt, g.own.data());
   }
 }
 
@@ -737,10 +777,11 @@ void update_near(int nlocal) {
 }
 
 // A ball-ball contact's shear dashpot acts (LIGGGHTS applies it) while the pair touches and sticks: kt |shear| <=
-// mu |Fn|, Fn = kn dn - gamman meff vn (vn: the normal velocity of j from i; the shear history as the pair left it).
+// mu |Fn|, Fn = kn dn - gamman meff vn (vn: the normal velocity of j from i; the shear history as the pair left it),
+// tested squared (no root).
 inline bool sticks(double dn, double meff, double vn, const double *sh) {
   const double fn = g.ckn * dn - g.cgn * meff * vn;
-  return (dn > 0) & (g.ckt * std::sqrt(sh[0] * sh[0] + sh[1] * sh[1] + sh[2] * sh[2]) <= g.cmu * std::fabs(fn));
+  return (dn > 0) & (g.ckt * g.ckt * (sh[0] * sh[0] + sh[1] * sh[1] + sh[2] * sh[2]) <= g.cmu * g.cmu * (fn * fn));
 }
 
 // `contacts 1` (see the header): the block's bonded pairs that touch and stick this step, from pass 1's distance and
@@ -749,45 +790,60 @@ inline bool sticks(double dn, double meff, double vn, const double *sh) {
 // geometry C's bond part was formed with.
 void bonded_contacts(const Scratch &s, size_t k0, int m) {
   Bonds &b = g.b;
-  const double ckn = g.ckn, cgn = g.cgn, ckt = g.ckt, cmu = g.cmu, cgt = g.cgt;
+  static const double none[3] = {0.0, 0.0, 0.0};  // a pair that cannot touch: no history
+  const double ckn = g.ckn, cgn = g.cgn, ckt2 = g.ckt * g.ckt, cmu2 = g.cmu * g.cmu, cgt = g.cgt;
   const double *const *__restrict H = b.h.data() + k0;
   const double *__restrict rsum = b.rsum.data() + k0, *__restrict meff = b.meff.data() + k0;
-  const float *__restrict cs = b.cs.data() + k0;
+  const float *__restrict cs = b.cs.data() + k0, *__restrict ccs = b.ccs.data() + k0;
   float *__restrict cc = b.cc.data() + k0, *__restrict csw = b.csw.data() + k0;
   size_t kept = 0;
-  for (int q = 0; q < m; ++q) {
+  for (int q = 0; q < m; ++q) {  // branch-free: whether a bonded pair touches flips from step to step
     const double dn = rsum[q] - s.dist[q];
-    const double *sh = H[q];
-    float c = 0.0f;
-    if (dn > 0 && sh) {
-      const double fn = ckn * dn - cgn * meff[q] * s.vn[q];
-      if (ckt * std::sqrt(sh[0] * sh[0] + sh[1] * sh[1] + sh[2] * sh[2]) <= cmu * std::fabs(fn)) {
-        c = (float)(cgt * meff[q]);
-        ++kept;
-      }
-    }
+    const double *sh = H[q] ? H[q] : none;
+    const double fn = ckn * dn - cgn * meff[q] * s.vn[q];
+    const bool on = (dn > 0) & (ckt2 * (sh[0] * sh[0] + sh[1] * sh[1] + sh[2] * sh[2]) <= cmu2 * (fn * fn));
+    const float c = on ? (float)(cgt * meff[q]) : 0.0f;
+    kept += on;
     cc[q] = c;
     csw[q] = cs[q] + c;
+    if (c != ccs[q]) g.flipped.push_back((unsigned)(k0 + q));
   }
   g.bonded_links += kept;
 }
 
-// Add the bonded pairs' sticking contacts (cc) to the own sums acc, at the bonds' formed geometry (as own_shear).
-void own_bonded(double *__restrict acc) {
+// Add bond k's contact dashpot c (a change of it) to its atoms' own sums acc, at the bond's formed geometry (as
+// own_shear).
+void own_bonded_one(double *__restrict acc, size_t k, double c) {
   const Bonds &b = g.b;
-  for (size_t k = 0; k < b.size(); ++k) {
-    const double cs = b.cc[k];
-    if (cs == 0.0) continue;
-    const double nx = b.onx[k], ny = b.ony[k], nz = b.onz[k];
-    const double pt[6] = {cs * (1 - nx * nx), -cs * nx * ny, -cs * nx * nz, cs * (1 - ny * ny), -cs * ny * nz,
-                          cs * (1 - nz * nz)};
-    for (int pass = 0; pass < 2; ++pass) {
-      const double a = pass ? b.oaj[k] : b.oai[k];
-      double *o = acc + 15 * (size_t)(pass ? b.j[k] : b.i[k]);
-      for (int p = 0; p < 6; ++p) { o[p] += pt[p]; o[9 + p] += a * a * pt[p]; }
-      o[6] += cs * a * nx; o[7] += cs * a * ny; o[8] += cs * a * nz;
+  const double nx = b.onx[k], ny = b.ony[k], nz = b.onz[k];
+  const double pt[6] = {c * (1 - nx * nx), -c * nx * ny, -c * nx * nz, c * (1 - ny * ny), -c * ny * nz,
+                        c * (1 - nz * nz)};
+  for (int pass = 0; pass < 2; ++pass) {
+    const double a = pass ? b.oaj[k] : b.oai[k];
+    double *o = acc + 15 * (size_t)(pass ? b.j[k] : b.i[k]);
+    for (int p = 0; p < 6; ++p) { o[p] += pt[p]; o[9 + p] += a * a * pt[p]; }
+    o[6] += c * a * nx; o[7] += c * a * ny; o[8] += c * a * nz;
+  }
+}
+
+// The bonded pairs' sticking contacts in ownb: summed afresh when the bonds' sums were formed (their geometry moved),
+// else changed by the bonds whose contact started or stopped sticking this step (flipped); ccs then equals cc.
+void own_bonded(int nlocal, bool form) {
+  Bonds &b = g.b;
+  if (form) {
+    g.ownb.assign(15 * (size_t)nlocal, 0.0);
+    for (size_t k = 0; k < b.size(); ++k)
+      if (b.cc[k] != 0.0f) own_bonded_one(g.ownb.data(), k, b.cc[k]);
+    b.ccs = b.cc;
+  } else {
+    for (unsigned k : g.flipped) {
+      own_bonded_one(g.ownb.data(), k, (double)b.cc[k] - (double)b.ccs[k]);
+      b.ccs[k] = b.cc[k];
+      mark_dirty(b.i[k]);
+      mark_dirty(b.j[k]);
     }
   }
+  g.flipped.clear();
 }
 
 // `contacts 1` (see the header): this step's sticking unbonded ball-ball contacts (pair gran's half list: each pair
@@ -992,6 +1048,34 @@ int yield_block(const Pass1Args &pa, Scratch &s, size_t k0, int m) {
 }
 
 // Force assembly and break check for every intact bond.  advance=false re-applies the state (setup call, same step).
+// ownc = own + ownb + this step's other contacts' sums, and the atoms' factors from it: every atom's when the
+// bonds' sums were formed, else only those of the atoms whose sums changed (dirty: a bonded pair's contact started
+// or stopped sticking, a bond broke, an atom has links this step or had them the step before).
+void own_contacts(int nlocal, double dt, bool form) {
+  const size_t n = 15 * (size_t)nlocal;
+  const double *__restrict a = g.own.data(), *__restrict c = g.ownb.data();
+  double *__restrict o = g.ownc.data();
+  const Links &L = g.c;
+  if (form) {
+    g.ownc.resize(n);
+    o = g.ownc.data();
+    for (size_t p = 0; p < n; ++p) o[p] = a[p] + c[p];
+    own_links(o);
+    factor_all(nlocal, dt, o);
+  } else {
+    for (int q : g.linked) mark_dirty(q);
+    for (size_t k = 0; k < L.size(); ++k) { mark_dirty(L.i[k]); mark_dirty(L.j[k]); }
+    for (int q : g.dirty)
+      for (int p = 0; p < 15; ++p) o[15 * (size_t)q + p] = a[15 * (size_t)q + p] + c[15 * (size_t)q + p];
+    own_links(o);
+    factor_list(g.dirty.data(), (int)g.dirty.size(), nlocal, dt, o);
+  }
+  for (int q : g.dirty) g.is_dirty[q] = 0;
+  g.dirty.clear();
+  g.linked.clear();
+  for (size_t k = 0; k < L.size(); ++k) { g.linked.push_back(L.i[k]); g.linked.push_back(L.j[k]); }
+}
+
 void bond_callback(void *, bigint step, int nlocal, int *, double **x, double **fext) {
   auto t0 = std::chrono::steady_clock::now();
   Atom *atom = g.lmp->atom;
@@ -1029,6 +1113,7 @@ void bond_callback(void *, bigint step, int nlocal, int *, double **x, double **
   Scratch &s = scratch;
   broken_now.clear();
   unbonded.clear();
+  g.flipped.clear();
   const size_t nb = b.size();
   const double adv = advance ? 1.0 : 0.0;
   // implicit: the atoms' own shear-dashpot sums and factors are formed on the setup call, every own_every steps and
@@ -1040,6 +1125,10 @@ void bond_callback(void *, bigint step, int nlocal, int *, double **x, double **
                      FSX, FSY, FSZ, MBX, MBY, MBZ, MT, dt, adv, g.tan_fa, form, g.contacts};
   if (g.contacts) { update_near(nlocal); g.bonded_links = 0; }
   if (form) {
+    if (g.contacts) {
+      g.is_dirty.assign(nlocal, 0);
+      g.dirty.clear();
+    }
     g.own.assign(15 * (size_t)nlocal, 0.0);
     g.fac.resize(15 * (size_t)nlocal);
     g.own_step = step; g.own_nlocal = nlocal; g.own_dt = dt; g.own_valid = true;
@@ -1080,8 +1169,13 @@ void bond_callback(void *, bigint step, int nlocal, int *, double **x, double **
     if (g.contacts) bonded_contacts(s, k0, m);  // after own_shear: a forming step's geometry
     scatter_rows<false>(s, BI + k0, BJ + k0, m, F, T);
   }
+  if (g.contacts) own_bonded(nlocal, form);
   for (size_t r = broken_now.size(); r-- > 0;) {  // descending: pending indices stay put
     const size_t k = broken_now[r];
+    if (g.contacts && b.ccs[k] != 0.0f) {  // leaves ownb
+      own_bonded_one(g.ownb.data(), k, -(double)b.ccs[k]);
+      if (!form) { mark_dirty(b.i[k]); mark_dirty(b.j[k]); }
+    }
     if (g.contacts && b.h[k]) {  // its contact stays: this step a link of its own, then one of Near's pairs
       unbonded.push_back({b.i[k], b.j[k], b.h[k]});
       g.c.put(b.cc[k] > 0, b.i[k], b.j[k], b.onx[k], b.ony[k], b.onz[k], b.oai[k], b.oaj[k], b.cc[k]);
@@ -1093,10 +1187,7 @@ void bond_callback(void *, bigint step, int nlocal, int *, double **x, double **
   if (g.contacts) {  // the bonds' sums plus this step's contacts', and every atom's factors from them
     gather_contacts();
     for (const Unbonded &u : unbonded) { g.near.i.push_back(u.i); g.near.j.push_back(u.j); g.near.h.push_back(u.h); }
-    g.ownc.assign(g.own.begin(), g.own.end());
-    own_bonded(g.ownc.data());
-    own_links(g.ownc.data());
-    factor_all(nlocal, dt, g.ownc.data());
+    own_contacts(nlocal, dt, form);
     if (advance) g.contact_links += (double)(g.c.size() + g.bonded_links);
   } else if (form) factor_all(nlocal, dt, g.own.data());
   if (g.implicit) implicit_shear(F, T, nlocal, dt);
@@ -1252,7 +1343,7 @@ void bond_create(LAMMPS *lmp, const std::vector<std::string> &w) {
       B.meff.push_back(atom->rmass[i] * atom->rmass[j] / (atom->rmass[i] + atom->rmass[j]));
     }
   }
-  if (g.contacts) for (auto *v : {&B.cc, &B.csw}) v->assign(B.size(), 0.0f);
+  if (g.contacts) for (auto *v : {&B.cc, &B.csw, &B.ccs}) v->assign(B.size(), 0.0f);
   if (g.sweeps || g.contacts)  // filled whenever C is formed (own_shear)
     for (auto *v : {&B.onx, &B.ony, &B.onz, &B.oai, &B.oaj}) v->assign(B.size(), 0.0f);
   if (g.exact) {  // c -> (m_b/dt)(1 - exp(-c dt/m_b)), m_b the bond's share of its atoms' relative masses
