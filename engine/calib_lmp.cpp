@@ -14,6 +14,8 @@
 //   calib_bond dump FILE every N    intact bond state every N steps (tests)
 //   calib_bond list FILE            the bonds as formed: id1,id2,d0,area,cross
 //   calib_bond timer reset          zero the bond-time account printed at exit (CALIB_BOND_TIME)
+//   calib_bond check_own            contacts: check every step that the own sums and factors kept between steps
+//                                   equal fresh ones (largest relative difference printed at exit: CALIB_OWN_CHECK)
 //   calib_run NSTEPS every N series FILE [force FIXID] [stop_frac F] [post_sever S] [ends XL XR]
 //       run NSTEPS in chunks of N, writing step,time,natoms,intact,intact_cross,connected,fx,fy,fz,ke per chunk
 //       (ke: the atoms' translational + rotational kinetic energy at the chunk's end); stop
@@ -260,6 +262,9 @@ struct Model {
   double contact_links = 0;  // contacts: links summed over the steps (CALIB_BOND_TIME)
   size_t bonded_links = 0;   // contacts: this step's sticking contacts of bonded pairs
   double seconds = 0;     // wall time inside the bond callback
+  bool check_on = false;    // `calib_bond check_own` (tests): the sums kept between steps checked every step
+  double own_check = 0;     // their largest relative difference from a fresh sum
+  long own_checked = 0;     // the steps checked
   double bond_steps = 0;  // number of bond updates done
 };
 
@@ -1047,7 +1052,34 @@ int yield_block(const Pass1Args &pa, Scratch &s, size_t k0, int m) {
   return any;
 }
 
-// Force assembly and break check for every intact bond.  advance=false re-applies the state (setup call, same step).
+// `calib_bond check_own` (tests): ownc and the factors kept between steps against the same summed afresh over every
+// bond and link and formed for every atom; the largest difference, relative to each atom's largest entry, goes to
+// g.own_check (printed at exit).
+void check_own(int nlocal, double dt) {
+  const size_t n = (size_t)nlocal;
+  std::vector<double> ob(15 * n, 0.0), oc(15 * n), fac(15 * n);
+  const Bonds &b = g.b;
+  for (size_t k = 0; k < b.size(); ++k)
+    if (b.cc[k] != 0.0f) own_bonded_one(ob.data(), k, b.cc[k]);
+  for (size_t p = 0; p < 15 * n; ++p) oc[p] = g.own[p] + ob[p];
+  own_links(oc.data());
+  Atom *atom = g.lmp->atom;
+  for (size_t i = 0; i < n; ++i) {
+    const double m = atom->rmass[i], r = atom->radius[i];
+    double v[15], so = 0, sf = 0, dof = 0, dff = 0;
+    factors<double>(m, g.spin * (0.4 * m * r * r), dt, oc.data() + 15 * i, v);
+    for (int p = 0; p < 15; ++p) {
+      so = std::max(so, std::fabs(oc[15 * i + p]));
+      dof = std::max(dof, std::fabs(oc[15 * i + p] - g.ownc[15 * i + p]));
+      sf = std::max(sf, std::fabs(v[p]));
+      dff = std::max(dff, std::fabs(v[p] - g.fac[p * n + i]));
+    }
+    if (so > 0) g.own_check = std::max(g.own_check, dof / so);
+    if (sf > 0) g.own_check = std::max(g.own_check, dff / sf);
+  }
+  ++g.own_checked;
+}
+
 // ownc = own + ownb + this step's other contacts' sums, and the atoms' factors from it: every atom's when the
 // bonds' sums were formed, else only those of the atoms whose sums changed (dirty: a bonded pair's contact started
 // or stopped sticking, a bond broke, an atom has links this step or had them the step before).
@@ -1069,6 +1101,7 @@ void own_contacts(int nlocal, double dt, bool form) {
       for (int p = 0; p < 15; ++p) o[15 * (size_t)q + p] = a[15 * (size_t)q + p] + c[15 * (size_t)q + p];
     own_links(o);
     factor_list(g.dirty.data(), (int)g.dirty.size(), nlocal, dt, o);
+    if (g.check_on) check_own(nlocal, dt);
   }
   for (int q : g.dirty) g.is_dirty[q] = 0;
   g.dirty.clear();
@@ -1076,6 +1109,7 @@ void own_contacts(int nlocal, double dt, bool form) {
   for (size_t k = 0; k < L.size(); ++k) { g.linked.push_back(L.i[k]); g.linked.push_back(L.j[k]); }
 }
 
+// Force assembly and break check for every intact bond.  advance=false re-applies the state (setup call, same step).
 void bond_callback(void *, bigint step, int nlocal, int *, double **x, double **fext) {
   auto t0 = std::chrono::steady_clock::now();
   Atom *atom = g.lmp->atom;
@@ -1509,6 +1543,9 @@ void calib_bond(LAMMPS *lmp, const std::vector<std::string> &w) {
     g.seconds = 0;
     g.bond_steps = 0;
     g.contact_links = 0;
+  } else if (w[1] == "check_own") {  // calib_bond check_own: check the kept own sums every step (tests)
+    if (w.size() != 2) die("calib_bond check_own");
+    g.check_on = true;
   } else die("calib_bond: unknown sub-command " + w[1]);
 }
 
@@ -1552,6 +1589,7 @@ int main(int argc, char **argv) {
   }
   if (g.breaks) std::fclose(g.breaks);
   if (g.dump) std::fclose(g.dump);
+  if (g.check_on) std::printf("CALIB_OWN_CHECK steps %ld max_rel %.3g\n", g.own_checked, g.own_check);
   std::printf("CALIB_BOND_TIME seconds %.6f bond_steps %.0f contact_links %.0f\n", g.seconds, g.bond_steps,
               g.contact_links);
   std::fflush(stdout);

@@ -14,7 +14,9 @@ the engine's F' equals the Jacobi iteration built here from the contacts' analyt
 the last pair touches without a bond; (2) two such balls kicked sideways (the contact's shear + spin mode, damping
 ratio 3): with the explicit contact dashpot bounded at 0.97 x and diverging at 1.03 x its damped limit; implicit,
 bounded at 0.97 x the undamped 2/w (6 x further) and diverging at 1.03 x it, and still bounded there when the bond
-breaks at the first step and the contact alone is left (explicit, its dashpot would diverge there).
+breaks at the first step and the contact alone is left (explicit, its dashpot would diverge there); (3) through a
+whole tiny cut, the own sums and factors the engine keeps between steps (a bonded pair's contact changes them only
+when it starts or stops sticking; only the atoms whose sums changed are factored again) equal fresh ones every step.
 """
 from __future__ import annotations
 
@@ -239,3 +241,29 @@ def test_the_cut_deck_hands_the_pairs_own_contact_to_the_engine_only_when_set():
         spec.from_mapping({"contact": {"contact_dashpot": "implicit"}})
     with pytest.raises(SpecError, match=r"\[contact\]\.contact_dashpot must be 'explicit' or 'implicit'"):
         spec.from_mapping({"contact": {"contact_dashpot": "exact"}})
+
+
+@pytest.mark.engine
+def test_kept_own_sums_equal_fresh_ones_through_a_cut(exe, tmp_path):
+    """The tiny straw's cut (6 mm, packing 1) with the scheme and `calib_bond check_own`: every step between two
+    formings (implicit_every 16) the engine sums every bond's and link's dashpot afresh, factors every atom and
+    compares. Hundreds of bonded pairs' contacts start or stop sticking per step, bonds break and pairs touch
+    without a bond; the kept sums and factors differ from fresh ones by rounding only."""
+    from calib.model import simulate
+    from calib.stages.run import load_with_overrides
+    from tests.test_timestep import TINY
+    s = load_with_overrides(TINY, ["pb_dashpot=implicit", "implicit_sweeps=2", "contact_dashpot=implicit",
+                                   "facet_shear_damping=0"])
+    job = simulate.build_job(s)
+    for name, text in job.files.items():
+        (tmp_path / name).write_text(text)
+    deck = job.files["cut.in"]
+    assert deck.count("\ncalib_run ") == 1
+    (tmp_path / "cut.in").write_text(deck.replace("\ncalib_run ", "\ncalib_bond check_own\ncalib_run ", 1))
+    res = subprocess.run([exe, *job.argv[1:]], cwd=tmp_path, capture_output=True, text=True, timeout=600)
+    assert res.returncode == 0, res.stdout[-2000:] + res.stderr[-2000:]
+    m = re.search(r"CALIB_OWN_CHECK steps (\d+) max_rel (\S+)", res.stdout)
+    assert m, res.stdout[-2000:]
+    summary_steps = int(re.findall(r"Loop time of \S+ on \d+ procs for (\d+) steps", res.stdout)[-1])
+    assert int(m[1]) > 5000 and summary_steps > 0
+    assert float(m[2]) < 1e-12
