@@ -185,6 +185,7 @@ bench-run-sweeps: setup
 ## cores).
 IC = pb_dashpot=implicit,implicit_sweeps=2,contact_dashpot=implicit
 SEEDS30 = 1,2,3,4,5,6,7,8,9,10,11,12,13,14,15,16,17,18,19,20,21,22,23,24,25,26,27,28,29,30
+SEEDS25 = 1,2,3,4,5,6,7,8,9,10,11,12,13,14,15,16,17,18,19,20,21,22,23,24,25
 CONTACT_TINY ?= --variant "ic:$(IC),facet_shear_damping=0" --variant "ica:$(IC),facet_shear_damping=0,approach=contact"
 CONTACT_TINY_DT ?= --variant "half:dt_safety=0.4" --variant "ic:$(IC),facet_shear_damping=0" \
 	--variant "ichalf:$(IC),facet_shear_damping=0,dt_safety=0.4"
@@ -199,6 +200,7 @@ bench-run-contacts: setup
 	$(RUN_PAPER) --seeds 1,2,3,4,5,6,7,8,9,10,11,12,13,14,15 --diameters 15 --variant "ic:$(IC)" \
 		--out $(OUT)/bench-run-contacts/paper15
 	$(RUN_PAPER) --seeds 1,2,3,4,5,6,7,8,9,10 --diameters 13,17 --variant "ic:$(IC)" --out $(OUT)/bench-run-contacts/paper1317
+	$(RUN_PAPER) --seeds $(SEEDS25) --diameters 13 --variant "ic:$(IC)" --out $(OUT)/bench-run-contacts/paper13
 	CALIB_STORE=$(OUT)/bench-run-contacts/store30 $(RUN_TINY) --seeds $(SEEDS30) \
 		--variant "ic:$(IC),facet_shear_damping=0" --out $(OUT)/bench-run-contacts/tiny30
 	$(RUN_TINY) --seeds 1,2,3,4,5,6,7,8,9,10 --diameters 6 --variant "dt150:$(IC),facet_shear_damping=0,dt_s=1.5e-07" \
@@ -220,8 +222,10 @@ bench-linearised: setup
 		--set contact_dashpot=implicit --out $(OUT)/bench-linearised/loop_paper_s1_contacts
 
 ## The loop's cost: calib loop on a lab-like tiny data set it makes (4 moisture levels x 8 specimens, a planted
-## moisture effect), today's scheme against LOOP_VARIANTS, each from an empty run store (docs/data/bench_loop).
-LOOP_VARIANTS ?= --variant "s3xc005:spin_inertia_mul=3,pb_dashpot=exact,approach=contact,clearance_mm=0.05"
+## moisture effect), today's scheme against LOOP_VARIANTS, each from an empty run store (docs/data/bench_loop;
+## about 17 min). The last variant is the implicit-contact scheme of bench-run-contacts.
+LOOP_VARIANTS ?= --variant "s3xc005:spin_inertia_mul=3,pb_dashpot=exact,approach=contact,clearance_mm=0.05" \
+	--variant "ic:$(IC),facet_shear_damping=0"
 bench-loop: setup
 	$(VENV)/python bench/bench_loop.py $(LOOP_VARIANTS) --out $(OUT)/bench-loop
 

@@ -11,10 +11,10 @@ the same data. The loop of campaigns/loop_tiny.toml then runs on it with today's
 buying packings on demand up to its max_packings (16) per condition. Every loop starts from an empty run store
 (--store DIR/<setting>, default a temporary folder), so its wall time is its own. Two engines at a time.
 
-Printed per setting: wall time, runs (per stage), packings per condition, engine steps, the chosen effect with its
-strength and 95 % interval, and the RMSE before and of the confirmation runs; the last line is
-`loop speedup <ratio>` (wall of today over wall of the last variant). --out DIR writes bench_loop.json and keeps
-each loop's outputs (DIR/<setting>/loop/loop.json, its tables and figures).
+Printed per setting: wall time, runs (per stage), packings per condition, engine steps, the runs' own wall summed
+(one engine each), the chosen effect with its strength and 95 % interval, and the RMSE before and of the
+confirmation runs; the last line is `loop speedup <ratio>` (wall of today over wall of the last variant). --out DIR
+writes bench_loop.json and keeps each loop's outputs (DIR/<setting>/loop/loop.json, its tables and figures).
 """
 from __future__ import annotations
 
@@ -44,10 +44,11 @@ SLOPE = -0.06
 TWIN = ("moisture_pct", (10.0, 17.0, 24.0, 30.0), lambda x: {"moisture_pct": x, "moisture_strength_slope": SLOPE}, 700)
 
 
-def steps_of(out: Path) -> int:
-    """Engine steps of every run the loop used (the steps column of each stage's results.csv, the signature stages
-    one and two folders down)."""
-    return int(sum(pd.read_csv(f)["steps"].fillna(0).sum() for f in (out / "loop" / "runs").rglob("results.csv")))
+def summed(out: Path, column: str) -> float:
+    """A column summed over every run the loop used (each stage's results.csv, the signature stages one and two
+    folders down): `steps` gives the engine steps, `wall_s` the runs' own wall time (engine start to parsed
+    result), which the loop's wall exceeds by its own work and by the engines it left idle."""
+    return float(sum(pd.read_csv(f)[column].fillna(0).sum() for f in (out / "loop" / "runs").rglob("results.csv")))
 
 
 def one_loop(camp, cfg, data: Path, out: Path, store: Path) -> dict[str, Any]:
@@ -58,7 +59,8 @@ def one_loop(camp, cfg, data: Path, out: Path, store: Path) -> dict[str, Any]:
     j = json.loads((out / "loop" / "loop.json").read_text())
     after = (j.get("error_after") or {}).get("simulated") or {}
     key = ((j["parameters"].get("effect") or {}).get("strength")) if j.get("chosen") else None
-    return {"wall_s": wall, "runs": j["runs"], "total_runs": sum(j["runs"].values()), "steps": steps_of(out),
+    return {"wall_s": wall, "runs": j["runs"], "total_runs": sum(j["runs"].values()),
+            "steps": int(summed(out, "steps")), "run_wall_s": summed(out, "wall_s"),
             "packings_per_condition": [c["packings"] for c in j["packings"]["per_condition"]],
             "packings_stopped": j["packings"]["stopped"], "chosen": j["chosen"],
             "strength_key": key, "strength": (j["parameters"].get("after") or {}).get(key) if key else None,
@@ -73,7 +75,8 @@ def line(name: str, r: dict[str, Any]) -> str:
     rm = "n/a" if r["rmse_confirmed"] is None else f"{r['rmse_confirmed']:.3g}"
     return (f"{name:>8}: wall {r['wall_s'] / 60:.1f} min, {r['total_runs']} runs "
             f"({', '.join(f'{k} {v}' for k, v in r['runs'].items())}), packings per condition "
-            f"{'/'.join(map(str, r['packings_per_condition']))} ({r['packings_stopped']}), {r['steps'] / 1e6:.2f} M steps; "
+            f"{'/'.join(map(str, r['packings_per_condition']))} ({r['packings_stopped']}), {r['steps'] / 1e6:.2f} M steps, runs' own wall "
+            f"{r['run_wall_s'] / 60:.1f} min; "
             f"chosen {r['chosen']}, "
             f"{strength}; RMSE {r['rmse_before']:.3g} -> confirmed {rm} N")
 
