@@ -44,11 +44,12 @@ SLOPE = -0.06
 TWIN = ("moisture_pct", (10.0, 17.0, 24.0, 30.0), lambda x: {"moisture_pct": x, "moisture_strength_slope": SLOPE}, 700)
 
 
-def summed(out: Path, column: str) -> float:
-    """A column summed over every run the loop used (each stage's results.csv, the signature stages one and two
-    folders down): `steps` gives the engine steps, `wall_s` the runs' own wall time (engine start to parsed
-    result), which the loop's wall exceeds by its own work and by the engines it left idle."""
-    return float(sum(pd.read_csv(f)[column].fillna(0).sum() for f in (out / "loop" / "runs").rglob("results.csv")))
+def summed(out: Path) -> dict[str, float]:
+    """The engine steps and the runs' own wall time (engine start to parsed result; the loop's wall exceeds it by
+    its own work and by the engines it left idle), summed over every run the loop used: each stage's results.csv,
+    the signature stages one and two folders down."""
+    frames = [pd.read_csv(f, usecols=["steps", "wall_s"]) for f in (out / "loop" / "runs").rglob("results.csv")]
+    return {c: float(sum(d[c].fillna(0).sum() for d in frames)) for c in ("steps", "wall_s")}
 
 
 def one_loop(camp, cfg, data: Path, out: Path, store: Path) -> dict[str, Any]:
@@ -59,8 +60,9 @@ def one_loop(camp, cfg, data: Path, out: Path, store: Path) -> dict[str, Any]:
     j = json.loads((out / "loop" / "loop.json").read_text())
     after = (j.get("error_after") or {}).get("simulated") or {}
     key = ((j["parameters"].get("effect") or {}).get("strength")) if j.get("chosen") else None
+    used = summed(out)
     return {"wall_s": wall, "runs": j["runs"], "total_runs": sum(j["runs"].values()),
-            "steps": int(summed(out, "steps")), "run_wall_s": summed(out, "wall_s"),
+            "steps": int(used["steps"]), "run_wall_s": used["wall_s"],
             "packings_per_condition": [c["packings"] for c in j["packings"]["per_condition"]],
             "packings_stopped": j["packings"]["stopped"], "chosen": j["chosen"],
             "strength_key": key, "strength": (j["parameters"].get("after") or {}).get(key) if key else None,
@@ -75,8 +77,8 @@ def line(name: str, r: dict[str, Any]) -> str:
     rm = "n/a" if r["rmse_confirmed"] is None else f"{r['rmse_confirmed']:.3g}"
     return (f"{name:>8}: wall {r['wall_s'] / 60:.1f} min, {r['total_runs']} runs "
             f"({', '.join(f'{k} {v}' for k, v in r['runs'].items())}), packings per condition "
-            f"{'/'.join(map(str, r['packings_per_condition']))} ({r['packings_stopped']}), {r['steps'] / 1e6:.2f} M steps, runs' own wall "
-            f"{r['run_wall_s'] / 60:.1f} min; "
+            f"{'/'.join(map(str, r['packings_per_condition']))} ({r['packings_stopped']}), "
+            f"{r['steps'] / 1e6:.2f} M steps, runs' own wall {r['run_wall_s'] / 60:.1f} min; "
             f"chosen {r['chosen']}, "
             f"{strength}; RMSE {r['rmse_before']:.3g} -> confirmed {rm} N")
 
