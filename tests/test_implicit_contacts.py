@@ -120,10 +120,11 @@ def pair_mode(gammat: float) -> tuple[float, float]:
 Z = 3.0  # the mode's damping ratio: the explicit limit is (sqrt(10) - 3) = 0.16 of the undamped 2/w
 
 
-def kicked(exe: str, tmp: Path, dt: float, implicit: bool, sweeps: int = 0, steps: int = 4000) -> np.ndarray:
+def kicked(exe: str, tmp: Path, dt: float, implicit: bool, sweeps: int = 0, steps: int = 4000,
+           v0: float = 1e-6) -> np.ndarray:
     gammat = Z / pair_mode(1.0)[1]  # z is linear in gammat
     flag = f" implicit 1 sweeps {sweeps}{contact_flag(gammat)}" if implicit else ""
-    v0 = 1e-6  # m/s: the contact's shear spring force stays 1e-3 of its friction limit (it sticks)
+    # v0 = 1e-6 m/s: the contact's shear spring force stays 1e-3 of its friction limit (it sticks)
     deck = row_of_balls(2, D - OVERLAP) + f"""\
 {contact_lines(gammat)}
 timestep {dt!r}
@@ -160,7 +161,9 @@ def test_implicit_contact_dashpot_frees_the_mode_up_to_its_spring(exe, tmp_path,
     assert 2 / w > 6 * physics.damped_limit(w, z)
     assert settled(kicked(exe, tmp_path / "below", 0.97 * 2 / w, True, sweeps, steps=8000))
     if sweeps == 0:  # J >= 1: the rule is a lower bound (tests/test_kicked_modes.py)
-        assert grew(kicked(exe, tmp_path / "above", 1.03 * 2 / w, True, sweeps))
+        # above the limit the mode grows about x10 per 1000 steps until the contact slides: from a 100 x smaller
+        # kick it has room to grow 100 x while it sticks
+        assert grew(kicked(exe, tmp_path / "above", 1.03 * 2 / w, True, sweeps, steps=6000, v0=1e-8))
 
 
 def test_implicit_contact_dashpots_drop_out_of_the_rule():
