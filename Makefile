@@ -11,7 +11,7 @@ setup:
 engine: setup
 	$(VENV)/python -m calib.model.engine
 
-## The built-in example: a tiny straw cut end to end (about 10 s after set-up).
+## The built-in example: a tiny straw cut end to end (about 5 s after set-up).
 example: setup
 	$(CALIB) run campaigns/tiny.toml --out $(OUT)/example --vtk
 
@@ -50,7 +50,7 @@ bench-engine: setup
 
 ## Packing wall / cut wall for both packing methods, the tiny and the paper-size straw (docs/packing.md; ~30 min).
 bench-pack: setup
-	$(VENV)/python bench/bench_pack.py --spec campaigns/tiny.toml --seeds 10 --cut-seeds 10 \
+	$(VENV)/python bench/bench_pack.py --spec campaigns/tiny_explicit.toml --seeds 10 --cut-seeds 10 \
 		--spec campaigns/bench_paper.toml --seeds 2 --cut-seeds 1 --out $(OUT)/bench-pack
 
 ## The paper-size cut at its calibrated strengths, today's settings vs cheaper ones (NEW=...), same packings,
@@ -61,7 +61,7 @@ bench-run: setup
 		--seeds 1,2,3,4,5 $(NEW) --diameters 13,15,17 --out $(OUT)/bench-run
 
 ## bench/bench_run.py on packings 1-5: the tiny straw at 5, 6 and 8 mm; the paper loop's model (S = 1) at 13, 15, 17 mm.
-RUN_TINY = $(VENV)/python bench/bench_run.py --spec campaigns/tiny.toml --seeds 1,2,3,4,5 --diameters 5,6,8
+RUN_TINY = $(VENV)/python bench/bench_run.py --spec campaigns/tiny_explicit.toml --seeds 1,2,3,4,5 --diameters 5,6,8
 RUN_PAPER = $(VENV)/python bench/bench_run.py --spec campaigns/loop_paper.toml --set spin_inertia_mul=1 \
 	--seeds 1,2,3,4,5 --diameters 13,15,17
 
@@ -211,27 +211,29 @@ bench-run-contacts: setup
 ## and implicit bond + contact shear dashpots (docs/data/linearised_cut/README.md; about 8 min).
 LIN = $(VENV)/python bench/linearised_cut.py --snapshots 5
 bench-linearised: setup
-	$(LIN) --spec campaigns/tiny.toml --out $(OUT)/bench-linearised/tiny_explicit
-	$(LIN) --spec campaigns/tiny.toml --set pb_dashpot=implicit --out $(OUT)/bench-linearised/tiny_implicit
-	$(LIN) --spec campaigns/tiny.toml --set pb_dashpot=implicit --set facet_shear_damping=0 \
+	$(LIN) --spec campaigns/tiny_explicit.toml --out $(OUT)/bench-linearised/tiny_explicit
+	$(LIN) --spec campaigns/tiny_explicit.toml --set pb_dashpot=implicit --out $(OUT)/bench-linearised/tiny_implicit
+	$(LIN) --spec campaigns/tiny_explicit.toml --set pb_dashpot=implicit --set facet_shear_damping=0 \
 		--set contact_shear_damping=0.5 --out $(OUT)/bench-linearised/tiny_implicit_cheap
 	$(LIN) --spec campaigns/loop_paper.toml --set spin_inertia_mul=1 --out $(OUT)/bench-linearised/loop_paper_s1
-	$(LIN) --spec campaigns/tiny.toml --set pb_dashpot=implicit --set implicit_sweeps=2 --set contact_dashpot=implicit \
+	$(LIN) --spec campaigns/tiny_explicit.toml --set pb_dashpot=implicit --set implicit_sweeps=2 --set contact_dashpot=implicit \
 		--set facet_shear_damping=0 --out $(OUT)/bench-linearised/tiny_contacts
 	$(LIN) --spec campaigns/loop_paper.toml --set spin_inertia_mul=1 --set pb_dashpot=implicit --set implicit_sweeps=2 \
 		--set contact_dashpot=implicit --out $(OUT)/bench-linearised/loop_paper_s1_contacts
 
 ## The loop's cost: calib loop on a lab-like tiny data set it makes (4 moisture levels x 8 specimens, a planted
-## moisture effect), today's scheme against LOOP_VARIANTS, each from an empty run store (docs/data/bench_loop;
-## about 17 min). The last variant is the implicit-contact scheme of bench-run-contacts.
+## moisture effect), today's scheme (campaigns/loop_tiny.toml with the explicit dashpots, EXPLICIT) against
+## LOOP_VARIANTS, each from an empty run store (docs/data/bench_loop; about 17 min). The last variant is the
+## implicit-contact scheme of bench-run-contacts, loop_tiny's own.
 LOOP_VARIANTS ?= --variant "s3xc005:spin_inertia_mul=3,pb_dashpot=exact,approach=contact,clearance_mm=0.05" \
 	--variant "ic:$(IC),facet_shear_damping=0"
+EXPLICIT = --set pb_dashpot=explicit --set implicit_sweeps=0 --set contact_dashpot=explicit --set facet_shear_damping=1
 bench-loop: setup
-	$(VENV)/python bench/bench_loop.py $(LOOP_VARIANTS) --out $(OUT)/bench-loop
+	$(VENV)/python bench/bench_loop.py $(EXPLICIT) $(LOOP_VARIANTS) --out $(OUT)/bench-loop
 
 ## F_max against particle size at fixed moduli, 5 packings each (docs/physics.md "Convergence"; ~15 min).
 bench-convergence: setup
-	$(VENV)/python bench/convergence.py --spec campaigns/tiny.toml --dp 1.0,0.75,0.6 --seeds 5 \
+	$(VENV)/python bench/convergence.py --spec campaigns/tiny_explicit.toml --dp 1.0,0.75,0.6 --seeds 5 \
 		--out $(OUT)/bench-convergence
 
 ## F_max ~ d^b, brittle vs ductile bonds, on the paper-size straw at 13 and 17 mm (docs/physics.md; ~1.5 h).
@@ -246,8 +248,8 @@ bench-runner: setup
 ## An engine's start-up, Open MPI's default singleton against calib's isolated one, on a one-line deck and a whole
 ## tiny cut at 5 mm, today's scheme and the implicit one (docs/data/bench_start/README.md; about 3 min).
 bench-start: setup
-	$(VENV)/python bench/bench_start.py --out $(OUT)/bench-start/today
-	$(VENV)/python bench/bench_start.py --set diameter_mm=5 --set pb_dashpot=implicit --set implicit_sweeps=2 \
+	$(VENV)/python bench/bench_start.py --spec campaigns/tiny_explicit.toml --out $(OUT)/bench-start/today
+	$(VENV)/python bench/bench_start.py --spec campaigns/tiny_explicit.toml --set diameter_mm=5 --set pb_dashpot=implicit --set implicit_sweeps=2 \
 		--set contact_dashpot=implicit --set facet_shear_damping=0 --out $(OUT)/bench-start/ic
 
 quasi-static: setup

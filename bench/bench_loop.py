@@ -1,13 +1,15 @@
 """The loop's cost (`make bench-loop`): `calib loop` on one fixed lab-like data set of the tiny straw, today's
 scheme against cheaper ones.
 
-    python bench/bench_loop.py [--variant NAME:KEY=VALUE,...] [--specimens 8] [--store DIR] [--out DIR]
+    python bench/bench_loop.py [--set KEY=VALUE ...] [--variant NAME:KEY=VALUE,...] [--specimens 8] [--store DIR]
+                               [--out DIR]
 
 The bench makes its data set with the engine, the way tests/test_loop_twins.py makes its twins: 4 moisture levels
 (10 / 17 / 24 / 30 %), --specimens specimens each, every specimen its own packing (seeds the loop never simulates),
 caliper jitter and a 3 % instrument scatter, and a moisture effect nobody declares (moisture_strength_slope
--0.06 /%). The truth is cut with today's scheme (campaigns/loop_tiny.toml as it is), so every scheme's loop meets
-the same data. The loop of campaigns/loop_tiny.toml then runs on it with today's scheme and with each --variant,
+-0.06 /%). "Today" is campaigns/loop_tiny.toml after --set (`make bench-loop` sets the explicit dashpots there); the
+truth is cut with today's scheme, so every scheme's loop meets the same data. The loop then runs on it with today's
+scheme and with each --variant on top of it,
 buying packings on demand up to its max_packings (16) per condition. Every loop starts from an empty run store
 (--store DIR/<setting>, default a temporary folder), so its wall time is its own. Two engines at a time.
 
@@ -35,6 +37,7 @@ if str(REPO) not in sys.path:
 
 from bench.bench_run import parse_variant  # noqa: E402
 from calib import loop  # noqa: E402
+from calib.model import spec  # noqa: E402
 from calib.io import write_json  # noqa: E402
 from calib.run.execution import Execution  # noqa: E402
 from bench.twins import lab_twin  # noqa: E402
@@ -85,13 +88,14 @@ def line(name: str, r: dict[str, Any]) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--variant", action="append", default=None, metavar="NAME:KEY=VALUE,...")
-    ap.add_argument("--specimens", type=int, default=8)
+XX, type=int, default=8)
     ap.add_argument("--store", type=Path, default=None, help="run stores per setting (default: a temporary folder)")
     ap.add_argument("--out", type=Path, default=None)
     args = ap.parse_args(argv)
     variants = dict(parse_variant(v) for v in args.variant or [])
     camp, cfg = loop.load(SPEC)
+    if args.sets:
+        camp = dataclasses.replace(camp, model=camp.model.with_values(spec.parse_set(args.sets)))
     cfg = dataclasses.replace(cfg, packing_budget=None)
     with tempfile.TemporaryDirectory(prefix="bench-loop-") as tmp:
         root = Path(tmp)
@@ -108,7 +112,8 @@ def main(argv: list[str] | None = None) -> int:
     last = list(rows)[-1]
     speedup = rows["today"]["wall_s"] / rows[last]["wall_s"]
     if args.out:
-        write_json(args.out / "bench_loop.json", {"spec": str(SPEC.relative_to(REPO)), "specimens": args.specimens,
+        write_json(args.out / "bench_loop.json", {"spec": str(SPEC.relative_to(REPO)), "set": args.sets or [],
+                                                  "specimens": args.specimens,
                                                   "planted_moisture_strength_slope": SLOPE, "truth_runs": n_truth,
                                                   "settings": rows, "speedup": speedup})
     print(f"loop speedup {speedup:.2f} ({last} against today)")

@@ -86,7 +86,7 @@ def test_brittle_without_duct(exe, tmp_path):
 
 
 def test_spec_key_reaches_the_deck_and_is_checked():
-    s = spec.load("campaigns/tiny.toml")
+    s = spec.load("campaigns/tiny_explicit.toml")
     line = next(ln for ln in simulate.build_job(s.with_values({"pb_duct": 2.0})).files["cut.in"].splitlines()
                 if ln.startswith("calib_bond create"))
     assert line.endswith(" duct 2.0")

@@ -41,7 +41,7 @@ def test_compression_raises_the_shear_strength_by_tan_fa(exe, tmp_path, fa):
 
 
 def test_spec_key_reaches_the_deck_and_is_checked():
-    s = spec.load("campaigns/tiny.toml")
+    s = spec.load("campaigns/tiny_explicit.toml")
     line = next(ln for ln in simulate.build_job(s.with_values({"pb_fa": 30.0})).files["cut.in"].splitlines()
                 if ln.startswith("calib_bond create"))
     assert line.endswith(" fa 30.0")

@@ -240,7 +240,7 @@ def test_exact_bond_dashpot_runs_where_the_explicit_one_diverges(exe, tmp_path):
 def test_the_cut_deck_asks_for_exact_bond_dashpots_only_when_set():
     from calib.model import simulate
     from calib.stages.run import load_with_overrides
-    from tests.test_timestep import TINY
+    from tests.test_timestep import TINY_EXPLICIT as TINY
 
     base = load_with_overrides(TINY, None)
     decks = {d: simulate.build_job(base.with_values({"pb_dashpot": d})).files["cut.in"]
@@ -284,7 +284,7 @@ def test_the_cut_deck_scales_the_spin_inertia_only_when_set():
     from calib.errors import SpecError
     from calib.model import simulate, spec
     from calib.stages.run import load_with_overrides
-    from tests.test_timestep import TINY
+    from tests.test_timestep import TINY_EXPLICIT as TINY
 
     base = load_with_overrides(TINY, None)
     decks = {s: simulate.build_job(base.with_values({"spin_inertia_mul": s})).files["cut.in"] for s in (1.0, 3.0)}

@@ -64,7 +64,7 @@ def test_no_local_damping_is_free_fall(tmp_path):
 
 
 def test_deck_passes_local_damping_only_when_on():
-    s = spec.load("campaigns/tiny.toml")
+    s = spec.load("campaigns/tiny_explicit.toml")
     off = simulate.build_job(s).files["cut.in"]
     on = simulate.build_job(s.with_values({"local_damping": 0.7})).files["cut.in"]
     line = next(ln for ln in on.splitlines() if ln.startswith("calib_bond create"))

@@ -18,10 +18,11 @@ the chosen strength must hold the planted one.
 
 The twins cut that model with the cheap dashpots of docs/data/bench_run_tiny (`CHEAP`: bond dashpots integrated
 exactly, no ball-facet shear dashpot, beta_s 0.25): 4-5 x fewer steps per run, at an F_max a few per cent from the
-shipped scheme's; truth and model share the scheme. On the rate twin the rate signature at its moderate strength is
+explicit dashpots'; truth and model share the scheme. On the rate twin the rate signature at its moderate strength is
 measured on 3 paired packings (p 0.032; on one packing p 0.85), the strength runs use the same packings, and the
 re-calibration (rate_exponent 0.19, 95 % CI 0.11 .. 0.29; pb_ten +51 %) confirms at +21 / +1 / +1 % (RMSE 0.187 ->
-0.023 N).
+0.023 N). CHEAP sets every dashpot key, so the twins stay those of docs/data/loop_twins whatever loop_tiny's own
+scheme.
 
 Engine cost: 18-24 truth runs and 50-90 loop runs per twin (the signatures and sensitivities on paired packings):
 make test's five twins about 10 min on 2 cores. Set CALIB_LOOP_TEST_STORE to keep the runs between sessions.
@@ -42,7 +43,9 @@ from bench.twins import lab_twin
 ROOT = Path(__file__).resolve().parents[1]
 SPEC = ROOT / "campaigns" / "loop_tiny.toml"
 BUDGET = 3  # packings on demand per condition
-CHEAP = {"pb_dashpot": "exact", "facet_shear_damping": 0.0, "beta_s": 0.25}  # docs/data/bench_run_tiny "cheap"
+# docs/data/bench_run_tiny "cheap" (on loop_tiny's implicit scheme: every key of it set)
+CHEAP = {"pb_dashpot": "exact", "implicit_sweeps": 0, "contact_dashpot": "explicit", "facet_shear_damping": 0.0,
+         "beta_s": 0.25}
 pytestmark = [pytest.mark.engine, pytest.mark.slow]
 
 # name: (covariate column, its values, the spec values of each condition's truth, specimen seed base)

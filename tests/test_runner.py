@@ -129,7 +129,7 @@ def test_a_rendered_job_gets_its_engine_when_it_runs_with_the_key_runs_were_stor
     def no_engine(*a, **k):
         raise AssertionError("rendering a deck looked for the engine")
 
-    s = spec.load(REPO / "campaigns" / "tiny.toml")
+    s = spec.load(REPO / "campaigns" / "tiny_explicit.toml")
     with monkeypatch.context() as m:
         m.setattr(engine, "calib_lmp", no_engine)
         m.setattr(engine, "engine_id", no_engine)
@@ -165,7 +165,7 @@ def test_stored_runs_keep_their_keys(values, key):
     implicit_sweeps and [contact].contact_dashpot were added."""
     from calib.model import simulate, spec
 
-    s = spec.load(REPO / "campaigns" / "tiny.toml").with_values(values)
+    s = spec.load(REPO / "campaigns" / "tiny_explicit.toml").with_values(values)
     job = simulate.build_job(s, packing=_lattice_packing(6.0, 16.0, 1.0))
     assert job.with_engine("/opt/calib-lmp", "calib-lmp-0123456789abcdef").key == key
 

@@ -20,7 +20,7 @@ from calib.model import physics, simulate
 from calib.stages.run import load_with_overrides
 from tests.test_facet_damping import gammas
 from tests.test_kicked_modes import pair_limit, pair_mode, pair_params
-from tests.test_timestep import M, TINY, params
+from tests.test_timestep import M, TINY_EXPLICIT as TINY, params
 
 
 @pytest.mark.parametrize("f", [0.0, 0.5, 1.0])
@@ -42,7 +42,7 @@ def test_no_contact_shear_dashpot_leaves_the_normal_dashpots_alone():
 
 
 def test_the_tiny_straws_limit_rises_most_without_the_contact_shear_dashpot():
-    """campaigns/tiny.toml with the facet's shear dashpot off: its bulk particle's 9 contacts carry more of the
+    """campaigns/tiny_explicit.toml with the facet's shear dashpot off: its bulk particle's 9 contacts carry more of the
     shear damping than its 12 bonds (the contact's shear spring 5e3 N/m, the bond's pb_ks A = 393 N/m)."""
     p = {**dict(load_with_overrides(TINY, None).params), "facet_shear_damping": 0.0}
     dt = {k: physics.timestep({**p, k: 0.0})["dt_limit_s"] for k in ("contact_shear_damping", "bond_shear_damping")}
@@ -82,7 +82,7 @@ def test_implicit_bond_shear_dashpots_leave_the_rule_as_if_they_were_absent():
 @pytest.mark.engine
 @pytest.mark.slow
 def test_tiny_straw_cuts_alike_with_implicit_bond_shear_dashpots_at_their_longer_step(tmp_path):
-    """campaigns/tiny.toml (6 mm, packing 1): today's explicit dashpots against implicit bond shear dashpots without
+    """campaigns/tiny_explicit.toml (6 mm, packing 1): today's explicit dashpots against implicit bond shear dashpots without
     the facet's shear dashpot, each at its automatic dt (0.8 x 141 ns and 0.8 x 234 ns): F_max within 1 %
     (+0.14 % measured; the 10-packing comparison is `make bench-run-implicit`), 1.6 x fewer steps per mm of stroke
     (this packing severs later with them: 12 % fewer steps in all). The atoms' dashpot matrices formed every 16

@@ -7,8 +7,8 @@
    radius passes 1 at calib's damped_limit / stable_dt. On the engine a single ball kicked sideways on a facet (huge
    friction so the shear spring never slides, gravity x 100 to keep it pressed) decays at 0.97 x its own limit and at
    calib's accepted limit, and diverges at 1.03 x its limit and at the rule calib used before, 0.4 sqrt(m/k).
-3. The tiny straw (campaigns/tiny.toml, same packing) gives the same F_max within 1 % at the default dt and at the
-   largest dt calib accepts.
+3. The tiny straw (campaigns/tiny.toml, same packing: implicit shear dashpots, so the limit is the springs' 1028 ns)
+   gives the same F_max within 1 % at the default dt and at the largest dt calib accepts.
 """
 from __future__ import annotations
 
@@ -28,6 +28,7 @@ from calib.stages.run import load_with_overrides
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY = ROOT / "campaigns" / "tiny.toml"
+TINY_EXPLICIT = ROOT / "campaigns" / "tiny_explicit.toml"  # the same straw, every dashpot explicit
 
 D, RHO = 1e-3, 243.0                       # the tiny straw's particles
 KN, KS, BETA_N, BETA_S = 17662.0, 52499.0, 0.5, 1.0  # the paper's ball-facet springs and calib's damping
