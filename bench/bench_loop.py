@@ -88,7 +88,10 @@ def line(name: str, r: dict[str, Any]) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-XX, type=int, default=8)
+    ap.add_argument("--set", dest="sets", action="append", default=None, metavar="KEY=VALUE",
+                    help="today's settings: the campaign's model with these values (truth and every loop)")
+    ap.add_argument("--variant", action="append", default=None, metavar="NAME:KEY=VALUE,...")
+    ap.add_argument("--specimens", type=int, default=8)
     ap.add_argument("--store", type=Path, default=None, help="run stores per setting (default: a temporary folder)")
     ap.add_argument("--out", type=Path, default=None)
     args = ap.parse_args(argv)
