@@ -6,8 +6,8 @@ to keep behaviour (a refactor, a moved module) is shown to keep it.
 - a loop on the synthetic simulator of tests/test_loop_fakes.py (a moisture effect over three conditions): the chosen
   effect, the re-calibrated parameters and the errors before and after;
 - the tiny straw (campaigns/tiny.toml, packing 1, its implicit shear dashpots) on the real engine: F_max and the
-  displacement at F_max within 1 %, bonds broken within 3 %, the cut complete. Not to the last digit: the bond kernel is built with
-  -march=native, so another CPU may round differently, and a brittle cut amplifies that.
+  displacement at F_max within 1 %, bonds broken within 3 %, the cut complete. Not to the last digit: the bond
+  kernel is built with -march=native, so another CPU may round differently, and a brittle cut amplifies that.
 """
 from __future__ import annotations
 

@@ -82,8 +82,8 @@ def test_implicit_bond_shear_dashpots_leave_the_rule_as_if_they_were_absent():
 @pytest.mark.engine
 @pytest.mark.slow
 def test_tiny_straw_cuts_alike_with_implicit_bond_shear_dashpots_at_their_longer_step(tmp_path):
-    """campaigns/tiny_explicit.toml (6 mm, packing 1): today's explicit dashpots against implicit bond shear dashpots without
-    the facet's shear dashpot, each at its automatic dt (0.8 x 141 ns and 0.8 x 234 ns): F_max within 1 %
+    """campaigns/tiny_explicit.toml (6 mm, packing 1): today's explicit dashpots against implicit bond shear
+    dashpots without the facet's shear dashpot, each at its automatic dt (0.8 x 141 ns and 0.8 x 234 ns): F_max within 1 %
     (+0.14 % measured; the 10-packing comparison is `make bench-run-implicit`), 1.6 x fewer steps per mm of stroke
     (this packing severs later with them: 12 % fewer steps in all). The atoms' dashpot matrices formed every 16
     steps (implicit_every's default) or every step cut alike: F_max within 0.1 % (0.016 % at most on 15 tiny runs,
