@@ -43,3 +43,20 @@ def test_bad_campaign(tmp_path, text, words):
     for w in words:
         assert w in str(e.value)
     assert str(p) in str(e.value)
+
+
+SCHEME = {"pb_dashpot": "implicit", "implicit_sweeps": 2, "contact_dashpot": "implicit", "facet_shear_damping": 0.0}
+
+
+def test_the_tiny_campaigns_are_tiny_explicit_with_the_implicit_scheme():
+    """campaigns/tiny_explicit.toml is the benches' reference for the tiny straw: it must stay the very model of
+    tiny.toml, tiny_campaign.toml and loop_tiny.toml but for the scheme's four keys, which it leaves at their
+    (explicit) defaults."""
+    from calib.model import spec
+    explicit = dict(spec.load(ROOT / "campaigns" / "tiny_explicit.toml").params)
+    assert {k: explicit[k] for k in SCHEME} == {k: spec.defaults()[k] for k in SCHEME}
+    for name in ("tiny.toml", "tiny_campaign.toml", "loop_tiny.toml"):
+        p = dict(campaign.load(ROOT / "campaigns" / name).model.params)
+        differ = {k for k in p if p[k] != explicit[k]}
+        assert {k: p[k] for k in SCHEME} == SCHEME, name
+        assert differ - set(SCHEME) <= ({"pb_ten", "end_gap_mm"} if name == "loop_tiny.toml" else set()), name
