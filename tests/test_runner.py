@@ -479,7 +479,7 @@ def test_each_engine_gets_its_own_mpi_session_directory_removed_after_it(tmp_pat
 
 
 def test_engines_start_as_isolated_singletons_unless_the_caller_says_otherwise(monkeypatch):
-    """No orted and no network transports by default (a start in 0.07 s instead of 0.40 s, `make bench-start`);
+    """No orted and no network transports by default (a start in 0.08 s instead of 0.42 s, `make bench-start`);
     an OMPI_MCA_ value the caller's environment sets wins over calib's."""
     from calib.model import engine
 

@@ -51,7 +51,7 @@ def private_mpi_session() -> Iterator[dict[str, str]]:
     at the same moment (open-mpi/ompi#8510). A private orte_tmpdir_base removes the shared directory.
 
     The engines never talk to another rank, so the singleton starts isolated (no orted helper) with only the
-    in-process transport (SINGLETON_MPI): an engine then starts in about 0.07 s instead of 0.40 s, a sixth
+    in-process transport (SINGLETON_MPI): an engine then starts in about 0.08 s instead of 0.42 s, a fifth
     of the implicit scheme's 5 mm tiny cut (`make bench-start`). A value the caller's environment sets is kept."""
     with tempfile.TemporaryDirectory(prefix="calib-mpi-") as d:
         yield {**SINGLETON_MPI, **os.environ, "OMPI_MCA_orte_tmpdir_base": d}
