@@ -180,7 +180,8 @@ bench-run-sweeps: setup
 ## against today: the tiny straw at 5, 6 and 8 mm, packings 1-10, alone and with the contact approach; today and the
 ## scheme at half their dt; the facet shear dashpot's removal alone and the scheme at today's dt; the paper loop's
 ## model (S = 1) at 13, 15 and 17 mm, packings 1-5, alone and with the contact approach, and the scheme on packings
-## 1-15 at 15 mm and 1-10 at 13 and 17 mm, and at S = 3 (loop_paper as shipped) on packings 1-5; the tiny straw at
+## 1-15 at 15 mm and 1-10 at 13 and 17 mm, and at S = 3 (loop_paper as shipped) on packings 1-5, against S = 3 and
+## against S = 1 (explicit, with S = 3 alone beside it; packings 1-5, and 1-10 at 13 and 17 mm); the tiny straw at
 ## 5, 6 and 8 mm on packings 1-30, and at 150, 230 and 330 ns on packings 1-10 (docs/data/bench_run_spin/README.md
 ## "Implicit contact shear dashpots"; about 3 h on 2 cores).
 IC = pb_dashpot=implicit,implicit_sweeps=2,contact_dashpot=implicit
@@ -203,6 +204,10 @@ bench-run-contacts: setup
 	$(RUN_PAPER) --seeds $(SEEDS25) --diameters 13 --variant "ic:$(IC)" --out $(OUT)/bench-run-contacts/paper13
 	$(VENV)/python bench/bench_run.py --spec campaigns/loop_paper.toml --seeds 1,2,3,4,5 --diameters 13,15,17 \
 		--variant "ic3:$(IC)" --out $(OUT)/bench-run-contacts/paper_s3
+	$(RUN_PAPER) --variant "s3:spin_inertia_mul=3" --variant "s3ic:spin_inertia_mul=3,$(IC)" \
+		--out $(OUT)/bench-run-contacts/paper_s1base
+	$(RUN_PAPER) --seeds 1,2,3,4,5,6,7,8,9,10 --diameters 13,17 --variant "s3:spin_inertia_mul=3" \
+		--variant "s3ic:spin_inertia_mul=3,$(IC)" --out $(OUT)/bench-run-contacts/paper_s1base1317
 	CALIB_STORE=$(OUT)/bench-run-contacts/store30 $(RUN_TINY) --seeds $(SEEDS30) \
 		--variant "ic:$(IC),facet_shear_damping=0" --out $(OUT)/bench-run-contacts/tiny30
 	$(RUN_TINY) --seeds 1,2,3,4,5,6,7,8,9,10 --diameters 6 --variant "dt150:$(IC),facet_shear_damping=0,dt_s=1.5e-07" \
