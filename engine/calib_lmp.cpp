@@ -598,7 +598,7 @@ void own_shear(const Scratch &s, size_t k0, int m, const float *__restrict cs) {
 // [[T, -[b]x], [[b]x, Rr]] with T = sum cs Pt, b = sum cs a n, Rr = sum cs a^2 Pt.  By the Schur complement of
 // A = m + dt T: z_r = S^-1 (t - dt b x A^-1 f), z_t = A^-1 (f + dt b x z_r), S = S I + dt Rr + [dt b]x A^-1 [dt b]x.
 // The factors v (A^-1, dt b, S^-1) from the own sums o, mass m and spin inertia is; no bonds (o[0], o[3], o[5] <= 0):
-// M^-1.  Written once for a double and for a GCC vector of 8 atoms (factor_all): T is either.
+// M^-1.  Written once for a double and for a GCC vector of 8 atoms (factor_list): T is either.
 template <class T> struct V3t { T x, y, z; };
 template <class T> inline V3t<T> crs(V3t<T> a, V3t<T> b) {
   return {a.y * b.z - a.z * b.y, a.z * b.x - a.x * b.z, a.x * b.y - a.y * b.x};
@@ -648,33 +648,9 @@ void factor_atom(int i, double dt, const double *own) {
   for (int p = 0; p < 15; ++p) g.fac[p * n + i] = v[p];
 }
 
-// Every atom's factors (factor_atom), into g.fac: 8 atoms at a time as one GCC vector each, then one by one.
+// The factors of the atoms idx[0..cnt) (factor_atom), into g.fac: 8 atoms at a time as one GCC vector each, then
+// one by one.
 typedef double v8d __attribute__((vector_size(64)));
-void factor_all(int nlocal, double dt, const double *__restrict own) {
-  Atom *atom = g.lmp->atom;
-  const double *__restrict RM = atom->rmass, *__restrict RR = atom->radius;
-  double *__restrict fc = g.fac.data();
-  const size_t n = (size_t)nlocal;
-  const double spin = g.spin;
-  int i = 0;
-  for (; i + 8 <= nlocal; i += 8) {
-    v8d o[15], v[15], m, r;
-    for (int k = 0; k < 8; ++k) {
-      for (int p = 0; p < 15; ++p) o[p][k] = own[15 * (size_t)(i + k) + p];
-      m[k] = RM[i + k]; r[k] = RR[i + k];
-    }
-    factors<v8d>(m, spin * (0.4 * m * r * r), dt, o, v);
-    for (int p = 0; p < 15; ++p) std::memcpy(fc + p * n + i, &v[p], sizeof(v8d));
-  }
-  for (; i < nlocal; ++i) {
-    const double m = RM[i];
-    double v[15];
-    factors<double>(m, spin * (0.4 * m * RR[i] * RR[i]), dt, own + 15 * (size_t)i, v);
-    for (int p = 0; p < 15; ++p) fc[p * n + i] = v[p];
-  }
-}
-
-// The factors of the atoms idx[0..n) (factor_atom), 8 at a time as in factor_all.
 void factor_list(const int *__restrict idx, int cnt, int nlocal, double dt, const double *__restrict own) {
   Atom *atom = g.lmp->atom;
   const double *__restrict RM = atom->rmass, *__restrict RR = atom->radius;
@@ -700,6 +676,17 @@ void factor_list(const int *__restrict idx, int cnt, int nlocal, double dt, cons
     factors<double>(m, spin * (0.4 * m * RR[i] * RR[i]), dt, own + 15 * (size_t)i, v);
     for (int p = 0; p < 15; ++p) fc[p * n + i] = v[p];
   }
+}
+
+// Every atom's factors (factor_list over 0..nlocal).
+void factor_all(int nlocal, double dt, const double *__restrict own) {
+  static std::vector<int> all;
+  if ((int)all.size() < nlocal) {
+    const int from = (int)all.size();
+    all.resize(nlocal);
+    for (int i = from; i < nlocal; ++i) all[i] = i;
+  }
+  factor_list(all.data(), nlocal, nlocal, dt, own);
 }
 
 // `contacts 1`: atom a's own sums change this step (its factors are formed again).
