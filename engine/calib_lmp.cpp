@@ -337,7 +337,8 @@ Scratch scratch;
 // The per-bond physics of pass 1, written once for SIMD vectors of W bonds (GCC's vector operators on __m512d or
 // __m256d).  The atoms' 3-vectors are loaded as (x, y) pairs, one atom per 128-bit lane, and transposed with one
 // unpack each for x and y (z: one gather, or scalar loads): fewer instructions than three gathers per 3-vector.
-// 1/|d| comes from rsqrt14 and two Newton steps with AVX-512 (no square root or division).
+// |d| and 1/|d| are the correctly rounded square root and division at every width, so the 8-, 4- and 1-wide
+// paths give bit-identical results (an rsqrt14 estimate would make a cut's path depend on the CPU).
 struct Pass1Args {
   const double *X, *V, *W;
   const int *BI, *BJ;
@@ -375,13 +376,7 @@ struct Simd8 {
   static V ldd(const double *p) { return _mm512_loadu_pd(p); }
   static void st(double *p, V a) { _mm512_storeu_pd(p, a); }
   static void sta(double *p, V a) { _mm512_store_pd(p, a); }
-  static void length(V d2, V &dist, V &inv) {  // 1/sqrt: 14-bit estimate and two Newton steps (relative error
-    V y = _mm512_rsqrt14_pd(d2);                  // ~1e-15), no square root or division
-    const V h = 0.5 * d2;
-    y = y * (1.5 - h * y * y);
-    inv = y * (1.5 - h * y * y);
-    dist = d2 * inv;
-  }
+  static void length(V d2, V &dist, V &inv) { dist = _mm512_sqrt_pd(d2); inv = 1.0 / dist; }
   static V abs(V a) { return _mm512_abs_pd(a); }
   static void rows(double (*R)[4], V x, V y, V z) {  // eight (x, y, z, 0) rows from three vectors: a transpose
     const V a0 = _mm512_unpacklo_pd(x, y), a1 = _mm512_unpackhi_pd(x, y);  // (x0 y0 | x2 y2 ..), (x1 y1 | ..)

@@ -21,6 +21,9 @@ import pytest
 from calib.errors import EngineError
 from calib.model import engine
 from calib.model.physics import BondGeometry
+from calib.model.simulate import build_job
+from calib.run import run_jobs
+from calib.stages.run import load_with_overrides
 
 pytestmark = pytest.mark.engine
 
@@ -159,3 +162,30 @@ def test_every_lane_matches_its_own_analytic_load(variant, motion, tmp_path):
             assert load == pytest.approx(stiffness * per_step * s, rel=REL), (k, s)
             checked += 1
     assert checked > 5 * N_PAIRS
+
+
+@pytest.mark.parametrize("motion", ["stretch", "bend"])
+def test_every_build_gives_the_scalar_builds_bits(motion, tmp_path):
+    """The 8-, 4- and 1-wide paths do the same IEEE operations (no rsqrt estimate, no contracted FMA), so the
+    native and no-AVX-512 builds write the scalar build's dump and breaks byte for byte."""
+    kn, ten, coh = CASES[motion][:3]
+    out = {}
+    for name, flags in VARIANTS.items():
+        (tmp_path / name).mkdir()
+        run(str(engine.build(extra_flags=flags)), tmp_path / name, deck(motion, kn, ten, coh))
+        out[name] = [(tmp_path / name / f).read_bytes() for f in ("atoms.dump", "breaks.csv")]
+    assert all(out[name] == out["scalar"] for name in VARIANTS), [n for n in VARIANTS if out[n] != out["scalar"]]
+
+
+def test_a_tiny_cut_is_the_same_on_the_native_and_the_scalar_build(tmp_path, monkeypatch):
+    """The whole tiny cut (campaigns/tiny.toml: bonds, implicit shear dashpots, contacts, the blade) on the native
+    build and on the scalar one: the force series and every break byte for byte, so a run does not depend on the
+    CPU it ran on."""
+    job = build_job(load_with_overrides(Path(__file__).resolve().parents[1] / "campaigns" / "tiny.toml", None))
+    got = {}
+    for name in ("native", "scalar"):
+        monkeypatch.setenv("CALIB_ENGINE", str(engine.build(extra_flags=VARIANTS[name])))
+        rep = run_jobs([job], tmp_path / name, n_jobs=1, quiet=True)
+        run_dir = Path(rep.rows["run_dir"].iloc[0])
+        got[name] = [(run_dir / f).read_bytes() for f in ("series.csv", "breaks_raw.csv")]
+    assert got["native"] == got["scalar"]

@@ -6,8 +6,10 @@ to keep behaviour (a refactor, a moved module) is shown to keep it.
 - a loop on the synthetic simulator of tests/test_loop_fakes.py (a moisture effect over three conditions): the chosen
   effect, the re-calibrated parameters and the errors before and after;
 - the tiny straw (campaigns/tiny.toml, packing 1, its implicit shear dashpots) on the real engine: F_max and the
-  displacement at F_max within 1 %, bonds broken within 3 %, the cut complete. Not to the last digit: the bond
-  kernel is built with -march=native, so another CPU may round differently, and a brittle cut amplifies that.
+  displacement at F_max to 1e-9 relative, the bonds broken exactly, the cut complete. The engine is built with
+  -march=native, but its 8-, 4- and 1-wide paths do the same IEEE operations (tests/test_bond_simd.py), so every
+  CPU gives the same bits; a brittle cut would amplify any last-bit difference (one in 1/|d| moves the bonds broken
+  from 418 to 600).
 """
 from __future__ import annotations
 
@@ -91,6 +93,6 @@ def test_tiny_straw_on_the_engine(tmp_path):
     s = rep.summaries[0]
     gold = json.loads((GOLDEN / "tiny_run.json").read_text())
     assert s["cut_complete"] is gold["cut_complete"] is True
-    assert s["f_max_N"] == pytest.approx(gold["f_max_N"], rel=0.01)
-    assert s["displacement_at_f_max_mm"] == pytest.approx(gold["displacement_at_f_max_mm"], rel=0.01)
-    assert s["bonds_broken"] == pytest.approx(gold["bonds_broken"], rel=0.03)
+    assert s["f_max_N"] == pytest.approx(gold["f_max_N"], rel=1e-9)
+    assert s["displacement_at_f_max_mm"] == pytest.approx(gold["displacement_at_f_max_mm"], rel=1e-9)
+    assert s["bonds_broken"] == gold["bonds_broken"]
