@@ -126,17 +126,12 @@ inline double dot(Vec a, Vec b) { return a.x * b.x + a.y * b.y + a.z * b.z; }
 inline Vec cross(Vec a, Vec b) { return {a.y * b.z - a.z * b.y, a.z * b.x - a.x * b.z, a.x * b.y - a.y * b.x}; }
 inline double norm(Vec a) { return std::sqrt(dot(a, a)); }
 inline Vec load(const double *p) { return {p[0], p[1], p[2]}; }
-// A symmetric 3 x 3 matrix (xx, xy, xz, yy, yz, zz), its product with a vector and its inverse (adjugate / det).
+// A symmetric 3 x 3 matrix (xx, xy, xz, yy, yz, zz) and its product with a vector (own_solve; the inverse is
+// S3t's, in the factors).
 struct Sym3 {
   double xx, xy, xz, yy, yz, zz;
   Vec operator*(Vec v) const {
     return {xx * v.x + xy * v.y + xz * v.z, xy * v.x + yy * v.y + yz * v.z, xz * v.x + yz * v.y + zz * v.z};
-  }
-  Sym3 inverse() const {
-    const double cxx = yy * zz - yz * yz, cxy = xz * yz - xy * zz, cxz = xy * yz - xz * yy;
-    const double inv = 1.0 / (xx * cxx + xy * cxy + xz * cxz);
-    return {cxx * inv, cxy * inv, cxz * inv, (xx * zz - xz * xz) * inv, (xy * xz - xx * yz) * inv,
-            (xx * yy - xy * xy) * inv};
   }
 };
 inline void add(double *p, Vec a) { p[0] += a.x; p[1] += a.y; p[2] += a.z; }
