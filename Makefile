@@ -208,6 +208,9 @@ bench-run-contacts: setup
 		--out $(OUT)/bench-run-contacts/paper_s1base
 	$(RUN_PAPER) --seeds 1,2,3,4,5,6,7,8,9,10 --diameters 13,17 --variant "s3:spin_inertia_mul=3" \
 		--variant "s3ic:spin_inertia_mul=3,$(IC)" --out $(OUT)/bench-run-contacts/paper_s1base1317
+	$(RUN_PAPER) --seeds 1,2,3,4,5,6,7,8,9,10 --diameters 13,17 --variant "half:dt_safety=0.4" \
+		--variant "s3:spin_inertia_mul=3" --variant "s3ic:spin_inertia_mul=3,$(IC)" \
+		--out $(OUT)/bench-run-contacts/paper_half1317
 	CALIB_STORE=$(OUT)/bench-run-contacts/store30 $(RUN_TINY) --seeds $(SEEDS30) \
 		--variant "ic:$(IC),facet_shear_damping=0" --out $(OUT)/bench-run-contacts/tiny30
 	$(RUN_TINY) --seeds 1,2,3,4,5,6,7,8,9,10 --diameters 6 --variant "dt150:$(IC),facet_shear_damping=0,dt_s=1.5e-07" \
