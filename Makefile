@@ -181,9 +181,9 @@ bench-run-sweeps: setup
 ## scheme at half their dt; the facet shear dashpot's removal alone and the scheme at today's dt; the paper loop's
 ## model (S = 1) at 13, 15 and 17 mm, packings 1-5, alone and with the contact approach, and the scheme on packings
 ## 1-15 at 15 mm and 1-10 at 13 and 17 mm, and at S = 3 (loop_paper as shipped) on packings 1-5, against S = 3 and
-## against S = 1 (explicit, with S = 3 alone beside it; packings 1-5, and 1-10 at 13 and 17 mm); the tiny straw at
-## 5, 6 and 8 mm on packings 1-30, and at 150, 230 and 330 ns on packings 1-10 (docs/data/bench_run_spin/README.md
-## "Implicit contact shear dashpots"; about 3.5 h on 2 cores).
+## against S = 1 (explicit, with S = 3 alone beside it; packings 1-5, and 1-10 at 13 and 17 mm, again with S = 1 at
+## half its dt, the other runs reused); the tiny straw at 5, 6 and 8 mm on packings 1-30, and at 150, 230 and 330 ns
+## on packings 1-10 (docs/data/bench_run_spin/README.md "Implicit contact shear dashpots"; about 4.5 h on 2 cores).
 IC = pb_dashpot=implicit,implicit_sweeps=2,contact_dashpot=implicit
 SEEDS30 = 1,2,3,4,5,6,7,8,9,10,11,12,13,14,15,16,17,18,19,20,21,22,23,24,25,26,27,28,29,30
 SEEDS25 = 1,2,3,4,5,6,7,8,9,10,11,12,13,14,15,16,17,18,19,20,21,22,23,24,25
