@@ -29,6 +29,7 @@ def _draw(rng, beta, delta=0.1):
     return r, g_hat
 
 
+@pytest.mark.slow  # a Monte-Carlo check of the claim's coverage or size: 14-46 s
 def test_the_95_interval_of_the_strength_covers_the_truth():
     rng = np.random.default_rng(5)
     covered = 0
@@ -41,6 +42,7 @@ def test_the_95_interval_of_the_strength_covers_the_truth():
     assert covered / n >= 0.90
 
 
+@pytest.mark.slow  # a Monte-Carlo check of the claim's coverage or size: 14-46 s
 def test_null_data_claim_an_effect_at_most_alpha_plus_two_se():
     rng = np.random.default_rng(11)
     n, claims = 200, 0
@@ -124,6 +126,7 @@ def test_a_two_sided_effect_finds_a_negative_strength():
     assert decide(two).best == "size" and m.strength == pytest.approx(-0.7, abs=0.1) and m.ci95[1] < 0
 
 
+@pytest.mark.slow  # a Monte-Carlo check of the claim's coverage or size: 14-46 s
 def test_every_simulated_strength_is_used_and_a_saturating_response_keeps_its_truth():
     """The change saturates, c(s) = G s / (s + 0.25): the moderate probe (0.25) is in its near-linear part, the far
     one (4) past the knee. From the far probe alone the linear fit puts the truth 0.2 at about 1.9; through every
