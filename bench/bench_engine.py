@@ -5,6 +5,7 @@
     python bench/bench_engine.py --into-mm 3      # measure while the blade is 3 mm into the straw
     python bench/bench_engine.py --full-stroke    # the whole cut: every step of the real run, no early stop
     python bench/bench_engine.py --split --repeat 3   # the step's cost per part: the same run without each part
+    python bench/bench_engine.py --vs-rev HEAD~1 --repeat 5   # this checkout's engine against an older one's
 
 The job is the real cutting job (calib.model.simulate.build_job: packing, blade, supports, cut.in); only the deck's
 `calib_run ...` line is replaced by a plain `run N` (after an unmeasured `run` that brings the blade `--into-mm` into
@@ -20,10 +21,17 @@ time per step when each part is removed. That change holds the part's own cost a
 without it (without the mesh walls' contacts the straw springs back from the blade; without a fix LIGGGHTS may
 schedule differently), so for a part whose cost is small it bounds that cost rather than measures it. LIGGGHTS' pair
 and neighbour times and the bond kernel's come from their own timers in the full runs.
+
+--vs-rev REV builds engine/calib_lmp.cpp as of git revision REV beside this checkout's build (same flags) and runs
+the same window on both, alternating A (this checkout) and B (REV) --repeat times, so that the machine's drift falls
+on both alike; it prints each one's median loop and bond time per step, the median of the pairwise ratios A/B and
+whether the two engines wrote byte-identical results (every atom's position, velocity and spin to 17 digits after the
+window, and breaks_raw.csv: a change meant only to be faster must leave them so).
 """
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import re
 import statistics
@@ -32,6 +40,7 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 REPO = Path(__file__).resolve().parents[1]
 if str(REPO) not in sys.path:
@@ -67,6 +76,10 @@ def plain_run_deck(cut: str, steps: int, skip: int = 0) -> str:
     lines[idx[0]] = (f"run {skip}\ncalib_bond timer reset\n" if skip > 0 else "") + f"run {steps}"
     return "\n".join(lines) + "\n"
 
+
+# After the measured run: every atom's position and velocity to the last bit, for the digest of --vs-rev
+EXACT_DUMP = ('write_dump all custom exact.dump id x y z vx vy vz omegax omegay omegaz modify format '
+              '"%d' + ' %.17g' * 9 + '"\n')
 
 # --split: what each variant leaves out (cut.in lines whose first two words match)
 DROPS: dict[str, tuple[tuple[str, ...], ...]] = {
@@ -114,11 +127,14 @@ def parse_log(log: str) -> dict[str, float]:
 
 
 def measure(spec: specmod.RunSpec, steps: int | None, keep: Path | None = None, into_mm: float | None = None,
-            drops: tuple[tuple[str, ...], ...] = ()) -> dict[str, float]:
+            drops: tuple[tuple[str, ...], ...] = (), exe: Path | None = None) -> dict[str, Any]:
     """One engine run of `steps` plain steps (None: the job's full stroke) after an optional unmeasured approach,
-    without the deck lines `drops`."""
+    without the deck lines `drops`, on calib's build or the calib-lmp `exe`; `digest` hashes its results."""
     t0 = time.perf_counter()
-    [job] = with_engine([build_job(spec)])
+    if exe is None:
+        [job] = with_engine([build_job(spec)])
+    else:
+        job = build_job(spec).with_engine(str(exe), engine.engine_id(exe))
     prep_s = time.perf_counter() - t0
     meta = json.loads(job.files["params.json"])
     dt, v = float(meta["timestep"]["dt_s"]), float(meta["params"]["speed_m_s"])
@@ -131,12 +147,15 @@ def measure(spec: specmod.RunSpec, steps: int | None, keep: Path | None = None, 
         work = keep or Path(tmp)
         work.mkdir(parents=True, exist_ok=True)
         for name, text in job.files.items():
-            (work / name).write_text(drop_lines(plain_run_deck(text, steps, skip), drops) if name == "cut.in" else text)
+            (work / name).write_text(drop_lines(plain_run_deck(text, steps, skip), drops) + EXACT_DUMP
+                                     if name == "cut.in" else text)
         t1 = time.perf_counter()
         with open(work / "log.txt", "w") as log:
             code = engine.run(job.argv, cwd=work, stdout=log, stderr=subprocess.STDOUT)
         wall = time.perf_counter() - t1
         text = (work / "log.txt").read_text(errors="replace")
+        digest = hashlib.sha256(b"".join((work / f).read_bytes() for f in ("exact.dump", "breaks_raw.csv")
+                                         if (work / f).exists())).hexdigest()
     err = next((ln for ln in text.splitlines() if ln.startswith("ERROR")), None)
     if code != 0 or err:
         tail = "\n".join(text.splitlines()[-15:])
@@ -144,7 +163,7 @@ def measure(spec: specmod.RunSpec, steps: int | None, keep: Path | None = None, 
     r = parse_log(text)
     if r["steps"] != steps:
         raise SystemExit(f"LIGGGHTS ran {r['steps']} steps, asked {steps}")
-    r.update(prep_s=prep_s, wall_s=wall, dt_s=dt, skip_steps=skip, full_stroke=full and skip == 0)
+    r.update(prep_s=prep_s, wall_s=wall, dt_s=dt, skip_steps=skip, full_stroke=full and skip == 0, digest=digest)
     r["blade_from_mm"] = 1e3 * skip * dt * v
     r["blade_travel_mm"] = 1e3 * (skip + steps) * dt * v
     r["clearance_mm"] = clearance
@@ -154,7 +173,7 @@ def measure(spec: specmod.RunSpec, steps: int | None, keep: Path | None = None, 
     return r
 
 
-def table(r: dict[str, float]) -> str:
+def table(r: dict[str, Any]) -> str:
     rows = [
         ("particles", f"{r['particles']:d}"),
         ("bonds (formed)", f"{r['bonds']:d}"),
@@ -182,7 +201,7 @@ def table(r: dict[str, float]) -> str:
 def split(spec: specmod.RunSpec, steps: int, into_mm: float | None, repeat: int) -> list[tuple[str, float, float]]:
     """(part, its median cost per step in us, its share of the full step) for LIGGGHTS' pair and neighbour lists and
     the bond kernel (their own timers) and for each part of DROPS (full minus without it), round-robin runs."""
-    runs: dict[str, list[dict[str, float]]] = {name: [] for name in ("full", *DROPS)}
+    runs: dict[str, list[dict[str, Any]]] = {name: [] for name in ("full", *DROPS)}
     for _ in range(repeat):
         for name in runs:
             runs[name].append(measure(spec, steps, None, into_mm, DROPS.get(name, ())))
@@ -194,6 +213,41 @@ def split(spec: specmod.RunSpec, steps: int, into_mm: float | None, repeat: int)
     parts.append(("the rest (nve/sphere, gravity, callbacks)", per_step["full"] - sum(c for _, c in parts)))
     parts.append(("whole step", per_step["full"]))
     return [(label, 1e6 * c, c / per_step["full"]) for label, c in parts]
+
+
+def rev_engine(rev: str) -> Path:
+    """calib-lmp built from engine/calib_lmp.cpp as of git revision `rev`, beside this checkout's build."""
+    res = subprocess.run(["git", "-C", str(REPO), "show", f"{rev}:engine/calib_lmp.cpp"], capture_output=True)
+    if res.returncode != 0:
+        raise SystemExit(f"--vs-rev {rev}: {res.stderr.decode(errors='replace').strip() or 'git show failed'}")
+    with tempfile.TemporaryDirectory(prefix="calib-bench-rev-") as tmp:
+        src = Path(tmp) / "calib_lmp.cpp"
+        src.write_bytes(res.stdout)
+        return engine.build(source=src)
+
+
+def versus(spec: specmod.RunSpec, steps: int, into_mm: float | None, a: Path, b: Path, label: str,
+           repeat: int) -> list[str]:
+    """Engine a (A) against engine b (B, `label`) on the same window, alternating: the lines to print."""
+    exes = {"A": a, "B": b}
+    runs: dict[str, list[dict[str, Any]]] = {"A": [], "B": []}
+    for _ in range(repeat):
+        for name, exe in exes.items():
+            runs[name].append(measure(spec, steps, None, into_mm, exe=exe))
+    med = {name: {key: statistics.median(r[key] / r["steps"] for r in rs) for key in ("loop_s", "bond_s", "pair_s")}
+           for name, rs in runs.items()}
+    ratio = {key: statistics.median(a[key] / b[key] for a, b in zip(runs["A"], runs["B"]))
+             for key in ("loop_s", "bond_s")}
+    same = len({r["digest"] for rs in runs.values() for r in rs}) == 1
+    lines = [f"A = {exes['A'].name}, B = {label} ({exes['B'].name}); {repeat} runs each of "
+             f"{steps} steps, alternating; per step, medians:"]
+    for name in exes:
+        m = med[name]
+        lines.append(f"  {name}: loop {1e6 * m['loop_s']:8.1f} us   bond callback {1e6 * m['bond_s']:8.1f} us   "
+                     f"LIGGGHTS pair {1e6 * m['pair_s']:8.1f} us")
+    lines.append(f"median ratio A/B: loop {ratio['loop_s']:.3f}, bond callback {ratio['bond_s']:.3f}")
+    lines.append(f"results byte-identical: {'yes' if same else 'NO'}")
+    return lines
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -210,7 +264,9 @@ def main(argv: list[str] | None = None) -> int:
                     help="first bring the blade this far into the straw (unmeasured), then measure")
     ap.add_argument("--split", action="store_true",
                     help="the step's cost per part: runs without each of the box walls, mesh walls and output")
-    ap.add_argument("--repeat", type=int, default=3, help="with --split: round-robin rounds (default 3)")
+    ap.add_argument("--repeat", type=int, default=3, help="with --split or --vs-rev: round-robin rounds (default 3)")
+    ap.add_argument("--vs-rev", default=None, metavar="REV",
+                    help="compare this checkout's engine with the one of git revision REV, run by run")
     args = ap.parse_args(argv)
     if args.repeat < 1:
         ap.error("--repeat must be >= 1")
@@ -223,6 +279,10 @@ def main(argv: list[str] | None = None) -> int:
         spec = spec.with_values(specmod.parse_set(args.sets))
         where += " with " + ", ".join(args.sets)
     print(f"spec: {where}", flush=True)
+    if args.vs_rev:
+        b = rev_engine(args.vs_rev)
+        print("\n".join(versus(spec, args.steps, args.into_mm, engine.calib_lmp(), b, args.vs_rev, args.repeat)))
+        return 0
     if args.split:
         print(f"per step, median of {args.repeat} round-robin rounds of {args.steps} steps each:")
         for label, us, share in split(spec, args.steps, args.into_mm, args.repeat):

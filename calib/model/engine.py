@@ -149,21 +149,24 @@ def run(argv: Sequence[str], timeout: float | None = None, **popen: Any) -> int:
         raise
 
 
-def _source_hash(extra_flags: tuple[str, ...] = ()) -> str:
-    return hashlib.sha256(SOURCE.read_bytes() + " ".join([*CXXFLAGS, *extra_flags]).encode()).hexdigest()[:16]
+def _source_hash(extra_flags: tuple[str, ...] = (), source: Path = SOURCE) -> str:
+    return hashlib.sha256(source.read_bytes() + " ".join([*CXXFLAGS, *extra_flags]).encode()).hexdigest()[:16]
 
 
-def build(force: bool = False, extra_flags: tuple[str, ...] = ()) -> Path:
+def build(force: bool = False, extra_flags: tuple[str, ...] = (), source: Path | None = None) -> Path:
     """Compile calib-lmp (about 1.5 s) unless an up-to-date binary exists; return its path.
 
     `extra_flags` (e.g. ``("-mno-avx512f",)``) builds a variant beside the default one, without touching the
-    `calib-lmp` link: the tests use it to run the bond kernel's AVX2 and scalar code paths too."""
-    if not SOURCE.exists():
-        raise EngineError(f"{SOURCE}: bond model source missing; reinstall calib from its repository")
-    out = BUILD_DIR / f"calib-lmp-{_source_hash(tuple(extra_flags))}"
+    `calib-lmp` link: the tests use it to run the bond kernel's AVX2 and scalar code paths too. `source` builds
+    another version of engine/calib_lmp.cpp the same way, beside it (bench/bench_engine.py --vs-rev)."""
+    variant = bool(extra_flags) or source is not None
+    source = SOURCE if source is None else Path(source)
+    if not source.exists():
+        raise EngineError(f"{source}: bond model source missing; reinstall calib from its repository")
+    out = BUILD_DIR / f"calib-lmp-{_source_hash(tuple(extra_flags), source)}"
     link = BUILD_DIR / "calib-lmp"
     if out.exists() and not force:
-        if not extra_flags and (not link.exists() or link.resolve() != out.resolve()):
+        if not variant and (not link.exists() or link.resolve() != out.resolve()):
             link.unlink(missing_ok=True)
             link.symlink_to(out.name)
         return out
@@ -174,7 +177,7 @@ def build(force: bool = False, extra_flags: tuple[str, ...] = ()) -> Path:
         raise EngineError(f"g++ not found: {INSTALL_HINT}")
     BUILD_DIR.mkdir(parents=True, exist_ok=True)
     tmp = out.with_suffix(f".tmp{os.getpid()}")
-    cmd = [cxx, *CXXFLAGS, *extra_flags, "-I/usr/include/liggghts", f"-I{MPI_INC}", str(SOURCE), "-o", str(tmp),
+    cmd = [cxx, *CXXFLAGS, *extra_flags, "-I/usr/include/liggghts", f"-I{MPI_INC}", str(source), "-o", str(tmp),
            f"-L{MPI_LIB}", "-lliggghts", "-lmpi"]
     res = subprocess.run(cmd, capture_output=True, text=True)
     if res.returncode != 0:
@@ -183,7 +186,7 @@ def build(force: bool = False, extra_flags: tuple[str, ...] = ()) -> Path:
         last = errs[0]
         raise EngineError(f"building calib-lmp failed: {last} ({INSTALL_HINT})")
     os.replace(tmp, out)
-    if not extra_flags:
+    if not variant:
         link.unlink(missing_ok=True)
         link.symlink_to(out.name)
     return out
