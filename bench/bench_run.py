@@ -30,7 +30,9 @@ from __future__ import annotations
 
 import argparse
 import sys
+import tempfile
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -155,6 +157,21 @@ def paired(wide: pd.DataFrame, a: str, b: str) -> str:
             f"{100 * m:+.2f} % (95 % CI {100 * lo:+.2f} .. {100 * hi:+.2f} %), n {len(pair)}")
 
 
+def report_rows(todo: list, rep: Any) -> list[dict[str, Any]]:
+    """One row per run: its setting, diameter, seed, results and step shares (read while its folder exists), and
+    whether the store already held it (`reused`: made by an earlier call)."""
+    rows = []
+    for (k, d, seed, _), summ, reason, run_dir, status in zip(todo, rep.summaries, rep.rows["reason"],
+                                                              rep.rows["run_dir"], rep.rows["status"]):
+        rows.append({"setting": k, "diameter_mm": d, "seed": seed, "f_max_N": summ and summ["f_max_N"],
+                     "bonds_broken": summ and summ["bonds_broken"], "dt_s": summ and summ["dt_s"],
+                     "steps": summ and summ["steps"], "wall_s": summ and summ["wall_s"], "reason": reason,
+                     "cut_complete": summ and bool(summ["cut_complete"]), "peak_after_sever": late_peak(summ),
+                     **dict(zip(("steps_before_contact", "steps_after_sever"), step_shares(run_dir))),
+                     "reused": status == "reused"})
+    return rows
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--spec", default="campaigns/bench_paper.toml")
@@ -167,6 +184,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--variant", action="append", default=None, metavar="NAME:KEY=VALUE,...",
                     help="compare these settings with today instead of --new and its half-speed check")
     ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument("--fresh", action="store_true",
+                    help="make every run in this call (a new store in a temporary folder), so that every wall time "
+                         "is measured side by side; by default runs stored by earlier calls are reused")
     ap.add_argument("--out", type=Path, default=None)
     args = ap.parse_args(argv)
     s = load_with_overrides(Path(args.spec), args.sets)
@@ -180,15 +200,14 @@ def main(argv: list[str] | None = None) -> int:
     todo = variant_cases(s, variants, seeds, diameters) if variants else cases(s, new, seeds, diameters)
     jobs = [simulate.build_job(s.with_values(v), stage="bench-run", label={"setting": k, "diameter_mm": d})
             for k, d, _, v in todo]
-    rep = run_jobs(jobs, default_store(), n_jobs=args.jobs)
-    runs = pd.DataFrame([{"setting": k, "diameter_mm": d, "seed": seed, "f_max_N": summ and summ["f_max_N"],
-                          "bonds_broken": summ and summ["bonds_broken"], "dt_s": summ and summ["dt_s"],
-                          "steps": summ and summ["steps"], "wall_s": summ and summ["wall_s"], "reason": reason,
-                          "cut_complete": summ and bool(summ["cut_complete"]), "peak_after_sever": late_peak(summ),
-                          **dict(zip(("steps_before_contact", "steps_after_sever"), step_shares(run_dir)))}
-                         for (k, d, seed, _), summ, reason, run_dir in zip(todo, rep.summaries, rep.rows["reason"],
-                                                                           rep.rows["run_dir"])])
+    with tempfile.TemporaryDirectory(prefix="calib-bench-run-") as tmp:
+        rep = run_jobs(jobs, Path(tmp) if args.fresh else default_store(), n_jobs=args.jobs)
+        rows = report_rows(todo, rep)
+    runs = pd.DataFrame(rows)
     print(runs.to_string(index=False))
+    if runs["reused"].any():
+        print(f"{int(runs['reused'].sum())} of {len(runs)} runs reused from earlier calls: their wall times were "
+              "measured then, beside other runs (--fresh makes every run in this call)")
     if args.out:
         write_csv_atomic(runs, args.out / "bench_run.csv")
     if variants:
