@@ -126,6 +126,14 @@ inline double dot(Vec a, Vec b) { return a.x * b.x + a.y * b.y + a.z * b.z; }
 inline Vec cross(Vec a, Vec b) { return {a.y * b.z - a.z * b.y, a.z * b.x - a.x * b.z, a.x * b.y - a.y * b.x}; }
 inline double norm(Vec a) { return std::sqrt(dot(a, a)); }
 inline Vec load(const double *p) { return {p[0], p[1], p[2]}; }
+// A symmetric 3 x 3 matrix (xx, xy, xz, yy, yz, zz) and its product with a vector (own_solve; the inverse is
+// S3t's, in the factors).
+struct Sym3 {
+  double xx, xy, xz, yy, yz, zz;
+  Vec operator*(Vec v) const {
+    return {xx * v.x + xy * v.y + xz * v.z, xy * v.x + yy * v.y + yz * v.z, xz * v.x + yz * v.y + zz * v.z};
+  }
+};
 inline void add(double *p, Vec a) { p[0] += a.x; p[1] += a.y; p[2] += a.z; }
 
 // Bonds in structure-of-arrays form; broken bonds are swap-removed so the hot loop touches intact bonds only.
@@ -771,15 +779,11 @@ void bonded_contacts(const Scratch &s, size_t k0, int m) {
   const float *__restrict cs = b.cs.data() + k0, *__restrict ccs = b.ccs.data() + k0;
   float *__restrict cc = b.cc.data() + k0, *__restrict csw = b.csw.data() + k0;
   size_t kept = 0;
-  for (int q = 0; q < m; ++q) {
+  for (int q = 0; q < m; ++q) {  // branch-free: whether a bonded pair touches flips from step to step
     const double dn = rsum[q] - s.dist[q];
-    // the shear history (LIGGGHTS' memory, a cache miss each) is read only for a pair that touches
-    bool on = dn > 0;
-    if (on) {
-      const double *sh = H[q] ? H[q] : none;
-      const double fn = ckn * dn - cgn * meff[q] * s.vn[q];
-      on = ckt2 * (sh[0] * sh[0] + sh[1] * sh[1] + sh[2] * sh[2]) <= cmu2 * (fn * fn);
-    }
+    const double *sh = H[q] ? H[q] : none;
+    const double fn = ckn * dn - cgn * meff[q] * s.vn[q];
+    const bool on = (dn > 0) & (ckt2 * (sh[0] * sh[0] + sh[1] * sh[1] + sh[2] * sh[2]) <= cmu2 * (fn * fn));
     const float c = on ? (float)(cgt * meff[q]) : 0.0f;
     kept += on;
     cc[q] = c;
@@ -862,81 +866,42 @@ void own_links(double *__restrict acc) {
 // Pass 2 of a block of m bonds (BI, BJ from its first): add each bond's scratch rows onto its atoms in bond order.
 // Bonds are sorted by their first atom (refresh_indices), so atom i's share is summed in registers and stored once
 // per group.  Atom j gets (fj, tj); atom i gets ti and, with OWN_FI, its own force row fi (a Jacobi sweep's rows),
-// else -fj (Newton's third law, the bond forces).  A Scatter may take the block's rows in spans (rows 0 .. n of the
-// scratch each time, `add`) and is flushed at the block's end: the same sums in the same order as one pass.
-template <bool OWN_FI>
-struct Scatter {
-  double *__restrict F, *__restrict T;
-  int cur;
-  Row af = zero_row(), at = zero_row();  // atom i's share, summed over its group of bonds
-  Scatter(double *f, double *t, int first) : F(f), T(t), cur(first) {}
-  void add(const Scratch &s, const int *BI, const int *BJ, int n) {
-    for (int q = 0; q < n; ++q) {
-      const int i = BI[q], j = BJ[q];
-      const Row f = load_row(s.fj[q]);
-      add3(F + 3 * j, f);
-      add3(T + 3 * j, load_row(s.tj[q]));
-      if (i != cur) {
-        add3(F + 3 * cur, af);
-        add3(T + 3 * cur, at);
-        cur = i;
-        af = at = zero_row();
-      }
-      af = OWN_FI ? af + load_row(s.fi[q]) : af - f;
-      at = at + load_row(s.ti[q]);
-    }
-  }
-  void flush() {
-    add3(F + 3 * cur, af);
-    add3(T + 3 * cur, at);
-  }
-};
+// else -fj (Newton's third law, the bond forces).
 template <bool OWN_FI>
 void scatter_rows(const Scratch &s, const int *BI, const int *BJ, int m, double *__restrict F, double *__restrict T) {
-  Scatter<OWN_FI> sc(F, T, BI[0]);
-  sc.add(s, BI, BJ, m);
-  sc.flush();
+  int cur = BI[0];
+  Row af = zero_row(), at = zero_row();  // atom i's share, summed over its group of bonds
+  for (int q = 0; q < m; ++q) {
+    const int i = BI[q], j = BJ[q];
+    const Row f = load_row(s.fj[q]);
+    add3(F + 3 * j, f);
+    add3(T + 3 * j, load_row(s.tj[q]));
+    if (i != cur) {
+      add3(F + 3 * cur, af);
+      add3(T + 3 * cur, at);
+      cur = i;
+      af = at = zero_row();
+    }
+    af = OWN_FI ? af + load_row(s.fi[q]) : af - f;
+    at = at + load_row(s.ti[q]);
+  }
+  add3(F + 3 * cur, af);
+  add3(T + 3 * cur, at);
 }
 
-// z = D^-1 (f, t) for every atom, D = M + dt C_ii its own block (no bonds: M), from its factors: 8 atoms at a time
-// as GCC vectors (the factors are stored across atoms), then one by one; the same operations at either width.
-template <class T>
-__attribute__((always_inline)) inline void solve_one(const T *w, V3t<T> fv, V3t<T> tv, V3t<T> &zt, V3t<T> &zr) {
-  const S3t<T> Ai{w[0], w[1], w[2], w[3], w[4], w[5]}, Si{w[9], w[10], w[11], w[12], w[13], w[14]};
-  const V3t<T> bb{w[6], w[7], w[8]}, af = Ai * fv, ba = crs(bb, af);
-  zr = Si * V3t<T>{tv.x - ba.x, tv.y - ba.y, tv.z - ba.z};
-  const V3t<T> bz = crs(bb, zr);
-  zt = Ai * V3t<T>{fv.x + bz.x, fv.y + bz.y, fv.z + bz.z};
-}
+// z = D^-1 (f, t) for every atom, D = M + dt C_ii its own block (no bonds: M), from its factors.
 void own_solve(const double *__restrict F, const double *__restrict T, double *__restrict ZV, double *__restrict ZW,
                int nlocal) {
   const double *__restrict f = g.fac.data();
   const size_t n = (size_t)nlocal;
-  int i = 0;
-  for (; i + 8 <= nlocal; i += 8) {
-    v8d w[15];
-    V3t<v8d> fv, tv, zt, zr;
-    for (int p = 0; p < 15; ++p) std::memcpy(&w[p], f + p * n + i, sizeof(v8d));
-    for (int k = 0; k < 8; ++k) {
-      const size_t a = 3 * (size_t)(i + k);
-      fv.x[k] = F[a]; fv.y[k] = F[a + 1]; fv.z[k] = F[a + 2];
-      tv.x[k] = T[a]; tv.y[k] = T[a + 1]; tv.z[k] = T[a + 2];
-    }
-    solve_one<v8d>(w, fv, tv, zt, zr);
-    for (int k = 0; k < 8; ++k) {
-      const size_t a = 3 * (size_t)(i + k);
-      ZV[a] = zt.x[k]; ZV[a + 1] = zt.y[k]; ZV[a + 2] = zt.z[k];
-      ZW[a] = zr.x[k]; ZW[a + 1] = zr.y[k]; ZW[a + 2] = zr.z[k];
-    }
-  }
-  for (; i < nlocal; ++i) {
-    double w[15];
-    for (int p = 0; p < 15; ++p) w[p] = f[p * n + i];
-    const size_t a = 3 * (size_t)i;
-    V3t<double> zt, zr;
-    solve_one<double>(w, {F[a], F[a + 1], F[a + 2]}, {T[a], T[a + 1], T[a + 2]}, zt, zr);
-    ZV[a] = zt.x; ZV[a + 1] = zt.y; ZV[a + 2] = zt.z;
-    ZW[a] = zr.x; ZW[a + 1] = zr.y; ZW[a + 2] = zr.z;
+  for (int i = 0; i < nlocal; ++i) {
+    const Sym3 Ai{f[i], f[n + i], f[2 * n + i], f[3 * n + i], f[4 * n + i], f[5 * n + i]};
+    const Sym3 Si{f[9 * n + i], f[10 * n + i], f[11 * n + i], f[12 * n + i], f[13 * n + i], f[14 * n + i]};
+    const Vec bb{f[6 * n + i], f[7 * n + i], f[8 * n + i]}, fv = load(F + 3 * i);
+    const Vec zr = Si * (load(T + 3 * i) - cross(bb, Ai * fv));
+    const Vec zt = Ai * (fv + cross(bb, zr));
+    ZV[3 * i] = zt.x; ZV[3 * i + 1] = zt.y; ZV[3 * i + 2] = zt.z;
+    ZW[3 * i] = zr.x; ZW[3 * i + 1] = zr.y; ZW[3 * i + 2] = zr.z;
   }
 }
 
@@ -978,24 +943,6 @@ int sweep_block(const SweepArgs &A, Scratch &s, size_t k0, int q0, int m) {
   return mw;
 }
 
-// A sweep's rows of the n pairs of A, added onto (YV, YW): in blocks of BLOCK pairs as pass 1's (the same sums in the
-// same order), each taken SPAN pairs at a time so that the rows stay in the L1 cache between sweep_block and Scatter.
-void sweep_pass(const SweepArgs &A, size_t n, double *__restrict YV, double *__restrict YW) {
-  constexpr int SPAN = 32;
-  Scratch &s = scratch;
-  for (size_t k0 = 0; k0 < n; k0 += BLOCK) {
-    const int m = (int)std::min<size_t>(BLOCK, n - k0);
-    Scatter<true> sc(YV, YW, A.BI[k0]);
-    for (int q0 = 0; q0 < m; q0 += SPAN) {
-      const int w = std::min(SPAN, m - q0);
-      const size_t k = k0 + q0;
-      sweep_block<Simd1>(A, s, k, sweep_block<SimdN>(A, s, k, 0, w), w);
-      sc.add(s, A.BI + k, A.BJ + k, w);
-    }
-    sc.flush();
-  }
-}
-
 // One Jacobi sweep on (M + dt C) z = F: y = F - dt C_off z over the bonds, then z <- D^-1 y atom by atom.
 void jacobi_sweep(const double *__restrict F, const double *__restrict T, int nlocal, double dt) {
   const Bonds &b = g.b;
@@ -1004,11 +951,21 @@ void jacobi_sweep(const double *__restrict F, const double *__restrict T, int nl
   std::memcpy(YW, T, sizeof(double) * 3 * (size_t)nlocal);
   const SweepArgs sa{g.zv.data(), g.zw.data(), b.i.data(), b.j.data(), b.onx.data(), b.ony.data(), b.onz.data(),
                      b.oai.data(), b.oaj.data(), (g.contacts ? b.csw : b.cs).data(), dt};
-  sweep_pass(sa, b.size(), YV, YW);
+  Scratch &s = scratch;
+  const size_t nb = b.size();
+  for (size_t k0 = 0; k0 < nb; k0 += BLOCK) {
+    const int m = (int)std::min<size_t>(BLOCK, nb - k0);
+    sweep_block<Simd1>(sa, s, k0, sweep_block<SimdN>(sa, s, k0, 0, m), m);
+    scatter_rows<true>(s, b.i.data() + k0, b.j.data() + k0, m, YV, YW);
+  }
   const Links &c = g.c;
   const SweepArgs ca{g.zv.data(), g.zw.data(), c.i.data(), c.j.data(), c.nx.data(), c.ny.data(), c.nz.data(),
                      c.ai.data(), c.aj.data(), c.cs.data(), dt};
-  sweep_pass(ca, c.size(), YV, YW);
+  for (size_t k0 = 0; k0 < c.size(); k0 += BLOCK) {
+    const int m = (int)std::min<size_t>(BLOCK, c.size() - k0);
+    sweep_block<Simd1>(ca, s, k0, sweep_block<SimdN>(ca, s, k0, 0, m), m);
+    scatter_rows<true>(s, c.i.data() + k0, c.j.data() + k0, m, YV, YW);
+  }
   own_solve(YV, YW, g.z2v.data(), g.z2w.data(), nlocal);
   g.zv.swap(g.z2v);
   g.zw.swap(g.z2w);
