@@ -182,8 +182,10 @@ bench-run-sweeps: setup
 ## model (S = 1) at 13, 15 and 17 mm, packings 1-5, alone and with the contact approach, and the scheme on packings
 ## 1-15 at 15 mm and 1-10 at 13 and 17 mm, and at S = 3 (loop_paper as shipped) on packings 1-5, against S = 3 and
 ## against S = 1 (explicit, with S = 3 alone beside it; packings 1-5, and 1-10 at 13 and 17 mm, again with S = 1 at
-## half its dt, the other runs reused); the tiny straw at 5, 6 and 8 mm on packings 1-30, and at 150, 230 and 330 ns
-## on packings 1-10 (docs/data/bench_run_spin/README.md "Implicit contact shear dashpots"; about 4.5 h on 2 cores).
+## half its dt, the other runs reused); the scheme at S = 1 on packings 1-10 at 13 and 17 mm, the moved packings again
+## at half their scheme's dt, and packings 1-5 at 13, 15 and 17 mm with every run made in that call (--fresh); the
+## tiny straw at 5, 6 and 8 mm on packings 1-30, and at 150, 230 and 330 ns on packings 1-10
+## (docs/data/bench_run_spin/README.md "Implicit contact shear dashpots"; about 5.5 h on 2 cores).
 IC = pb_dashpot=implicit,implicit_sweeps=2,contact_dashpot=implicit
 SEEDS30 = 1,2,3,4,5,6,7,8,9,10,11,12,13,14,15,16,17,18,19,20,21,22,23,24,25,26,27,28,29,30
 SEEDS25 = 1,2,3,4,5,6,7,8,9,10,11,12,13,14,15,16,17,18,19,20,21,22,23,24,25
@@ -211,6 +213,12 @@ bench-run-contacts: setup
 	$(RUN_PAPER) --seeds 1,2,3,4,5,6,7,8,9,10 --diameters 13,17 --variant "half:dt_safety=0.4" \
 		--variant "s3:spin_inertia_mul=3" --variant "s3ic:spin_inertia_mul=3,$(IC)" \
 		--out $(OUT)/bench-run-contacts/paper_half1317
+	$(RUN_PAPER) --seeds 1,2,3,4,5,6,7,8,9,10 --diameters 13,17 $(CONTACT_PAPER) --out $(OUT)/bench-run-contacts/paper_s1ic1317
+	$(VENV)/python bench/bench_run.py --spec campaigns/loop_paper.toml --seeds 6,10 --diameters 13 \
+		--variant "half:dt_safety=0.4" --variant "s1:spin_inertia_mul=1" --out $(OUT)/bench-run-contacts/paper_s3half13
+	$(VENV)/python bench/bench_run.py --spec campaigns/loop_paper.toml --seeds 3,8 --diameters 17 --variant "ic:$(IC)" \
+		--variant "ichalf:$(IC),dt_safety=0.4" --variant "s1:spin_inertia_mul=1" --out $(OUT)/bench-run-contacts/paper_s3ichalf17
+	$(RUN_PAPER) $(CONTACT_PAPER) --fresh --out $(OUT)/bench-run-contacts/paper_fresh
 	CALIB_STORE=$(OUT)/bench-run-contacts/store30 $(RUN_TINY) --seeds $(SEEDS30) \
 		--variant "ic:$(IC),facet_shear_damping=0" --out $(OUT)/bench-run-contacts/tiny30
 	$(RUN_TINY) --seeds 1,2,3,4,5,6,7,8,9,10 --diameters 6 --variant "dt150:$(IC),facet_shear_damping=0,dt_s=1.5e-07" \
