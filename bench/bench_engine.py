@@ -23,10 +23,10 @@ schedule differently), so for a part whose cost is small it bounds that cost rat
 and neighbour times and the bond kernel's come from their own timers in the full runs.
 
 --vs-rev REV builds engine/calib_lmp.cpp as of git revision REV beside this checkout's build (same flags) and runs
-the same window on both, alternating A (this checkout) and B (REV) --repeat times, so that the machine's drift falls
-on both alike; it prints each one's median loop and bond time per step, the median of the pairwise ratios A/B and
-whether the two engines wrote byte-identical results (every atom's position, velocity and spin to 17 digits after the
-window, and breaks_raw.csv: a change meant only to be faster must leave them so).
+the same window on both --repeat times, in turn (A B, B A, ...; A = this checkout, B = REV), so that the machine's
+drift falls on both alike. It prints each one's median loop and bond time per step, the median of the pairwise
+ratios A/B, and whether the two engines wrote byte-identical results (every atom's position, velocity and spin to
+17 digits after the window, and breaks_raw.csv): a change meant only to be faster must leave them so.
 """
 from __future__ import annotations
 
@@ -77,7 +77,7 @@ def plain_run_deck(cut: str, steps: int, skip: int = 0) -> str:
     return "\n".join(lines) + "\n"
 
 
-# After the measured run: every atom's position and velocity to the last bit, for the digest of --vs-rev
+# After the measured run: every atom's position, velocity and spin to the last bit, for the digest of --vs-rev
 EXACT_DUMP = ('write_dump all custom exact.dump id x y z vx vy vz omegax omegay omegaz modify format '
               '"%d' + ' %.17g' * 9 + '"\n')
 
@@ -231,16 +231,16 @@ def versus(spec: specmod.RunSpec, steps: int, into_mm: float | None, a: Path, b:
     """Engine a (A) against engine b (B, `label`) on the same window, alternating: the lines to print."""
     exes = {"A": a, "B": b}
     runs: dict[str, list[dict[str, Any]]] = {"A": [], "B": []}
-    for _ in range(repeat):
-        for name, exe in exes.items():
-            runs[name].append(measure(spec, steps, None, into_mm, exe=exe))
+    for rnd in range(repeat):  # A B, B A, A B, ...: neither always runs first
+        for name in ("A", "B") if rnd % 2 == 0 else ("B", "A"):
+            runs[name].append(measure(spec, steps, None, into_mm, exe=exes[name]))
     med = {name: {key: statistics.median(r[key] / r["steps"] for r in rs) for key in ("loop_s", "bond_s", "pair_s")}
            for name, rs in runs.items()}
-    ratio = {key: statistics.median(a[key] / b[key] for a, b in zip(runs["A"], runs["B"]))
+    ratio = {key: statistics.median(ra[key] / rb[key] for ra, rb in zip(runs["A"], runs["B"]))
              for key in ("loop_s", "bond_s")}
     same = len({r["digest"] for rs in runs.values() for r in rs}) == 1
     lines = [f"A = {exes['A'].name}, B = {label} ({exes['B'].name}); {repeat} runs each of "
-             f"{steps} steps, alternating; per step, medians:"]
+             f"{steps} steps, in turn (A B, B A, ...); per step, medians:"]
     for name in exes:
         m = med[name]
         lines.append(f"  {name}: loop {1e6 * m['loop_s']:8.1f} us   bond callback {1e6 * m['bond_s']:8.1f} us   "
