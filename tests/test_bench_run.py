@@ -1,12 +1,15 @@
 """bench/bench_run.py's side-by-side table on made-up runs: the paired difference, its median, the packings within
-1 %, the step ratio and the count of incomplete cuts against values computed here by hand."""
+1 %, the step ratio and the count of incomplete cuts against values computed here by hand; and which runs of a
+call were reused from the store."""
 from __future__ import annotations
+
+from types import SimpleNamespace
 
 import pandas as pd
 import pytest
 from scipy import stats
 
-from bench.bench_run import compare
+from bench.bench_run import compare, report_rows
 
 
 def runs() -> pd.DataFrame:
@@ -44,3 +47,16 @@ def test_a_late_peak_is_one_after_the_straw_was_first_severed():
     assert late_peak(cut) is True
     assert late_peak({**cut, "displacement_at_f_max_mm": 6.2}) is False
     assert late_peak({**cut, "cut_complete": False}) is False and late_peak(None) is None
+
+
+def test_report_rows_say_which_runs_were_reused():
+    """A stored run's wall time was measured in another call: its row says so (bench_run prints how many)."""
+    summ = {"f_max_N": 1.5, "bonds_broken": 7, "dt_s": 1e-7, "steps": 100, "wall_s": 2.0, "cut_complete": True}
+    rep = SimpleNamespace(summaries=[summ, summ, None], rows={"reason": ["", "", "engine died"],
+                                                              "run_dir": [None, None, None],
+                                                              "status": ["reused", "ok", "failed"]})
+    todo = [("today", 6.0, 1, {}), ("new", 6.0, 1, {}), ("new", 6.0, 2, {})]
+    rows = report_rows(todo, rep)
+    assert [r["reused"] for r in rows] == [True, False, False]
+    assert rows[0]["wall_s"] == 2.0 and rows[2]["f_max_N"] is None and rows[2]["reason"] == "engine died"
+    assert rows[1]["setting"] == "new" and rows[1]["peak_after_sever"] is False
