@@ -219,6 +219,10 @@ bench-run-contacts: setup
 	$(VENV)/python bench/bench_run.py --spec campaigns/loop_paper.toml --seeds 3,8 --diameters 17 --variant "ic:$(IC)" \
 		--variant "ichalf:$(IC),dt_safety=0.4" --variant "s1:spin_inertia_mul=1" --out $(OUT)/bench-run-contacts/paper_s3ichalf17
 	$(RUN_PAPER) $(CONTACT_PAPER) --fresh --out $(OUT)/bench-run-contacts/paper_fresh
+	$(RUN_PAPER) --seeds 6 --diameters 13 --variant "ic:$(IC)" --variant "ichalf:$(IC),dt_safety=0.4" \
+		--variant "icdt:$(IC),dt_s=1.45839e-07" --out $(OUT)/bench-run-contacts/paper_s1icdt13
+	$(RUN_PAPER) --seeds 8,9 --diameters 17 --variant "ic:$(IC)" --variant "ichalf:$(IC),dt_safety=0.4" \
+		--variant "icdt:$(IC),dt_s=1.45839e-07" --out $(OUT)/bench-run-contacts/paper_s1icdt17
 	CALIB_STORE=$(OUT)/bench-run-contacts/store30 $(RUN_TINY) --seeds $(SEEDS30) \
 		--variant "ic:$(IC),facet_shear_damping=0" --out $(OUT)/bench-run-contacts/tiny30
 	$(RUN_TINY) --seeds 1,2,3,4,5,6,7,8,9,10 --diameters 6 --variant "dt150:$(IC),facet_shear_damping=0,dt_s=1.5e-07" \
