@@ -195,6 +195,10 @@ CONTACT_TINY_DT ?= --variant "half:dt_safety=0.4" --variant "ic:$(IC),facet_shea
 CONTACT_TINY_PARTS ?= --variant "fsd0:facet_shear_damping=0" \
 	--variant "icdt:$(IC),facet_shear_damping=0,dt_s=1.129831e-07"
 CONTACT_PAPER ?= --variant "ic:$(IC)" --variant "ica:$(IC),approach=contact,clearance_mm=0.05"
+APPROACH = approach=contact,clearance_mm=0.05
+SWEEPS_MOVED = --variant "ica:$(IC),$(APPROACH)" \
+	--variant "j3:pb_dashpot=implicit,implicit_sweeps=3,contact_dashpot=implicit,$(APPROACH)" \
+	--variant "j4:pb_dashpot=implicit,implicit_sweeps=4,contact_dashpot=implicit,$(APPROACH)"
 bench-run-contacts: setup
 	$(RUN_TINY) --seeds 1,2,3,4,5,6,7,8,9,10 $(CONTACT_TINY) --out $(OUT)/bench-run-contacts/tiny
 	$(RUN_TINY) --seeds 1,2,3,4,5,6,7,8,9,10 $(CONTACT_TINY_DT) --out $(OUT)/bench-run-contacts/tiny_dt
@@ -223,6 +227,9 @@ bench-run-contacts: setup
 		--variant "icdt:$(IC),dt_s=1.45839e-07" --out $(OUT)/bench-run-contacts/paper_s1icdt13
 	$(RUN_PAPER) --seeds 8,9 --diameters 17 --variant "ic:$(IC)" --variant "ichalf:$(IC),dt_safety=0.4" \
 		--variant "icdt:$(IC),dt_s=1.45839e-07" --out $(OUT)/bench-run-contacts/paper_s1icdt17
+	$(RUN_PAPER) --seeds 6 --diameters 13 $(SWEEPS_MOVED) --out $(OUT)/bench-run-contacts/paper_sweeps_moved/d13
+	$(RUN_PAPER) --seeds 4 --diameters 15 $(SWEEPS_MOVED) --out $(OUT)/bench-run-contacts/paper_sweeps_moved/d15
+	$(RUN_PAPER) --seeds 8,9 --diameters 17 $(SWEEPS_MOVED) --out $(OUT)/bench-run-contacts/paper_sweeps_moved/d17
 	CALIB_STORE=$(OUT)/bench-run-contacts/store30 $(RUN_TINY) --seeds $(SEEDS30) \
 		--variant "ic:$(IC),facet_shear_damping=0" --out $(OUT)/bench-run-contacts/tiny30
 	$(RUN_TINY) --seeds 1,2,3,4,5,6,7,8,9,10 --diameters 6 --variant "dt150:$(IC),facet_shear_damping=0,dt_s=1.5e-07" \
