@@ -159,7 +159,7 @@ def paired(wide: pd.DataFrame, a: str, b: str) -> str:
 
 def report_rows(todo: list, rep: Any) -> list[dict[str, Any]]:
     """One row per run: its setting, diameter, seed, results and step shares (read while its folder exists), and
-    whether the store already held it (`reused`: made by an earlier call)."""
+    whether it was not run for this row (`reused`: stored by an earlier call, or the same run as an earlier row)."""
     rows = []
     for (k, d, seed, _), summ, reason, run_dir, status in zip(todo, rep.summaries, rep.rows["reason"],
                                                               rep.rows["run_dir"], rep.rows["status"]):
@@ -206,8 +206,8 @@ def main(argv: list[str] | None = None) -> int:
     runs = pd.DataFrame(rows)
     print(runs.to_string(index=False))
     if runs["reused"].any():
-        print(f"{int(runs['reused'].sum())} of {len(runs)} runs reused from earlier calls: their wall times were "
-              "measured then, beside other runs (--fresh makes every run in this call)")
+        print(f"{int(runs['reused'].sum())} of {len(runs)} rows reuse a run (stored by an earlier call, whose wall "
+              "time was measured then, or the same run as an earlier row; --fresh makes every run in this call)")
     if args.out:
         write_csv_atomic(runs, args.out / "bench_run.csv")
     if variants:
